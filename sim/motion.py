@@ -1,0 +1,165 @@
+"""Robot-shark motion model driven by CPG commands (tail-beat frequency ω, offset b).
+
+The robot sharks swim with a central pattern generator: the tail beats at frequency
+ω (Hz) around an offset angle b (rad). Thrust grows with ω, a non-zero offset turns
+the fish. Per robot, with forward speed v and yaw rate r:
+
+    v* = min(k_v · ω, v_max)                  steady-state speed for the command
+    r* = clip(k_r · b, −r_max, r_max)          steady-state yaw rate for the command
+    dv/dt = (v* − v) / τ_v                    first-order speed lag
+    dr/dt = (r* − r) / τ_r                    first-order yaw-rate lag
+    dθ/dt = r,  dx/dt = v cos θ,  dy/dt = v sin θ
+
+The lags are integrated exactly for a command held over a sub-step h
+(v ← v* + (v − v*)·e^(−h/τ)), so any sub-step is stable; the sub-step only sets the
+position/capture resolution. Walls: a robot's centre is held inside the pool
+(|x|, |y| ≤ half size − body radius); the velocity component into a wall is lost.
+Optional process noise adds Gaussian perturbations to v and r each sub-step.
+
+A policy action a = (a_ω, a_b) ∈ [−α, α]² maps affinely onto the command:
+    ω = ω_max · (a_ω + α) / (2α)        (a_ω = −α: tail at rest, +α: full beat)
+    b = b_max · a_b / α
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ACTION_BOUND = 2.0  # α of the paper's action head
+
+
+@dataclass(frozen=True)
+class MotionProfile:
+    """Motion parameters of one robot shark (SI units; calibration can fit them)."""
+
+    max_speed: float = 0.2  # m/s, v_max
+    speed_gain: float = 0.12  # m/s per Hz of tail beat, k_v
+    speed_tau: float = 0.5  # s, τ_v
+    max_frequency: float = 2.0  # Hz, ω_max
+    max_offset: float = 0.5  # rad, b_max
+    yaw_gain: float = 1.6  # rad/s per rad of offset, k_r
+    max_yaw_rate: float = 0.8  # rad/s, r_max (turn-rate limit)
+    yaw_tau: float = 0.25  # s, τ_r
+    body_radius: float = 0.0  # m, how far the centre stays from a wall
+    speed_noise: float = 0.0  # m/s per √s, process noise on v
+    yaw_noise: float = 0.0  # rad/s per √s, process noise on r
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"motion profile: {field.name} must be a finite number, got {value!r}")
+        positive = ("max_speed", "speed_gain", "speed_tau", "max_frequency", "max_offset",
+                    "yaw_gain", "max_yaw_rate", "yaw_tau")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"motion profile: {name} must be > 0, got {getattr(self, name)}")
+        for name in ("body_radius", "speed_noise", "yaw_noise"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"motion profile: {name} must be >= 0, got {getattr(self, name)}")
+        if self.max_speed > 5.0:
+            raise ValueError(f"motion profile: max_speed {self.max_speed} m/s is not a robot shark")
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "MotionProfile":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"motion profile: unknown field(s) {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**data)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "MotionProfile":
+        """Load a profile from a TOML file (a table of the fields above, or a [profile] table)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"motion profile file not found: {path}")
+        data = tomllib.loads(path.read_text())
+        return cls.from_dict(data.get("profile", data))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+PURSUER_PROFILE = MotionProfile()
+EVADER_PROFILE = MotionProfile(max_speed=0.3, speed_gain=0.18)
+
+
+@dataclass(frozen=True)
+class ProfileArrays:
+    """Profiles of the robots of a world stacked as arrays of shape (R,)."""
+
+    max_speed: np.ndarray
+    speed_gain: np.ndarray
+    speed_tau: np.ndarray
+    max_frequency: np.ndarray
+    max_offset: np.ndarray
+    yaw_gain: np.ndarray
+    max_yaw_rate: np.ndarray
+    yaw_tau: np.ndarray
+    body_radius: np.ndarray
+    speed_noise: np.ndarray
+    yaw_noise: np.ndarray
+
+    @classmethod
+    def stack(cls, profiles: list[MotionProfile]) -> "ProfileArrays":
+        return cls(**{f.name: np.array([getattr(p, f.name) for p in profiles], dtype=np.float64)
+                      for f in dataclasses.fields(cls)})
+
+
+def action_to_command(action: np.ndarray, max_frequency, max_offset, alpha: float = ACTION_BOUND) -> np.ndarray:
+    """Map policy actions (..., 2) in [−α, α]² to CPG commands (..., 2) = (ω Hz, b rad)."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -alpha, alpha)
+    omega = np.asarray(max_frequency) * (a[..., 0] + alpha) / (2.0 * alpha)
+    offset = np.asarray(max_offset) * a[..., 1] / alpha
+    return np.stack([omega, offset], axis=-1)
+
+
+def command_to_action(command: np.ndarray, max_frequency, max_offset, alpha: float = ACTION_BOUND) -> np.ndarray:
+    """Inverse of action_to_command (commands outside the profile's range are clipped)."""
+    c = np.asarray(command, dtype=np.float64)
+    a_omega = 2.0 * alpha * c[..., 0] / np.asarray(max_frequency) - alpha
+    a_offset = alpha * c[..., 1] / np.asarray(max_offset)
+    return np.clip(np.stack([a_omega, a_offset], axis=-1), -alpha, alpha)
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wrap radians to (−π, π]."""
+    wrapped = np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def integrate_substep(pos, heading, speed, yaw_rate, command, prof: ProfileArrays, h: float,
+                      half_size: float, noise: tuple[np.ndarray, np.ndarray] | None = None):
+    """Advance every robot by one sub-step h under a held command.
+
+    Arrays: pos (B, R, 2), heading/speed/yaw_rate (B, R), command (B, R, 2) = (ω, b).
+    noise: optional standard-normal draws (B, R) for speed and yaw rate.
+    Returns (pos, heading, speed, yaw_rate, velocity (B, R, 2)).
+    """
+    omega = np.clip(command[..., 0], 0.0, prof.max_frequency)
+    offset = np.clip(command[..., 1], -prof.max_offset, prof.max_offset)
+    v_target = np.minimum(prof.speed_gain * omega, prof.max_speed)
+    r_target = np.clip(prof.yaw_gain * offset, -prof.max_yaw_rate, prof.max_yaw_rate)
+    # Exact first-order lag for a command held over h.
+    speed = v_target + (speed - v_target) * np.exp(-h / prof.speed_tau)
+    yaw_rate = r_target + (yaw_rate - r_target) * np.exp(-h / prof.yaw_tau)
+    if noise is not None:
+        speed = speed + prof.speed_noise * math.sqrt(h) * noise[0]
+        yaw_rate = yaw_rate + prof.yaw_noise * math.sqrt(h) * noise[1]
+    speed = np.clip(speed, 0.0, prof.max_speed)
+    yaw_rate = np.clip(yaw_rate, -prof.max_yaw_rate, prof.max_yaw_rate)
+    # Midpoint heading for the translation, then wrap.
+    mid_heading = heading + 0.5 * h * yaw_rate
+    heading = wrap_angle(heading + h * yaw_rate)
+    step = np.stack([np.cos(mid_heading), np.sin(mid_heading)], axis=-1) * (speed * h)[..., None]
+    limit = (half_size - prof.body_radius)[None, :, None]
+    new_pos = np.clip(pos + step, -limit, limit)
+    velocity = (new_pos - pos) / h
+    return new_pos, heading, speed, yaw_rate, velocity

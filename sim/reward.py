@@ -1,0 +1,60 @@
+"""Per-pursuer reward r^i = r_cap + r_aux + r_safe (paper, Reward Design).
+
+    r_cap  = 12 when the capture happens (to the capturer, or to the whole team)
+    r_aux  = −0.35 · ‖x_i − x_e‖
+    r_safe = −{ 0                          |d_i| < 1.85 m
+              { 80 (|d_i| − 1.85)          1.85 m ≤ |d_i| < 2 m
+              { min(e^(2|d_i| − 4), 12)    |d_i| ≥ 2 m
+
+The paper calls r_safe a penalty on boundary-violating behaviour and calls |d_i| "the
+distance between agent i and the map boundary", yet its thresholds (zero below 1.85 m,
+growing towards 2 m, the wall of a 4 m pool) only make sense for the distance from the
+pool centre measured towards the wall. We read |d_i| as that: by default the Chebyshev
+distance max(|x|, |y|) (so every wall of the square pool is at |d_i| = 2), optionally the
+Euclidean ‖x_i‖ ("euclidean"). The 1.85 m and 2 m thresholds are expressed as
+half_size − 0.15 and half_size so that a differently sized pool keeps the same margin.
+The term enters the reward with a minus sign. Note the paper's piecewise form drops from
+12 to 1 at |d_i| = 2; we keep it as written (robots are held inside the pool, so
+|d_i| ≥ 2 happens only in contact with a wall).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CAPTURE_REWARD = 12.0
+DISTANCE_WEIGHT = 0.35
+SAFE_MARGIN = 0.15  # m: 2 − 1.85
+SAFE_SLOPE = 80.0
+SAFE_CAP = 12.0
+
+
+def boundary_distance(pos: np.ndarray, metric: str = "chebyshev") -> np.ndarray:
+    """|d_i|: the distance from the pool centre towards the wall, pos (..., 2) → (...)."""
+    if metric == "chebyshev":
+        return np.max(np.abs(pos), axis=-1)
+    if metric == "euclidean":
+        return np.linalg.norm(pos, axis=-1)
+    raise ValueError(f"unknown boundary metric {metric!r}; use 'chebyshev' or 'euclidean'")
+
+
+def safety_penalty(d: np.ndarray, half_size: float = 2.0) -> np.ndarray:
+    """The paper's r_safe magnitude for |d_i| = d (returned ≥ 0; the reward subtracts it)."""
+    inner = half_size - SAFE_MARGIN
+    ramp = SAFE_SLOPE * (d - inner)
+    outside = np.minimum(np.exp(2.0 * d - 2.0 * half_size), SAFE_CAP)
+    return np.where(d < inner, 0.0, np.where(d < half_size, ramp, outside))
+
+
+def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_credit: np.ndarray,
+                    half_size: float = 2.0, metric: str = "chebyshev") -> dict[str, np.ndarray]:
+    """Reward terms for pursuers (B, N, 2) chasing evaders (B, 2).
+
+    capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0.
+    Returns the terms and their sum, each (B, N).
+    """
+    distance = np.linalg.norm(pursuer_pos - evader_pos[:, None, :], axis=-1)
+    r_cap = CAPTURE_REWARD * capture_credit
+    r_aux = -DISTANCE_WEIGHT * distance
+    r_safe = -safety_penalty(boundary_distance(pursuer_pos, metric), half_size)
+    return {"capture": r_cap, "distance": r_aux, "safety": r_safe, "total": r_cap + r_aux + r_safe}

@@ -1,0 +1,278 @@
+"""The batched pool pursuit–evasion world: N pursuers (2–6) chase one evader.
+
+B environments step at once on numpy arrays. Robots are indexed pursuers first
+(0 … N−1), the evader last (N). One control step holds the commands for dt seconds,
+integrated in `substeps` sub-steps (sim/motion.py); capture (any pursuer within R_c
+of the evader) is checked after every sub-step and ends that environment's episode
+for the whole team. An episode also ends at the horizon.
+
+Default timing: dt = 0.5 s, 10 sub-steps of 50 ms. A control period of 0.5 s is what
+the robots' CPG can follow (a tail beat at 1–2 Hz needs a beat or so to change speed,
+τ_v = 0.5 s); the 50 ms sub-step bounds the capture-detection error by the closing
+speed × 50 ms ≤ 2.5 cm ≪ R_c = 0.3 m, and matches the overhead camera's frame period
+within a factor of two. Horizon: 60 steps (30 s), the length of the paper's pool trial.
+
+Randomness (initial states, process noise, the random evader) comes from one stream
+per environment (sim/rng.py): a seed gives the same episode in any batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
+                     action_to_command, integrate_substep)
+from .observation import pursuer_observations
+from .reward import pursuer_rewards
+from .rng import BatchRng
+
+MIN_PURSUERS, MAX_PURSUERS = 2, 6
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything that defines the game; SI units."""
+
+    n_pursuers: int = 2
+    half_size: float = 2.0  # m: walls at |x| = |y| = half_size
+    dt: float = 0.5  # s: control period
+    substeps: int = 10
+    horizon: int = 60  # control steps per episode
+    capture_radius: float = 0.3  # m, R_c
+    capture_credit: str = "capturer"  # "capturer": r_cap to the pursuer(s) within R_c; "team": to all
+    boundary_metric: str = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
+    min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
+    start_margin: float = 0.3  # m: initial positions keep this far from the walls
+    pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
+    evader_profile: MotionProfile = field(default_factory=lambda: EVADER_PROFILE)
+    process_noise: bool = False  # draw the profiles' speed/yaw noise
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
+            raise ValueError(f"n_pursuers must be an integer in {MIN_PURSUERS}–{MAX_PURSUERS}, got {self.n_pursuers!r}")
+        for name in ("half_size", "dt", "capture_radius"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be a positive number, got {getattr(self, name)!r}")
+        if self.substeps < 1 or self.horizon < 1:
+            raise ValueError(f"substeps and horizon must be >= 1, got {self.substeps}, {self.horizon}")
+        if self.capture_credit not in ("capturer", "team"):
+            raise ValueError(f"capture_credit must be 'capturer' or 'team', got {self.capture_credit!r}")
+        if self.boundary_metric not in ("chebyshev", "euclidean"):
+            raise ValueError(f"boundary_metric must be 'chebyshev' or 'euclidean', got {self.boundary_metric!r}")
+        room = 2.0 * (self.half_size - self.start_margin)
+        if room <= 0 or self.min_start_distance >= room:
+            raise ValueError(f"pool of half size {self.half_size} m with margin {self.start_margin} m cannot "
+                             f"fit a start distance of {self.min_start_distance} m")
+
+    @property
+    def n_robots(self) -> int:
+        return self.n_pursuers + 1
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "WorldConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"world config: unknown field(s) {sorted(unknown)}; known: {sorted(known)}")
+        data = dict(data)
+        for key in ("pursuer_profile", "evader_profile"):
+            if isinstance(data.get(key), dict):
+                data[key] = MotionProfile.from_dict(data[key])
+        return cls(**data)
+
+
+@dataclass
+class WorldState:
+    """Kinematic state of B environments; robots pursuers first, evader last."""
+
+    pos: np.ndarray  # (B, R, 2) m
+    heading: np.ndarray  # (B, R) rad
+    speed: np.ndarray  # (B, R) m/s, forward
+    yaw_rate: np.ndarray  # (B, R) rad/s
+    vel: np.ndarray  # (B, R, 2) m/s, actual velocity over the last sub-step
+
+    def copy(self) -> "WorldState":
+        return WorldState(*(np.array(getattr(self, f.name)) for f in dataclasses.fields(self)))
+
+    def take(self, index) -> "WorldState":
+        """The environments at `index` (keeps the batch axis)."""
+        index = np.atleast_1d(index)
+        return WorldState(*(np.array(getattr(self, f.name)[index]) for f in dataclasses.fields(self)))
+
+
+@dataclass
+class StepResult:
+    obs: np.ndarray  # (B, N, D) observations after the step
+    reward: np.ndarray  # (B, N); 0 for environments already finished before the step
+    terminated: np.ndarray  # (B,) captured during this step
+    truncated: np.ndarray  # (B,) reached the horizon during this step
+    done: np.ndarray  # (B,) finished (now or earlier)
+    terms: dict  # reward terms, each (B, N)
+
+
+class PoolWorld:
+    """B pool pursuit–evasion environments stepped together.
+
+    The evader is a policy object (sim/evaders.py) that the world asks for its action
+    each step; pursuers' actions come from the caller.
+    """
+
+    def __init__(self, config: WorldConfig | None = None, batch_size: int = 1, evader=None):
+        from .evaders import FleeEvader  # the default evader
+
+        self.config = config or WorldConfig()
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.batch_size = batch_size
+        self.evader = evader if evader is not None else FleeEvader()
+        n = self.config.n_pursuers
+        self.profiles = ProfileArrays.stack([self.config.pursuer_profile] * n + [self.config.evader_profile])
+        self.rng = BatchRng(np.arange(batch_size, dtype=np.uint64))
+        self.state: WorldState | None = None
+        self.t = np.zeros(batch_size, dtype=np.int64)
+        self.done = np.ones(batch_size, dtype=bool)
+        self.captured = np.zeros(batch_size, dtype=bool)
+        self.capture_time = np.full(batch_size, np.nan)  # s from the episode start
+
+    # ---- episodes -------------------------------------------------------------------
+    def sample_initial_state(self, seeds) -> WorldState:
+        """Random initial states, one per seed (same seed → same state)."""
+        cfg = self.config
+        seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint64))
+        rng = BatchRng(seeds)
+        b, r = seeds.size, cfg.n_robots
+        lim = cfg.half_size - cfg.start_margin
+        pos = (rng.uniform(r, 2) * 2.0 - 1.0) * lim
+        for _ in range(1000):
+            too_close = np.linalg.norm(pos[:, :-1] - pos[:, -1:], axis=-1) < cfg.min_start_distance
+            if not too_close.any():
+                break
+            redraw = (rng.uniform(r - 1, 2) * 2.0 - 1.0) * lim
+            pos[:, :-1] = np.where(too_close[..., None], redraw, pos[:, :-1])
+        else:  # pragma: no cover - the config check makes this practically unreachable
+            raise RuntimeError("could not place pursuers away from the evader")
+        heading = (rng.uniform(r) * 2.0 - 1.0) * np.pi
+        zeros = np.zeros((b, r))
+        return WorldState(pos=pos, heading=heading, speed=zeros.copy(), yaw_rate=zeros.copy(),
+                          vel=np.zeros((b, r, 2)))
+
+    def reset(self, seeds=None, state: WorldState | None = None) -> np.ndarray:
+        """Start new episodes; returns observations (B, N, D).
+
+        seeds: one per environment (or an int: seed, seed+1, …); it seeds both the
+        initial state and the environment's random stream. state: start every
+        environment from this state instead (a batch of one is broadcast — a GRPO
+        group starts from identical states).
+        """
+        b = self.batch_size
+        if seeds is None:
+            seeds = np.arange(b, dtype=np.uint64)
+        seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint64))
+        if seeds.size == 1 and b > 1:
+            seeds = seeds + np.arange(b, dtype=np.uint64)
+        if seeds.size != b:
+            raise ValueError(f"reset: got {seeds.size} seeds for a batch of {b}")
+        if state is None:
+            state = self.sample_initial_state(seeds)
+        else:
+            n_given = state.pos.shape[0]
+            if state.pos.shape[1:] != (self.config.n_robots, 2):
+                raise ValueError(f"reset: state has robots {state.pos.shape[1:]}, world expects "
+                                 f"({self.config.n_robots}, 2)")
+            if n_given not in (1, b):
+                raise ValueError(f"reset: state batch {n_given} is neither 1 nor {b}")
+            state = state.take(np.zeros(b, dtype=int) if n_given == 1 else np.arange(b))
+        self.state = state.copy()
+        self.rng = BatchRng(seeds ^ np.uint64(0xA5A5A5A5A5A5A5A5))
+        self.t[:] = 0
+        self.done[:] = False
+        self.captured[:] = False
+        self.capture_time[:] = np.nan
+        self.evader.reset(self.batch_size, seeds, self.config)
+        return self.observe()
+
+    def observe(self) -> np.ndarray:
+        s = self._require_state()
+        return pursuer_observations(s.pos, s.vel, s.heading, self.config.n_pursuers)
+
+    # ---- dynamics -------------------------------------------------------------------
+    def step(self, pursuer_actions: np.ndarray) -> StepResult:
+        """One control step: pursuers' actions (B, N, 2) in [−α, α]², the evader's from its policy."""
+        cfg = self.config
+        s = self._require_state()
+        actions = self._check_actions(pursuer_actions, (self.batch_size, cfg.n_pursuers, 2), "pursuer actions")
+        evader_action = self._check_actions(self.evader.act(self), (self.batch_size, 2), "evader actions")
+        all_actions = np.concatenate([actions, evader_action[:, None, :]], axis=1)
+        commands = action_to_command(all_actions, self.profiles.max_frequency, self.profiles.max_offset)
+        active = ~self.done
+        credit = self.advance(commands, cfg.dt, cfg.substeps)
+        self.t += active
+        terminated = active & self.captured
+        truncated = active & ~self.captured & (self.t >= cfg.horizon)
+        self.done |= terminated | truncated
+        if cfg.capture_credit == "team":
+            credit = np.repeat(terminated[:, None], cfg.n_pursuers, axis=1)
+        terms = pursuer_rewards(s.pos[:, : cfg.n_pursuers], s.pos[:, -1], credit.astype(np.float64),
+                                cfg.half_size, cfg.boundary_metric)
+        terms = {k: v * active[:, None] for k, v in terms.items()}
+        return StepResult(self.observe(), terms["total"], terminated, truncated, self.done.copy(), terms)
+
+    def advance(self, commands: np.ndarray, duration: float, substeps: int | None = None) -> np.ndarray:
+        """Hold CPG commands (B, R, 2) = (ω Hz, b rad) for `duration` seconds.
+
+        Environments that are done do not move. Capture is checked after every sub-step;
+        returns (B, N) booleans: the pursuers within R_c at the moment of a capture that
+        happened during this call. The mock radio drives the world through this.
+        """
+        cfg = self.config
+        s = self._require_state()
+        commands = np.asarray(commands, dtype=np.float64)
+        if commands.shape != (self.batch_size, cfg.n_robots, 2) or not np.isfinite(commands).all():
+            raise ValueError(f"commands must be finite with shape {(self.batch_size, cfg.n_robots, 2)}, "
+                             f"got shape {commands.shape}")
+        if substeps is None:
+            substeps = max(1, int(np.ceil(duration / (cfg.dt / cfg.substeps) - 1e-9)))
+        h = duration / substeps
+        credit = np.zeros((self.batch_size, cfg.n_pursuers), dtype=bool)
+        noise_shape = (cfg.n_robots,)
+        for k in range(substeps):
+            moving = ~self.done & ~self.captured
+            if not moving.any():
+                break
+            noise = (self.rng.normal(*noise_shape), self.rng.normal(*noise_shape)) if cfg.process_noise else None
+            new = integrate_substep(s.pos, s.heading, s.speed, s.yaw_rate, commands, self.profiles, h,
+                                    cfg.half_size, noise)
+            m = moving[:, None]
+            s.pos = np.where(m[..., None], new[0], s.pos)
+            s.heading = np.where(m, new[1], s.heading)
+            s.speed = np.where(m, new[2], s.speed)
+            s.yaw_rate = np.where(m, new[3], s.yaw_rate)
+            s.vel = np.where(m[..., None], new[4], s.vel)
+            within = np.linalg.norm(s.pos[:, : cfg.n_pursuers] - s.pos[:, -1:], axis=-1) < cfg.capture_radius
+            caught = moving & within.any(axis=1)
+            if caught.any():
+                credit |= within & caught[:, None]
+                self.captured |= caught
+                self.capture_time = np.where(caught, self.t * cfg.dt + (k + 1) * h, self.capture_time)
+        return credit
+
+    # ---- helpers --------------------------------------------------------------------
+    def _require_state(self) -> WorldState:
+        if self.state is None:
+            raise RuntimeError("call reset() before stepping or observing the world")
+        return self.state
+
+    @staticmethod
+    def _check_actions(actions, shape, what) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != shape:
+            raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{what} contain NaN or infinite values")
+        return np.clip(a, -ACTION_BOUND, ACTION_BOUND)

@@ -1,0 +1,1 @@
+"""sharkswarm.vision"""
