@@ -1,0 +1,74 @@
+"""`shark-policy`: evaluate pursuers in the simulated pool (and, with the train extra, train them)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..sim.world import WorldConfig
+from . import evaluate as ev
+
+
+def _world_config(args) -> WorldConfig:
+    return WorldConfig(n_pursuers=args.pursuers, horizon=args.horizon)
+
+
+def cmd_eval(args) -> int:
+    config = _world_config(args)
+    result, trials = ev.evaluate(args.pursuer, args.evader, config, episodes=args.episodes, seed=args.seed)
+    print(result.summary())
+    if args.json:
+        ev.write_json(result, args.json)
+    if args.plot:
+        ev.plot_trajectories(trials, config, args.plot, title=result.summary())
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """One simulated pursuit with the best pursuer available; prints the outcome, writes a PNG."""
+    config = _world_config(args)
+    result, trials = ev.evaluate(args.pursuer, args.evader, config, episodes=1, seed=args.seed)
+    outcome = (f"captured after {result.mean_seconds_to_capture:.1f} s" if result.successes
+               else f"escaped for the whole {config.horizon * config.dt:.0f} s")
+    print(f"{args.pursuer} ×{config.n_pursuers} vs {args.evader} evader (seed {args.seed}): {outcome}")
+    ev.plot_trajectories(trials, config, args.out, max_episodes=1, title=f"{args.pursuer} vs {args.evader}")
+    print(f"trajectory written to {args.out}")
+    return 0
+
+
+def _add_world_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--evader", default="heuristic", choices=sorted(ev.EVADERS), help="evader policy")
+    p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
+    p.add_argument("--horizon", type=int, default=WorldConfig.horizon, help="control steps per episode")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="shark-policy", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("eval", help="seeded trials: success rate (95 %% Wilson CI) and time to capture")
+    p.add_argument("--pursuer", required=True, help=f"{', '.join(ev.HEURISTIC_PURSUERS)} or a policy file")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--json", help="write the figures as JSON here")
+    p.add_argument("--plot", help="draw a few trials' trajectories to this PNG")
+    _add_world_args(p)
+    p.set_defaults(func=cmd_eval)
+    p = sub.add_parser("demo", help="one simulated pursuit, printed and drawn")
+    p.add_argument("--pursuer", default="intercept", help="pursuer policy (default: the best available)")
+    p.add_argument("--out", default="demo.png", help="trajectory PNG")
+    _add_world_args(p)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"shark-policy: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

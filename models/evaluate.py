@@ -1,0 +1,166 @@
+"""Seeded evaluation of pursuers against evaders (`shark-policy eval`).
+
+Trials start from random initial states (every pursuer at least 1 m from the evader);
+the report is the success rate with its 95 % Wilson interval and the mean steps (and
+seconds) to capture over the successful trials. All trials run as one batch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.evaders import FleeEvader, RandomEvader
+from ..sim.pursuers import Intercept, PurePursuit
+from ..sim.world import PoolWorld, WorldConfig
+
+HEURISTIC_PURSUERS = {"pure_pursuit": PurePursuit, "intercept": Intercept}
+EVADERS = {"random": RandomEvader, "heuristic": FleeEvader}
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion."""
+    if trials <= 0:
+        raise ValueError("wilson_interval needs at least one trial")
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def episode_seeds(seed: int, episodes: int) -> np.ndarray:
+    """Independent per-trial seeds derived from one run seed."""
+    return np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint64)
+
+
+def make_evader(name: str):
+    if name not in EVADERS:
+        raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)}")
+    return EVADERS[name]()
+
+
+def make_pursuer(spec: str, config: WorldConfig):
+    """A pursuer policy from a heuristic name or a policy file."""
+    if spec in HEURISTIC_PURSUERS:
+        cls = HEURISTIC_PURSUERS[spec]
+        return cls(pursuer_speed=config.pursuer_profile.max_speed) if cls is Intercept else cls()
+    path = Path(spec)
+    if not path.exists():
+        raise FileNotFoundError(f"pursuer {spec!r} is neither a heuristic ({', '.join(HEURISTIC_PURSUERS)}) "
+                                f"nor an existing policy file")
+    raise ValueError(f"pursuer file {spec!r}: no loader for {path.suffix or 'this'} files")
+
+
+@dataclass
+class EvalResult:
+    pursuer: str
+    evader: str
+    pursuers: int
+    episodes: int
+    seed: int
+    successes: int
+    success_rate: float
+    ci_low: float
+    ci_high: float
+    mean_steps_to_capture: float | None
+    mean_seconds_to_capture: float | None
+    horizon_steps: int
+    dt: float
+
+    def summary(self) -> str:
+        steps = ("n/a" if self.mean_steps_to_capture is None else
+                 f"{self.mean_steps_to_capture:.1f} steps ({self.mean_seconds_to_capture:.1f} s)")
+        return (f"{self.pursuer} ×{self.pursuers} vs {self.evader}: success {self.successes}/{self.episodes} "
+                f"= {100 * self.success_rate:.1f} % (95 % CI {100 * self.ci_low:.1f}–{100 * self.ci_high:.1f} %), "
+                f"mean time to capture {steps}")
+
+
+def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:
+    """Run one episode per seed to the end; returns positions (T+1, B, R, 2)."""
+    obs = world.reset(seeds)
+    if hasattr(pursuer, "reset"):
+        pursuer.reset(world.batch_size)
+    track = [world.state.pos.copy()]
+    while not world.done.all():
+        obs = world.step(pursuer.act(obs)).obs
+        track.append(world.state.pos.copy())
+    return np.stack(track)
+
+
+@dataclass
+class Trials:
+    """What happened in each trial: positions (T+1, B, R, 2), captured (B,), steps played (B,)."""
+
+    positions: np.ndarray
+    captured: np.ndarray
+    steps: np.ndarray
+
+
+def evaluate(pursuer_spec: str, evader_name: str, config: WorldConfig, episodes: int = 100,
+             seed: int = 0) -> tuple[EvalResult, Trials]:
+    """Evaluate a pursuer against an evader over seeded trials."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    pursuer = make_pursuer(pursuer_spec, config)
+    world = PoolWorld(config, batch_size=episodes, evader=make_evader(evader_name))
+    positions = rollout(pursuer, world, episode_seeds(seed, episodes))
+    captured = world.captured.copy()
+    n_ok = int(captured.sum())
+    low, high = wilson_interval(n_ok, episodes)
+    steps = world.t[captured]
+    result = EvalResult(
+        pursuer=pursuer_spec, evader=evader_name, pursuers=config.n_pursuers, episodes=episodes, seed=seed,
+        successes=n_ok, success_rate=n_ok / episodes, ci_low=low, ci_high=high,
+        mean_steps_to_capture=float(steps.mean()) if n_ok else None,
+        mean_seconds_to_capture=float(world.capture_time[captured].mean()) if n_ok else None,
+        horizon_steps=config.horizon, dt=config.dt)
+    return result, Trials(positions, captured, world.t.copy())
+
+
+def write_json(result: EvalResult, path: str | Path) -> None:
+    Path(path).write_text(json.dumps(asdict(result), indent=2) + "\n")
+
+
+def plot_trajectories(trials: Trials, config: WorldConfig, path: str | Path, max_episodes: int = 4,
+                      title: str = "") -> None:
+    """Draw the first few trials' paths in the pool (pursuers solid, the evader dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = min(max_episodes, trials.positions.shape[1])
+    fig, axes = plt.subplots(1, k, figsize=(3.6 * k, 3.8), squeeze=False)
+    h = config.half_size
+    n = config.n_pursuers
+    for e, ax in enumerate(axes[0]):
+        end = int(trials.steps[e]) + 1
+        path_e = trials.positions[:end, e]
+        captured = bool(trials.captured[e])
+        ax.add_patch(plt.Rectangle((-h, -h), 2 * h, 2 * h, fill=False, lw=1.5, color="0.3"))
+        for r in range(n + 1):
+            colour = "tab:red" if r == n else f"C{r}"
+            ax.plot(path_e[:, r, 0], path_e[:, r, 1], "--" if r == n else "-", color=colour, lw=1.2,
+                    label="evader" if r == n else f"pursuer {r}")
+            ax.plot(*path_e[0, r], "o", color=colour, ms=4)
+            ax.plot(*path_e[-1, r], "x" if r == n else ">", color=colour, ms=6)
+        if captured:
+            ax.add_patch(plt.Circle(path_e[-1, n], config.capture_radius, fill=False, color="tab:red"))
+        ax.set_title(f"trial {e}: {'captured' if captured else 'escaped'} after "
+                     f"{(end - 1) * config.dt:.1f} s", fontsize=9)
+        ax.set_xlim(-h - 0.1, h + 0.1)
+        ax.set_ylim(-h - 0.1, h + 0.1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    axes[0][0].legend(fontsize=7, loc="upper left")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
