@@ -1,0 +1,171 @@
+"""A Mamba2 layer in pure PyTorch: chunked SSD for whole sequences, an exact recurrent step.
+
+Parameter names and shapes follow `mamba_ssm.modules.mamba2.Mamba2` with d_mlp = 0, so
+a state dict can be checked against the reference:
+
+    in_proj   Linear(d_model → [z | xBC | dt]),  z: d_inner, xBC: d_inner + 2·ngroups·d_state, dt: nheads
+    conv1d    depthwise causal Conv1d over xBC, kernel d_conv, SiLU after it
+    dt_bias   (nheads,)   Δ = softplus(dt + dt_bias)
+    A_log     (nheads,)   A = −exp(A_log), computed in fp32
+    D         (nheads,)   skip: y += D·x
+    norm      gated RMSNorm: y·SiLU(z) first, then RMS-normalised in ngroups groups
+    out_proj  Linear(d_inner → d_model)
+
+Per head h (headdim P, state N; heads share B, C within a group), the SSM is
+
+    h_t = exp(Δ_t A) h_{t−1} + Δ_t x_t B_tᵀ,    y_t = h_t C_t + D x_t.
+
+`forward` evaluates it for a whole sequence with the chunked SSD algorithm (Dao & Gu
+2024, "ssd_minimal" as in mamba2-minimal): within chunks as a masked matrix product,
+between chunks as a short recurrence over chunk states. `step` advances one time step.
+Both take and return the explicit state (conv_state (B, conv_dim, d_conv): the last
+d_conv xBC inputs, oldest first; ssm_state (B, nheads, headdim, d_state)), so a
+sequence can be split anywhere between the two paths. The step uses only ops that
+export to ONNX (opset 17).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class RMSNormGated(nn.Module):
+    """mamba_ssm's RMSNorm with a gate, norm_before_gate=False: RMSNorm(x · SiLU(z)) per group."""
+
+    def __init__(self, d: int, group_size: int, eps: float = 1e-5):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(d))
+        self.group_size = group_size
+        self.eps = eps
+
+    def forward(self, x: Tensor, z: Tensor) -> Tensor:
+        x = x * F.silu(z)
+        g = x.reshape(*x.shape[:-1], -1, self.group_size)
+        g = g * torch.rsqrt(g.pow(2).mean(-1, keepdim=True) + self.eps)
+        return g.reshape(x.shape) * self.weight
+
+
+def segsum(x: Tensor) -> Tensor:
+    """Stable segment sums: out[..., i, j] = x[..., j+1] + … + x[..., i] for i ≥ j, −inf above the diagonal."""
+    t = x.size(-1)
+    x = x[..., None].expand(*x.shape, t)  # [..., i, j] = x[..., i]
+    strict = torch.tril(torch.ones(t, t, dtype=torch.bool, device=x.device), diagonal=-1)
+    x = torch.cumsum(x.masked_fill(~strict, 0.0), dim=-2)
+    lower = torch.tril(torch.ones(t, t, dtype=torch.bool, device=x.device), diagonal=0)
+    return x.masked_fill(~lower, -math.inf)
+
+
+def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: Tensor) -> tuple[Tensor, Tensor]:
+    """Chunked SSD scan. x (B, L, H, P) already scaled by Δ, a = Δ·A (B, L, H), b, c (B, L, H, N),
+    initial_state (B, H, P, N) → y (B, L, H, P) without the D skip, final state (B, H, P, N).
+
+    L is zero-padded up to a multiple of `chunk`; a padded step has a = 0 (no decay) and
+    b = x = 0 (no input), so it leaves the state unchanged.
+    """
+    length = x.shape[1]
+    pad = (-length) % chunk
+    if pad:
+        x, b, c = (F.pad(t, (0, 0, 0, 0, 0, pad)) for t in (x, b, c))
+        a = F.pad(a, (0, 0, 0, pad))
+    bsz, total, h, p = x.shape
+    n = b.shape[-1]
+    x, b, c = (t.reshape(bsz, total // chunk, chunk, h, t.shape[-1]) for t in (x, b, c))
+    a = a.reshape(bsz, total // chunk, chunk, h).permute(0, 3, 1, 2)  # (B, H, chunks, l)
+    a_cum = torch.cumsum(a, dim=-1)
+    # 1. within each chunk: y = (C Bᵀ ∘ L) x with the decay matrix L = exp(segsum(a)).
+    decay = torch.exp(segsum(a))
+    y_diag = torch.einsum("bclhn,bcshn,bhcls,bcshp->bclhp", c, b, decay, x)
+    # 2. each chunk's contribution to the state at its end.
+    decay_to_end = torch.exp(a_cum[..., -1:] - a_cum)
+    states = torch.einsum("bclhn,bhcl,bclhp->bchpn", b, decay_to_end, x)
+    # 3. recurrence over chunk boundaries, starting from the initial state.
+    states = torch.cat([initial_state[:, None], states], dim=1)
+    chunk_decay = torch.exp(segsum(F.pad(a_cum[..., -1], (1, 0))))  # (B, H, chunks+1, chunks+1)
+    states = torch.einsum("bhzc,bchpn->bzhpn", chunk_decay, states)
+    states, final = states[:, :-1], states[:, -1]
+    # 4. the state entering each chunk, read out at every step of the chunk.
+    y_off = torch.einsum("bclhn,bchpn,bhcl->bclhp", c, states, torch.exp(a_cum))
+    y = (y_diag + y_off).reshape(bsz, total, h, p)[:, :length]
+    return y, final
+
+
+class Mamba2(nn.Module):
+    """One Mamba2 mixer (d_mlp = 0), (B, L, d_model) → (B, L, d_model)."""
+
+    def __init__(self, d_model: int, d_state: int = 16, d_conv: int = 4, expand: int = 2, headdim: int = 16,
+                 ngroups: int = 1, chunk_size: int = 16, A_init_range=(1.0, 16.0), dt_min: float = 1e-3,
+                 dt_max: float = 0.1, dt_init_floor: float = 1e-4, bias: bool = False, conv_bias: bool = True):
+        super().__init__()
+        self.d_model, self.d_state, self.d_conv = d_model, d_state, d_conv
+        self.d_inner = expand * d_model
+        if self.d_inner % headdim:
+            raise ValueError(f"d_inner = {self.d_inner} is not a multiple of headdim = {headdim}")
+        self.headdim, self.nheads, self.ngroups = headdim, self.d_inner // headdim, ngroups
+        if self.nheads % ngroups:
+            raise ValueError(f"nheads = {self.nheads} is not a multiple of ngroups = {ngroups}")
+        self.chunk_size = chunk_size
+        self.conv_dim = self.d_inner + 2 * ngroups * d_state
+        self.in_proj = nn.Linear(d_model, self.d_inner + self.conv_dim + self.nheads, bias=bias)
+        self.conv1d = nn.Conv1d(self.conv_dim, self.conv_dim, d_conv, groups=self.conv_dim, bias=conv_bias,
+                                padding=d_conv - 1)
+        # Δ initialised log-uniform in [dt_min, dt_max], stored through the inverse softplus.
+        dt = torch.exp(torch.rand(self.nheads) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min))
+        dt = dt.clamp(min=dt_init_floor)
+        self.dt_bias = nn.Parameter(dt + torch.log(-torch.expm1(-dt)))
+        self.A_log = nn.Parameter(torch.log(torch.empty(self.nheads).uniform_(*A_init_range)))
+        self.D = nn.Parameter(torch.ones(self.nheads))
+        self.norm = RMSNormGated(self.d_inner, group_size=self.d_inner // ngroups)
+        self.out_proj = nn.Linear(self.d_inner, d_model, bias=bias)
+
+    def init_state(self, batch: int, dtype=None, device=None) -> tuple[Tensor, Tensor]:
+        """Zero (conv_state (B, conv_dim, d_conv), ssm_state (B, nheads, headdim, d_state))."""
+        w = self.in_proj.weight
+        kw = dict(dtype=dtype or w.dtype, device=device or w.device)
+        return (torch.zeros(batch, self.conv_dim, self.d_conv, **kw),
+                torch.zeros(batch, self.nheads, self.headdim, self.d_state, **kw))
+
+    def _split(self, zxbcdt: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        return torch.split(zxbcdt, [self.d_inner, self.conv_dim, self.nheads], dim=-1)
+
+    def _ssm_inputs(self, xbc: Tensor, dt: Tensor):
+        """Split the conv output into x (…, H, P), B, C (…, H, N) with B, C shared per group; Δ and A."""
+        x, b, c = torch.split(xbc, [self.d_inner, self.ngroups * self.d_state, self.ngroups * self.d_state], -1)
+        x = x.reshape(*x.shape[:-1], self.nheads, self.headdim)
+        per_group = self.nheads // self.ngroups
+        b, c = (t.reshape(*t.shape[:-1], self.ngroups, self.d_state).repeat_interleave(per_group, dim=-2)
+                for t in (b, c))
+        dt = F.softplus(dt + self.dt_bias)
+        a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
+        return x, b, c, dt, a
+
+    def forward(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
+        """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state."""
+        bsz, length, _ = u.shape
+        conv_state, ssm_state = state if state is not None else self.init_state(bsz, u.dtype, u.device)
+        z, xbc, dt = self._split(self.in_proj(u))
+        # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state.
+        xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)  # (B, conv_dim, d_conv − 1 + L)
+        new_conv_state = xbc[:, :, -self.d_conv:]
+        xbc = F.silu(F.conv1d(xbc, self.conv1d.weight, self.conv1d.bias, groups=self.conv_dim)).transpose(1, 2)
+        x, b, c, dt, a = self._ssm_inputs(xbc, dt)
+        y, new_ssm_state = ssd(x * dt[..., None], (dt * a).to(x.dtype), b, c, self.chunk_size, ssm_state)
+        y = (y + x * self.D[:, None]).reshape(bsz, length, self.d_inner)
+        return self.out_proj(self.norm(y, z)), (new_conv_state, new_ssm_state)
+
+    def step(self, u: Tensor, conv_state: Tensor, ssm_state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """One time step u (B, d_model) → y (B, d_model), new conv_state, new ssm_state."""
+        z, xbc, dt = self._split(self.in_proj(u))
+        conv_state = torch.cat([conv_state[:, :, 1:], xbc[:, :, None]], dim=-1)
+        xbc = (conv_state * self.conv1d.weight[:, 0]).sum(-1)
+        if self.conv1d.bias is not None:
+            xbc = xbc + self.conv1d.bias
+        x, b, c, dt, a = self._ssm_inputs(F.silu(xbc), dt)
+        decay = torch.exp(dt * a).to(x.dtype)  # (B, H)
+        ssm_state = ssm_state * decay[..., None, None] + (dt[..., None] * x)[..., None] * b[:, :, None, :]
+        y = torch.einsum("bhpn,bhn->bhp", ssm_state, c) + x * self.D[:, None]
+        y = y.reshape(u.shape[0], self.d_inner)
+        return self.out_proj(self.norm(y, z)), conv_state, ssm_state
