@@ -1,0 +1,150 @@
+"""Simulated robot firmware and the simulated pool it drives.
+
+`SimulatedFirmware` is one robot's radio endpoint as docs/rf-protocol.md specifies it:
+it parses frames, applies SET_CPG/STOP addressed to it (or broadcast), runs the failsafe
+timer and answers unicast frames with telemetry. `SimulatedPool` is a PoolWorld with a
+batch of one, one firmware per robot id (pursuers first, evader last) and an injectable
+clock; `step(duration)` services the attached devices (the mock radio), runs the
+failsafe timers and advances the world with the commands the firmwares apply.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+import numpy as np
+
+from ..sim.world import PoolWorld, WorldConfig
+from . import frame as rf
+from .clock import ManualClock, WallClock
+
+DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s without a valid SET_CPG before the tail stops
+
+
+class SimulatedFirmware:
+    """One robot's firmware: command state, failsafe timer, telemetry replies."""
+
+    def __init__(self, robot_id: int, max_frequency: float, max_offset: float,
+                 failsafe_timeout: float = DEFAULT_FAILSAFE_TIMEOUT, battery: float = 7.4,
+                 on_command: Callable[[int, int, float, float], None] | None = None):
+        if not 0 <= robot_id <= rf.MAX_ROBOT_ID:
+            raise ValueError(f"robot id must be in 0…{rf.MAX_ROBOT_ID}, got {robot_id}")
+        self.robot_id = robot_id
+        self.max_frequency, self.max_offset = max_frequency, max_offset
+        self.failsafe_timeout = failsafe_timeout
+        self.battery = battery  # V
+        self.on_command = on_command  # called (robot_id, seq, ω, b) for every applied SET_CPG
+        self.decoder = rf.StreamDecoder()
+        self.omega = 0.0  # applied ω, Hz
+        self.offset = 0.0  # applied b, rad
+        self.state = rf.Failsafe.IDLE
+        self.last_seq = 0
+        self.last_command_time: float | None = None
+        self._tx_seq = 0
+
+    @property
+    def command(self) -> tuple[float, float]:
+        return self.omega, self.offset
+
+    def receive(self, data: bytes, now: float) -> bytes:
+        """Handle received radio bytes at time `now`; returns the reply bytes (telemetry)."""
+        replies = []
+        for f in self.decoder.feed(data):
+            if f.dst not in (self.robot_id, rf.BROADCAST_ID) or isinstance(f.msg, rf.Telemetry):
+                continue
+            if isinstance(f.msg, rf.SetCpg):
+                self.omega = min(max(f.msg.omega, 0.0), self.max_frequency)
+                self.offset = min(max(f.msg.offset, -self.max_offset), self.max_offset)
+                self.state = rf.Failsafe.ACTIVE
+                self.last_command_time = now
+                if self.on_command:
+                    self.on_command(self.robot_id, f.seq, self.omega, self.offset)
+            elif isinstance(f.msg, rf.Stop):
+                self._halt(rf.Failsafe.STOPPED)
+            self.last_seq = f.seq
+            if f.dst == self.robot_id:  # broadcasts get no reply: the robots would collide
+                replies.append(self.telemetry(f.src))
+        return b"".join(replies)
+
+    def tick(self, now: float) -> None:
+        """Run the failsafe timer: no valid SET_CPG for failsafe_timeout → tail stops."""
+        if self.state == rf.Failsafe.ACTIVE and now - self.last_command_time >= self.failsafe_timeout:
+            self._halt(rf.Failsafe.TRIPPED)
+
+    def telemetry(self, dst: int = rf.HOST_ID) -> bytes:
+        """A TELEMETRY frame with the applied command, last sequence number, state and battery."""
+        self._tx_seq = (self._tx_seq + 1) & 0xFFFF
+        msg = rf.Telemetry(self.omega, self.offset, self.last_seq, self.state, self.battery)
+        return rf.encode(rf.Frame(dst, self.robot_id, self._tx_seq, msg))
+
+    def _halt(self, state: rf.Failsafe) -> None:
+        self.omega = self.offset = 0.0
+        self.state = state
+
+
+class SimulatedPool:
+    """PoolWorld (B = 1) + one SimulatedFirmware per robot + a clock.
+
+    With the default ManualClock, `step(duration)` moves time on at once (tests need not
+    sleep); `start()` instead steps in real time on a WallClock in a background thread.
+    """
+
+    def __init__(self, config: WorldConfig | None = None, seed: int = 0, clock=None,
+                 failsafe_timeout: float = DEFAULT_FAILSAFE_TIMEOUT, evader=None,
+                 on_command: Callable[[int, int, float, float], None] | None = None):
+        self.world = PoolWorld(config, batch_size=1, evader=evader)
+        self.world.reset(seed)
+        self.clock = clock or ManualClock()
+        cfg = self.world.config
+        profiles = [cfg.pursuer_profile] * cfg.n_pursuers + [cfg.evader_profile]
+        self.robots = [SimulatedFirmware(i, p.max_frequency, p.max_offset, failsafe_timeout, on_command=on_command)
+                       for i, p in enumerate(profiles)]
+        self.time = 0.0  # s of simulated pool time
+        self._devices: list[Callable[[float], None]] = []
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self.lock = threading.Lock()  # held during a step; take it to read the world from another thread
+
+    def attach(self, service: Callable[[float], None]) -> None:
+        """Call `service(now)` at the start of every step (the mock radio registers here)."""
+        self._devices.append(service)
+
+    def commands(self) -> np.ndarray:
+        """The applied CPG commands (1, R, 2) = (ω Hz, b rad)."""
+        return np.array([[fw.command for fw in self.robots]], dtype=np.float64)
+
+    def step(self, duration: float) -> np.ndarray:
+        """Service devices, run failsafe timers, hold the applied commands for `duration` s.
+
+        Returns the world's capture credit (1, N)."""
+        with self.lock:
+            now = self.clock.now()
+            for service in self._devices:
+                service(now)
+            for fw in self.robots:
+                fw.tick(now)
+            credit = self.world.advance(self.commands(), duration)
+            self.time += duration
+        self.clock.sleep(duration)
+        return credit
+
+    def start(self, period: float = 0.01) -> None:
+        """Step in real time every `period` s in a background thread (switches to the wall clock)."""
+        if self._thread is not None:
+            return
+        self.clock = WallClock()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, args=(period,), name="simulated-pool", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the background thread started by start()."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _run(self, period: float) -> None:
+        while self._running.is_set():
+            self.step(period)

@@ -1,0 +1,196 @@
+"""Host side of the RF link on pyserial: commands out, telemetry in, reconnects.
+
+`SerialLink(url)` takes a device path or a pyserial URL (socket://, loop://, …). A
+background thread (start()/close(), or call poll() yourself) reads and decodes frames,
+keeps the latest telemetry per robot, repeats every robot's current command each
+`repeat_period` (docs/rf-protocol.md, "Command repeat policy") and, when the port fails
+or disappears, logs it and reopens it with exponential back-off.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import serial
+
+from . import frame as rf
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RobotTelemetry:
+    """The latest telemetry of one robot and when it arrived (host monotonic s)."""
+
+    received: float
+    seq: int
+    telemetry: rf.Telemetry
+
+
+class SerialLink:
+    """The host's radio port; thread-safe."""
+
+    def __init__(self, url: str, baudrate: int = 115200, host_id: int = rf.HOST_ID, repeat_period: float = 0.1,
+                 backoff_initial: float = 0.05, backoff_max: float = 2.0, read_timeout: float = 0.01):
+        self.url, self.baudrate, self.host_id = url, baudrate, host_id
+        self.repeat_period = repeat_period
+        self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
+        self.read_timeout = read_timeout
+        self.decoder = rf.StreamDecoder()
+        self.telemetry: dict[int, RobotTelemetry] = {}
+        self.reconnects = 0  # successful opens after the first
+        self.unsent = 0  # frames that could not be written (port down)
+        self._port: serial.SerialBase | None = None
+        self._opened_once = False
+        self._down_logged = False  # the current outage was logged; later retries log at debug
+        self._backoff = backoff_initial
+        self._next_open = 0.0
+        self._seq: dict[int, int] = {}
+        self._targets: dict[int, rf.SetCpg] = {}
+        self._next_repeat = 0.0
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ---- commands -------------------------------------------------------------------
+    def set_command(self, robot_id: int, omega: float, offset: float) -> None:
+        """Make (ω Hz, b rad) robot `robot_id`'s command: sent now and repeated every repeat_period."""
+        msg = rf.SetCpg(omega, offset)
+        rf.encode(rf.Frame(robot_id, self.host_id, 0, msg))  # validate before storing
+        with self._lock:
+            self._targets[robot_id] = msg
+            self.send(robot_id, msg)
+
+    def stop(self, robot_id: int = rf.BROADCAST_ID, repeats: int = 3) -> None:
+        """Send STOP (to every robot by default) `repeats` times and stop repeating its command."""
+        with self._lock:
+            if robot_id == rf.BROADCAST_ID:
+                self._targets.clear()
+            else:
+                self._targets.pop(robot_id, None)
+            for _ in range(repeats):
+                self.send(robot_id, rf.Stop())
+
+    def heartbeat(self, robot_id: int) -> int | None:
+        """Ask robot `robot_id` for telemetry; returns the frame's sequence number."""
+        return self.send(robot_id, rf.Heartbeat())
+
+    def send(self, dst: int, msg: rf.Message) -> int | None:
+        """Write one frame to `dst`; returns its sequence number, None if the port is down."""
+        with self._lock:
+            seq = self._seq.get(dst, -1) + 1 & 0xFFFF
+            self._seq[dst] = seq
+            data = rf.encode(rf.Frame(dst, self.host_id, seq, msg))
+            if not self._ensure_open():
+                self.unsent += 1
+                return None
+            try:
+                self._port.write(data)
+            except (serial.SerialException, OSError) as err:
+                self._lost(err)
+                self.unsent += 1
+                return None
+            return seq
+
+    # ---- receiving ------------------------------------------------------------------
+    def poll(self) -> list[rf.Frame]:
+        """One iteration: (re)open if due, repeat commands if due, read and decode what arrived."""
+        with self._lock:
+            now = time.monotonic()
+            if self._targets and now >= self._next_repeat:
+                self._next_repeat = now + self.repeat_period
+                for robot_id, msg in list(self._targets.items()):
+                    self.send(robot_id, msg)
+            if not self._ensure_open():
+                port = None
+            else:
+                port = self._port
+        if port is None:
+            self._stop.wait(self.read_timeout)
+            return []
+        try:
+            data = port.read(max(1, port.in_waiting))
+        except (serial.SerialException, OSError, TypeError) as err:
+            with self._lock:
+                self._lost(err)
+            return []
+        frames = self.decoder.feed(data) if data else []
+        now = time.monotonic()
+        for f in frames:
+            if isinstance(f.msg, rf.Telemetry) and f.dst == self.host_id:
+                self.telemetry[f.src] = RobotTelemetry(now, f.seq, f.msg)
+        return frames
+
+    # ---- lifecycle ------------------------------------------------------------------
+    def start(self) -> "SerialLink":
+        """Run poll() in a background thread until close()."""
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"serial-link {self.url}", daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the thread and close the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        with self._lock:
+            if self._port is not None:
+                self._port.close()
+                self._port = None
+
+    @property
+    def connected(self) -> bool:
+        return self._port is not None
+
+    def __enter__(self) -> "SerialLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.poll()
+
+    def _ensure_open(self) -> bool:
+        if self._port is not None:
+            return True
+        now = time.monotonic()
+        if now < self._next_open:
+            return False
+        try:
+            port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=self.read_timeout,
+                                         write_timeout=1.0)
+        except (serial.SerialException, OSError, ValueError) as err:
+            (log.debug if self._down_logged else log.warning)(
+                "serial link %s: cannot open (%s); retrying in %.2f s", self.url, err, self._backoff)
+            self._down_logged = True
+            self._next_open = now + self._backoff
+            self._backoff = min(2.0 * self._backoff, self.backoff_max)
+            return False
+        if self._opened_once:
+            self.reconnects += 1
+            log.warning("serial link %s: reconnected", self.url)
+        self._opened_once = True
+        self._down_logged = False
+        self._backoff = self.backoff_initial
+        self._port = port
+        port.write(b"\x00")  # end whatever partial frame the far end holds
+        return True
+
+    def _lost(self, err: Exception) -> None:
+        log.warning("serial link %s: port lost (%s); reconnecting", self.url, err)
+        try:
+            self._port.close()
+        except Exception:  # noqa: BLE001 - the port is already broken
+            pass
+        self._port = None
+        self._down_logged = True
+        self._next_open = time.monotonic() + self._backoff
+        self._backoff = min(2.0 * self._backoff, self.backoff_max)

@@ -1,0 +1,163 @@
+"""The mock radio end to end: host SerialLink → pty → fault channels → simulated firmware → pool world."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from sharkswarm.comms import frame as rf
+from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.comms.serial_link import SerialLink
+
+STEP = 0.05  # s per pool step
+
+
+@pytest.fixture
+def rig(request):
+    """(pool, radio, link) on a manual clock; the link is polled by hand."""
+    faults = getattr(request, "param", FaultModel())
+    pool = SimulatedPool(seed=3)
+    radio = MockRadio(pool, faults, seed=1)
+    link = SerialLink(radio.port)
+    yield pool, radio, link
+    link.close()
+    radio.close()
+
+
+def drain(link, pool, steps=2):
+    frames = []
+    for _ in range(steps):
+        pool.step(STEP)
+        frames += link.poll()
+    return frames
+
+
+def test_command_reaches_the_robot_and_telemetry_comes_back(rig):
+    pool, radio, link = rig
+    link.set_command(1, 1.5, -0.2)
+    drain(link, pool)
+    assert pool.robots[1].command == (1.5, -0.2)
+    assert pool.robots[0].command == (0.0, 0.0)
+    t = link.telemetry[1].telemetry
+    assert (t.omega, t.offset, t.failsafe) == (1.5, -0.2, rf.Failsafe.ACTIVE)
+    assert pool.world.state.speed[0, 1] > 0 and pool.world.state.speed[0, 0] == 0
+
+
+def test_firmware_clamps_to_the_motion_profile(rig):
+    pool, radio, link = rig
+    link.set_command(0, 9.0, 3.0)
+    drain(link, pool)
+    prof = pool.world.config.pursuer_profile
+    assert pool.robots[0].command == (prof.max_frequency, prof.max_offset)
+
+
+def test_broadcast_stop_stops_every_robot_without_replies(rig):
+    pool, radio, link = rig
+    for i in range(len(pool.robots)):
+        link.set_command(i, 1.0, 0.1)
+    drain(link, pool)
+    link.telemetry.clear()
+    link.stop()
+    drain(link, pool)
+    assert all(fw.command == (0.0, 0.0) and fw.state == rf.Failsafe.STOPPED for fw in pool.robots)
+    assert link.telemetry == {}
+
+
+def test_cut_link_stops_the_robot_within_the_failsafe_time(rig):
+    pool, radio, link = rig
+    link.set_command(0, 2.0, 0.0)
+    drain(link, pool)
+    t_last = pool.robots[0].last_command_time
+    radio.cut()
+    timeout = pool.robots[0].failsafe_timeout
+    while pool.robots[0].command != (0.0, 0.0):
+        stopped_at = pool.clock.now()  # the step's commands are applied from here on
+        link.poll()
+        pool.step(STEP)
+        assert stopped_at - t_last <= timeout + STEP
+    assert pool.robots[0].state == rf.Failsafe.TRIPPED
+    assert timeout - 1e-9 <= stopped_at - t_last <= timeout + STEP
+    for _ in range(40):  # the robot coasts to a halt
+        pool.step(STEP)
+    assert pool.world.state.speed[0, 0] < 0.01
+
+
+def test_heartbeats_do_not_feed_the_failsafe(rig):
+    pool, radio, link = rig
+    link.set_command(2, 1.0, 0.0)
+    drain(link, pool)
+    link.stop(2, repeats=0)  # stop repeating without sending STOP
+    for _ in range(25):
+        link.heartbeat(2)
+        drain(link, pool, 1)
+    assert pool.robots[2].state == rf.Failsafe.TRIPPED
+    assert link.telemetry[2].telemetry.failsafe == rf.Failsafe.TRIPPED
+
+
+@pytest.mark.parametrize("rig", [FaultModel(latency=0.2)], indirect=True)
+def test_latency_delays_the_command(rig):
+    pool, radio, link = rig
+    link.set_command(0, 1.0, 0.0)
+    drain(link, pool, 3)  # 0.15 s
+    assert pool.robots[0].state == rf.Failsafe.IDLE
+    drain(link, pool, 2)
+    assert pool.robots[0].state == rf.Failsafe.ACTIVE
+
+
+def test_no_corrupted_command_is_applied_at_one_percent_ber():
+    sent, applied = {}, []
+    pool = SimulatedPool(seed=0, on_command=lambda robot, seq, w, b: applied.append((robot, seq, w, b)))
+    radio = MockRadio(pool, FaultModel(bit_error_rate=0.01), seed=7)
+    rng = np.random.default_rng(0)
+    with SerialLink(radio.port) as link:
+        for k in range(3000):
+            robot = k % len(pool.robots)
+            w, b = round(rng.uniform(0, 2), 3), round(rng.uniform(-0.5, 0.5), 3)
+            seq = link.send(robot, rf.SetCpg(w, b))
+            sent[(robot, seq)] = (w, b)
+            if k % 50 == 49:
+                drain(link, pool, 1)
+    assert radio.down[0].corrupted > 100  # the channel really corrupted frames
+    assert 300 < len(applied) < 1500  # about 0.99^128 of the 16-byte frames arrive intact
+    assert all(sent[(robot, seq)] == (w, b) for robot, seq, w, b in applied)
+
+
+@pytest.mark.parametrize("faults, expect", [(FaultModel(drop_rate=0.3), 0.3),
+                                            (FaultModel(burst_rate=0.05, burst_length=6.0), 0.05 * 6 / (1 + 0.05 * 5))])
+def test_fault_channel_loss_rates(faults, expect):
+    pool = SimulatedPool()
+    radio = MockRadio(pool, faults, seed=2)
+    channel = radio.down[0]
+    lost = sum(channel.transmit(b"x\x00") is None for _ in range(20000))
+    radio.close()
+    assert lost / 20000 == pytest.approx(expect, abs=0.03)
+
+
+def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
+    pool = SimulatedPool()
+    radio = MockRadio(pool, link_path=tmp_path / "radio")
+    link = SerialLink(radio.port, backoff_initial=0.01, backoff_max=0.05)
+    try:
+        with caplog.at_level(logging.WARNING, logger="sharkswarm.comms.serial_link"):
+            link.set_command(0, 1.0, 0.0)
+            assert link.connected
+            radio.unplug()
+            for _ in range(100):
+                link.poll()
+                if not link.connected:
+                    break
+            assert not link.connected
+            radio.plug()
+            for _ in range(500):
+                link.poll()
+                if link.connected:
+                    break
+            assert link.connected and link.reconnects == 1
+            link.set_command(0, 1.2, 0.0)
+            drain(link, pool)
+        assert pool.robots[0].command == (1.2, 0.0)
+        assert "port lost" in caplog.text and "reconnected" in caplog.text
+    finally:
+        link.close()
+        radio.close()
