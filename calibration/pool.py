@@ -1,0 +1,105 @@
+"""The image → pool mapping from the reference markers (ids 40–43 by default).
+
+The reference markers' corners are detected in the first frames of a fixed camera and
+averaged; after undistortion (when intrinsics are given) they are matched to their
+known pool positions. With intrinsics the camera pose is solved (solvePnP, 6 degrees of
+freedom, so a misplaced marker shows as a large residual) and the homography is
+K·[r1 r2 t]; without, a plain least-squares homography is fitted, which can absorb a
+misplaced marker's offset almost entirely (4 marker centres fix its 8 degrees of freedom).
+A calibration whose worst marker's RMS corner error exceeds `max_error_px` is refused.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from itertools import islice
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+from sharkswarm.vision.frames import Frame, to_gray
+from sharkswarm.vision.markers import MarkerConfig, MarkerDetector
+
+from .camera_calibration import Calibration, CalibrationError, Intrinsics, PoolMapping
+
+DEFAULT_MAX_ERROR_PX = 1.5
+
+
+def reference_sightings(frames: Iterable[Frame], markers: MarkerConfig, n_frames: int):
+    """Mean image corners (4, 2) of each reference marker over the first `n_frames` frames, and the image size."""
+    detector = MarkerDetector(markers)
+    seen = defaultdict(list)
+    size = None
+    for frame in islice(frames, n_frames):
+        if size is not None and frame.size != size:
+            raise CalibrationError(f"frame {frame.index} is {frame.size[0]}x{frame.size[1]} px, "
+                                   f"earlier frames {size[0]}x{size[1]} px")
+        size = frame.size
+        for s in detector.detect(to_gray(frame.image)):
+            if s.marker_id in markers.reference_positions:
+                seen[s.marker_id].append(s.corners)
+    if size is None:
+        raise CalibrationError("no frames to calibrate the pool from")
+    expected = sorted(markers.reference_positions)
+    if not seen:
+        raise CalibrationError(f"no reference markers (ids {expected}) in view in the first {n_frames} frames")
+    missing = [m for m in expected if m not in seen]
+    if missing:
+        raise CalibrationError(f"reference marker(s) {missing} not seen in the first {n_frames} frames "
+                               f"(seen: {sorted(seen)}); all of {expected} must be in view")
+    return {m: np.mean(c, axis=0) for m, c in sorted(seen.items())}, size
+
+
+def fit_pool_mapping(image_corners: dict[int, np.ndarray], markers: MarkerConfig,
+                     intrinsics: Intrinsics | None) -> PoolMapping:
+    """Fit the mapping from undistorted reference-marker corners; errors per marker, no threshold."""
+    ids = sorted(image_corners)
+    pool_pts = np.concatenate([markers.reference_corners(m) for m in ids])
+    img = np.concatenate([image_corners[m] for m in ids])
+    img = img if intrinsics is None else intrinsics.undistort(img)
+    if intrinsics is not None:
+        k = intrinsics.camera_matrix
+        obj = np.column_stack([pool_pts, np.zeros(len(pool_pts))])
+        ok, rvec, tvec = cv2.solvePnP(obj, img, k, None, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            raise CalibrationError("solvePnP failed on the reference markers")
+        r = cv2.Rodrigues(rvec)[0]
+        to_image = k @ np.column_stack([r[:, 0], r[:, 1], tvec.ravel()])
+        homography = np.linalg.inv(to_image)
+    else:
+        homography, _ = cv2.findHomography(img, pool_pts, 0)
+        if homography is None:
+            raise CalibrationError("cannot fit a homography to the reference markers (degenerate layout)")
+        to_image = np.linalg.inv(homography)
+    homography = homography / homography[2, 2]
+    projected = cv2.perspectiveTransform(pool_pts[None], to_image)[0]
+    err_px = np.linalg.norm(projected - img, axis=1).reshape(len(ids), 4)
+    err_m = np.linalg.norm(cv2.perspectiveTransform(img[None], homography)[0] - pool_pts, axis=1)
+    per_marker = {m: float(np.sqrt(np.mean(e ** 2))) for m, e in zip(ids, err_px)}
+    return PoolMapping(homography, per_marker, float(np.sqrt(np.mean(err_px ** 2))), float(np.sqrt(np.mean(err_m ** 2))))
+
+
+def calibrate_pool(frames: Iterable[Frame], markers: MarkerConfig | None = None,
+                   intrinsics: Intrinsics | None = None, n_frames: int = 10,
+                   max_error_px: float = DEFAULT_MAX_ERROR_PX, image_size: tuple[int, int] | None = None) -> Calibration:
+    """A calibration with the pool mapping seen in the first `n_frames` frames.
+
+    Raises CalibrationError when reference markers are missing, when the frames' size is
+    not `image_size` (the intrinsics' image size), or when a marker's error exceeds
+    `max_error_px`, naming that marker.
+    """
+    markers = markers or MarkerConfig()
+    corners, size = reference_sightings(frames, markers, n_frames)
+    if image_size is not None and tuple(image_size) != size:
+        raise CalibrationError(f"frames are {size[0]}x{size[1]} px but the intrinsics were made for "
+                               f"{image_size[0]}x{image_size[1]} px images")
+    mapping = fit_pool_mapping(corners, markers, intrinsics)
+    worst = max(mapping.marker_errors_px, key=mapping.marker_errors_px.get)
+    if mapping.marker_errors_px[worst] > max_error_px:
+        raise CalibrationError(
+            f"pool calibration refused: reference marker {worst} is off by {mapping.marker_errors_px[worst]:.2f} px "
+            f"RMS (threshold {max_error_px} px); check that it lies at {markers.reference_positions[worst]} m "
+            f"with its top edge towards +y. Errors per marker (px): "
+            + ", ".join(f"{m}: {e:.2f}" for m, e in mapping.marker_errors_px.items()))
+    return Calibration(size, intrinsics, mapping)

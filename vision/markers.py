@@ -1,0 +1,138 @@
+"""ArUco marker conventions and detection (OpenCV >= 4.7 class API only, works on OpenCV 5).
+
+Conventions (docs/conventions.md, docs/vision.md): each robot carries one DICT_4X4_50
+marker of side 0.12 m, marker id = robot id by default; the robot's heading is the
+direction from the marker's centre to the midpoint of its top edge (corner 0 → corner 1
+in OpenCV's order) plus a per-robot yaw offset. Reference markers 40–43 (side 0.15 m)
+lie flat at known pool positions with their top edge towards +y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+DEFAULT_REFERENCE_POSITIONS = {40: (-1.9, -1.9), 41: (1.9, -1.9), 42: (1.9, 1.9), 43: (-1.9, 1.9)}
+
+
+@dataclass(frozen=True)
+class MarkerConfig:
+    """Which markers exist, their sizes (m) and what they mean."""
+
+    dictionary: int = cv2.aruco.DICT_4X4_50
+    robot_marker_side: float = 0.12
+    reference_marker_side: float = 0.15
+    robot_of_marker: dict[int, int] = field(default_factory=lambda: {i: i for i in range(7)})
+    yaw_offset: dict[int, float] = field(default_factory=dict)  # rad, per robot id (default 0)
+    reference_positions: dict[int, tuple[float, float]] = field(
+        default_factory=lambda: dict(DEFAULT_REFERENCE_POSITIONS))
+
+    def __post_init__(self) -> None:
+        clash = set(self.robot_of_marker) & set(self.reference_positions)
+        if clash:
+            raise ValueError(f"marker ids {sorted(clash)} are both robot and reference markers")
+        if self.robot_marker_side <= 0 or self.reference_marker_side <= 0:
+            raise ValueError("marker sides must be > 0 m")
+
+    def marker_of_robot(self, robot_id: int) -> int:
+        for marker_id, robot in self.robot_of_marker.items():
+            if robot == robot_id:
+                return marker_id
+        raise KeyError(f"robot {robot_id} has no marker in the marker map {self.robot_of_marker}")
+
+    def reference_corners(self, marker_id: int) -> np.ndarray:
+        """Pool-frame corners (4, 2) of a reference marker (top edge towards +y)."""
+        x, y = self.reference_positions[marker_id]
+        return square_corners(np.array([x, y]), np.pi / 2, self.reference_marker_side)
+
+
+def square_corners(center: np.ndarray, up_angle: float, side: float) -> np.ndarray:
+    """Corners (4, 2) in OpenCV order of a square marker lying in the pool plane.
+
+    up_angle: direction (rad, CCW from +x) from the centre to the top-edge midpoint.
+    Seen from above, corner 0 is top-left, 1 top-right, 2 bottom-right, 3 bottom-left.
+    """
+    up = np.array([np.cos(up_angle), np.sin(up_angle)]) * (side / 2)
+    right = np.array([up[1], -up[0]])
+    return np.asarray(center, dtype=np.float64) + np.stack([up - right, up + right, -up + right, -up - right])
+
+
+def marker_pose(corners: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (2,) and top direction (rad) of a marker from its pool-frame corners (4, 2).
+
+    The top direction averages the centre → top-edge-midpoint vector with the
+    right-edge direction turned by +90°, which halves the corner-noise in the angle.
+    """
+    c = np.asarray(corners, dtype=np.float64)
+    center = c.mean(axis=0)
+    up = (c[0] + c[1] - c[2] - c[3]) / 2
+    right = (c[1] + c[2] - c[0] - c[3]) / 2
+    v = up + np.array([-right[1], right[0]])
+    return center, float(np.arctan2(v[1], v[0]))
+
+
+@dataclass(frozen=True)
+class MarkerSighting:
+    """One detected marker: id and sub-pixel image corners (4, 2) in OpenCV order (px)."""
+
+    marker_id: int
+    corners: np.ndarray
+
+
+CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.aruco.CORNER_REFINE_CONTOUR}
+
+
+class MarkerDetector:
+    """ArUco detection with sub-pixel corners, on the whole image or on regions of it.
+
+    corner_refinement: "subpix" (cornerSubPix on the corners, the default) or "contour"
+    (lines fitted to the marker's edges and intersected).
+    """
+
+    def __init__(self, config: MarkerConfig | None = None, corner_refinement: str = "subpix"):
+        if corner_refinement not in CORNER_REFINEMENT:
+            raise ValueError(f"corner_refinement must be one of {sorted(CORNER_REFINEMENT)}, got {corner_refinement!r}")
+        self.config = config or MarkerConfig()
+        dictionary = cv2.aruco.getPredefinedDictionary(self.config.dictionary)
+        # minMarkerPerimeterRate is relative to the larger image side: ~40 px in a full
+        # 1920 px frame; a search region is only a few marker sides wide.
+        self._full = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.02))
+        self._roi = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.2))
+
+    @staticmethod
+    def _params(corner_refinement: str, min_perimeter_rate: float):
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = CORNER_REFINEMENT[corner_refinement]
+        params.cornerRefinementWinSize = 3
+        params.relativeCornerRefinmentWinSize = 0.6  # of a marker cell (the default 0.3 is ~1.5 px here)
+        params.cornerRefinementMinAccuracy = 0.01
+        params.cornerRefinementMaxIterations = 50
+        params.minMarkerPerimeterRate = min_perimeter_rate
+        return params
+
+    def detect(self, gray: np.ndarray) -> list[MarkerSighting]:
+        """All markers in a grayscale image."""
+        return self._run(self._full, gray, 0, 0)
+
+    def detect_regions(self, gray: np.ndarray, regions: list[tuple[int, int, int, int]]) -> list[MarkerSighting]:
+        """Markers inside regions (x0, y0, x1, y1) of a grayscale image; duplicates (same id) merged."""
+        h, w = gray.shape[:2]
+        found: dict[int, MarkerSighting] = {}
+        for x0, y0, x1, y1 in regions:
+            x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+            if x1 - x0 < 8 or y1 - y0 < 8:
+                continue
+            for s in self._run(self._roi, gray[y0:y1, x0:x1], x0, y0):
+                found.setdefault(s.marker_id, s)
+        return list(found.values())
+
+    @staticmethod
+    def _run(detector, gray, x0, y0) -> list[MarkerSighting]:
+        corners, ids, _ = detector.detectMarkers(gray)
+        if ids is None:
+            return []
+        offset = np.array([x0, y0], dtype=np.float64)
+        return [MarkerSighting(int(i), c.reshape(4, 2).astype(np.float64) + offset)
+                for i, c in zip(ids.ravel(), corners)]
