@@ -14,12 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.evaders import FleeEvader, RandomEvader
+from ..sim.evaders import EVADERS, make_evader
 from ..sim.pursuers import Intercept, PurePursuit
 from ..sim.world import PoolWorld, WorldConfig
 
 HEURISTIC_PURSUERS = {"pure_pursuit": PurePursuit, "intercept": Intercept}
-EVADERS = {"random": RandomEvader, "heuristic": FleeEvader}
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -36,12 +35,6 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
 def episode_seeds(seed: int, episodes: int) -> np.ndarray:
     """Independent per-trial seeds derived from one run seed."""
     return np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint64)
-
-
-def make_evader(name: str):
-    if name not in EVADERS:
-        raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)}")
-    return EVADERS[name]()
 
 
 def make_pursuer(spec: str, config: WorldConfig):

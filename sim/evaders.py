@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .motion import ACTION_BOUND
+from .motion import ACTION_BOUND, wrap_angle
 from .rng import BatchRng
 from .steering import steer
 
@@ -61,6 +61,10 @@ class FleeEvader:
                  wall_weight: float = 1.5, turn_weight: float = 0.05):
         self.angles = np.linspace(-np.pi, np.pi, n_candidates, endpoint=False)
         self.lookahead = np.asarray(lookahead, dtype=np.float64)
+        # Unit-speed displacements (T, K) for each look-ahead time and candidate heading.
+        self._times = self.lookahead.astype(np.float32)[:, None]
+        self._reach_x = (self.lookahead[:, None] * np.cos(self.angles)).astype(np.float32)
+        self._reach_y = (self.lookahead[:, None] * np.sin(self.angles)).astype(np.float32)
         self.wall_margin = wall_margin
         self.wall_weight = wall_weight
         self.turn_weight = turn_weight
@@ -75,17 +79,36 @@ class FleeEvader:
         p_pos = s.pos[:, :n]
         v_e, v_p = cfg.evader_profile.max_speed, cfg.pursuer_profile.max_speed
         limit = cfg.half_size - cfg.evader_profile.body_radius
-        dirs = np.stack([np.cos(self.angles), np.sin(self.angles)], axis=-1)  # (K, 2)
-        # Predicted evader positions (B, T, K, 2) for every look-ahead time and heading.
-        tau = self.lookahead[None, :, None, None]
-        future = np.clip(e_pos[:, None, None, :] + v_e * tau * dirs[None, None], -limit, limit)
-        # Pursuers close straight in on each predicted position: (B, T, K, N).
-        gap = np.linalg.norm(future[:, :, :, None, :] - p_pos[:, None, None, :, :], axis=-1)
-        gap = np.maximum(gap - v_p * self.lookahead[None, :, None, None], 0.0)
-        score = gap.min(axis=-1).mean(axis=1)  # (B, K)
-        wall_gap = limit - np.abs(future[:, -1]).max(axis=-1)  # (B, K)
+        # Predicted evader positions (B, T, K) for every look-ahead time and heading,
+        # in float32: the scores only rank headings, and this is the hot loop of training.
+        e32, p32 = e_pos.astype(np.float32), p_pos.astype(np.float32)
+        fx = e32[:, 0, None, None] + self._reach_x * v_e
+        fy = e32[:, 1, None, None] + self._reach_y * v_e
+        np.clip(fx, -limit, limit, out=fx)
+        np.clip(fy, -limit, limit, out=fy)
+        # Pursuers close straight in on each predicted position: gap (B, T, K) to the nearest.
+        nearest = None
+        for j in range(n):
+            d2 = np.square(fx - p32[:, j, 0, None, None])
+            d2 += np.square(fy - p32[:, j, 1, None, None])
+            nearest = d2 if nearest is None else np.minimum(nearest, d2, out=nearest)
+        gap = np.sqrt(nearest, out=nearest)
+        gap -= np.float32(v_p) * self._times
+        np.maximum(gap, 0.0, out=gap)
+        score = gap.mean(axis=1, dtype=np.float64)  # (B, K)
+        wall_gap = limit - np.maximum(np.abs(fx[:, -1]), np.abs(fy[:, -1]))  # (B, K)
         score -= self.wall_weight * np.maximum(self.wall_margin - wall_gap, 0.0)
-        turn = np.abs(np.angle(np.exp(1j * (self.angles[None] - e_head[:, None]))))
+        turn = np.abs(wrap_angle(self.angles[None] - e_head[:, None]))
         score -= self.turn_weight * turn
         best = self.angles[np.argmax(score, axis=1)]
         return steer(e_head, best)
+
+
+EVADERS = {RandomEvader.name: RandomEvader, FleeEvader.name: FleeEvader}
+
+
+def make_evader(name: str):
+    """An evader policy by name ("random" or "heuristic")."""
+    if name not in EVADERS:
+        raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)}")
+    return EVADERS[name]()

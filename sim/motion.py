@@ -108,9 +108,17 @@ class ProfileArrays:
     yaw_noise: np.ndarray
 
     @classmethod
-    def stack(cls, profiles: list[MotionProfile]) -> "ProfileArrays":
-        return cls(**{f.name: np.array([getattr(p, f.name) for p in profiles], dtype=np.float64)
-                      for f in dataclasses.fields(cls)})
+    def stack(cls, profiles: list[MotionProfile], batch_size: int | None = None) -> "ProfileArrays":
+        """Stack per-robot profiles; with batch_size, as contiguous (B, R) arrays.
+
+        Full (B, R) arrays let numpy run the batched maths as flat loops (broadcasting an
+        (R,) array over a short robot axis is several times slower).
+        """
+        arrays = {f.name: np.array([getattr(p, f.name) for p in profiles], dtype=np.float64)
+                  for f in dataclasses.fields(cls)}
+        if batch_size is not None:
+            arrays = {k: np.ascontiguousarray(np.broadcast_to(v, (batch_size, v.size))) for k, v in arrays.items()}
+        return cls(**arrays)
 
 
 def action_to_command(action: np.ndarray, max_frequency, max_offset, alpha: float = ACTION_BOUND) -> np.ndarray:
@@ -135,31 +143,44 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
-def integrate_substep(pos, heading, speed, yaw_rate, command, prof: ProfileArrays, h: float,
-                      half_size: float, noise: tuple[np.ndarray, np.ndarray] | None = None):
-    """Advance every robot by one sub-step h under a held command.
-
-    Arrays: pos (B, R, 2), heading/speed/yaw_rate (B, R), command (B, R, 2) = (ω, b).
-    noise: optional standard-normal draws (B, R) for speed and yaw rate.
-    Returns (pos, heading, speed, yaw_rate, velocity (B, R, 2)).
-    """
-    omega = np.clip(command[..., 0], 0.0, prof.max_frequency)
-    offset = np.clip(command[..., 1], -prof.max_offset, prof.max_offset)
+def command_targets(command: np.ndarray, prof: ProfileArrays) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state speed v* and yaw rate r* (B, R) for CPG commands (B, R, 2) = (ω, b)."""
+    omega = np.minimum(np.maximum(command[..., 0], 0.0), prof.max_frequency)
+    offset = np.minimum(np.maximum(command[..., 1], -prof.max_offset), prof.max_offset)
     v_target = np.minimum(prof.speed_gain * omega, prof.max_speed)
-    r_target = np.clip(prof.yaw_gain * offset, -prof.max_yaw_rate, prof.max_yaw_rate)
-    # Exact first-order lag for a command held over h.
-    speed = v_target + (speed - v_target) * np.exp(-h / prof.speed_tau)
-    yaw_rate = r_target + (yaw_rate - r_target) * np.exp(-h / prof.yaw_tau)
+    r_target = np.minimum(np.maximum(prof.yaw_gain * offset, -prof.max_yaw_rate), prof.max_yaw_rate)
+    return v_target, r_target
+
+
+def lag_decay(prof: ProfileArrays, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-robot decay factors (e^(−h/τ_v), e^(−h/τ_r)) of the lags over a sub-step h."""
+    return np.exp(-h / prof.speed_tau), np.exp(-h / prof.yaw_tau)
+
+
+def integrate_substep(pos, heading, speed, yaw_rate, v_target, r_target, decay, prof: ProfileArrays, h: float,
+                      half_size: float, noise: tuple[np.ndarray, np.ndarray] | None = None):
+    """Advance every robot by one sub-step h under held command targets (command_targets).
+
+    Arrays: pos (B, R, 2), heading/speed/yaw_rate/v_target/r_target (B, R);
+    decay: lag_decay(prof, h). noise: optional standard-normal draws (B, R) for speed
+    and yaw rate. Returns (pos, heading, speed, yaw_rate, velocity (B, R, 2)); the
+    heading is not wrapped here (callers wrap once after their sub-steps).
+    """
+    # Exact first-order lag for a command held over h: v ← v* + (v − v*) e^(−h/τ).
+    speed = v_target + (speed - v_target) * decay[0]
+    yaw_rate = r_target + (yaw_rate - r_target) * decay[1]
     if noise is not None:
         speed = speed + prof.speed_noise * math.sqrt(h) * noise[0]
         yaw_rate = yaw_rate + prof.yaw_noise * math.sqrt(h) * noise[1]
-    speed = np.clip(speed, 0.0, prof.max_speed)
-    yaw_rate = np.clip(yaw_rate, -prof.max_yaw_rate, prof.max_yaw_rate)
-    # Midpoint heading for the translation, then wrap.
+        speed = np.minimum(np.maximum(speed, 0.0), prof.max_speed)
+        yaw_rate = np.minimum(np.maximum(yaw_rate, -prof.max_yaw_rate), prof.max_yaw_rate)
+    # Translate along the midpoint heading; hold the centre inside the walls.
     mid_heading = heading + 0.5 * h * yaw_rate
-    heading = wrap_angle(heading + h * yaw_rate)
-    step = np.stack([np.cos(mid_heading), np.sin(mid_heading)], axis=-1) * (speed * h)[..., None]
-    limit = (half_size - prof.body_radius)[None, :, None]
-    new_pos = np.clip(pos + step, -limit, limit)
+    heading = heading + h * yaw_rate
+    limit = half_size - prof.body_radius  # (R,) or (B, R), like the profile arrays
+    travel = speed * h
+    new_pos = np.empty_like(pos)
+    new_pos[..., 0] = np.minimum(np.maximum(pos[..., 0] + travel * np.cos(mid_heading), -limit), limit)
+    new_pos[..., 1] = np.minimum(np.maximum(pos[..., 1] + travel * np.sin(mid_heading), -limit), limit)
     velocity = (new_pos - pos) / h
     return new_pos, heading, speed, yaw_rate, velocity

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
-                     action_to_command, integrate_substep)
+                     action_to_command, command_targets, integrate_substep, lag_decay, wrap_angle)
 from .observation import pursuer_observations
 from .reward import pursuer_rewards
 from .rng import BatchRng
@@ -132,7 +132,8 @@ class PoolWorld:
         self.batch_size = batch_size
         self.evader = evader if evader is not None else FleeEvader()
         n = self.config.n_pursuers
-        self.profiles = ProfileArrays.stack([self.config.pursuer_profile] * n + [self.config.evader_profile])
+        self.profiles = ProfileArrays.stack([self.config.pursuer_profile] * n + [self.config.evader_profile],
+                                            batch_size)
         self.rng = BatchRng(np.arange(batch_size, dtype=np.uint64))
         self.state: WorldState | None = None
         self.t = np.zeros(batch_size, dtype=np.int64)
@@ -148,7 +149,10 @@ class PoolWorld:
         rng = BatchRng(seeds)
         b, r = seeds.size, cfg.n_robots
         lim = cfg.half_size - cfg.start_margin
+        heading = (rng.uniform(r) * 2.0 - 1.0) * np.pi
         pos = (rng.uniform(r, 2) * 2.0 - 1.0) * lim
+        # Redraw pursuers that start too close (the last use of this stream, so the number
+        # of rounds other environments need does not change this environment's numbers).
         for _ in range(1000):
             too_close = np.linalg.norm(pos[:, :-1] - pos[:, -1:], axis=-1) < cfg.min_start_distance
             if not too_close.any():
@@ -157,7 +161,6 @@ class PoolWorld:
             pos[:, :-1] = np.where(too_close[..., None], redraw, pos[:, :-1])
         else:  # pragma: no cover - the config check makes this practically unreachable
             raise RuntimeError("could not place pursuers away from the evader")
-        heading = (rng.uniform(r) * 2.0 - 1.0) * np.pi
         zeros = np.zeros((b, r))
         return WorldState(pos=pos, heading=heading, speed=zeros.copy(), yaw_rate=zeros.copy(),
                           vel=np.zeros((b, r, 2)))
@@ -239,27 +242,35 @@ class PoolWorld:
         if substeps is None:
             substeps = max(1, int(np.ceil(duration / (cfg.dt / cfg.substeps) - 1e-9)))
         h = duration / substeps
+        v_target, r_target = command_targets(commands, self.profiles)
+        decay = lag_decay(self.profiles, h)
+        r2 = cfg.capture_radius**2
         credit = np.zeros((self.batch_size, cfg.n_pursuers), dtype=bool)
-        noise_shape = (cfg.n_robots,)
         for k in range(substeps):
             moving = ~self.done & ~self.captured
             if not moving.any():
                 break
-            noise = (self.rng.normal(*noise_shape), self.rng.normal(*noise_shape)) if cfg.process_noise else None
-            new = integrate_substep(s.pos, s.heading, s.speed, s.yaw_rate, commands, self.profiles, h,
-                                    cfg.half_size, noise)
-            m = moving[:, None]
-            s.pos = np.where(m[..., None], new[0], s.pos)
-            s.heading = np.where(m, new[1], s.heading)
-            s.speed = np.where(m, new[2], s.speed)
-            s.yaw_rate = np.where(m, new[3], s.yaw_rate)
-            s.vel = np.where(m[..., None], new[4], s.vel)
-            within = np.linalg.norm(s.pos[:, : cfg.n_pursuers] - s.pos[:, -1:], axis=-1) < cfg.capture_radius
+            noise = ((self.rng.normal(cfg.n_robots), self.rng.normal(cfg.n_robots))
+                     if cfg.process_noise else None)
+            new = integrate_substep(s.pos, s.heading, s.speed, s.yaw_rate, v_target, r_target, decay,
+                                    self.profiles, h, cfg.half_size, noise)
+            if moving.all():
+                s.pos, s.heading, s.speed, s.yaw_rate, s.vel = new
+            else:
+                m = moving[:, None]
+                s.pos = np.where(m[..., None], new[0], s.pos)
+                s.heading = np.where(m, new[1], s.heading)
+                s.speed = np.where(m, new[2], s.speed)
+                s.yaw_rate = np.where(m, new[3], s.yaw_rate)
+                s.vel = np.where(m[..., None], new[4], s.vel)
+            gap = s.pos[:, : cfg.n_pursuers] - s.pos[:, -1:]
+            within = gap[..., 0] ** 2 + gap[..., 1] ** 2 < r2
             caught = moving & within.any(axis=1)
             if caught.any():
                 credit |= within & caught[:, None]
                 self.captured |= caught
                 self.capture_time = np.where(caught, self.t * cfg.dt + (k + 1) * h, self.capture_time)
+        s.heading = wrap_angle(s.heading)
         return credit
 
     # ---- helpers --------------------------------------------------------------------

@@ -1,0 +1,55 @@
+"""`shark-policy eval` / `demo`: Wilson intervals, seeded trials, JSON keys, plots, errors."""
+
+import json
+
+import pytest
+
+from sharkswarm.models.cli import main
+from sharkswarm.models.evaluate import episode_seeds, evaluate, wilson_interval
+from sharkswarm.sim.world import WorldConfig
+
+
+@pytest.mark.parametrize("k,n,low,high", [(0, 10, 0.0, 0.27753), (10, 10, 0.72247, 1.0), (5, 10, 0.23659, 0.76341),
+                                          (95, 100, 0.88825, 0.97846)])
+def test_wilson_interval(k, n, low, high):
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(low, abs=1e-5) and hi == pytest.approx(high, abs=1e-5)
+
+
+def test_evaluation_is_seeded():
+    cfg = WorldConfig(horizon=30)
+    a, trials = evaluate("intercept", "random", cfg, episodes=12, seed=5)
+    b, _ = evaluate("intercept", "random", cfg, episodes=12, seed=5)
+    assert a == b
+    assert trials.positions.shape[1:] == (12, 3, 2)
+    assert a.successes == int(trials.captured.sum())
+    assert a.ci_low <= a.success_rate <= a.ci_high
+    assert len(set(episode_seeds(5, 12).tolist())) == 12
+
+
+def test_eval_cli_writes_json_and_plot(tmp_path, capsys):
+    out, png = tmp_path / "r.json", tmp_path / "r.png"
+    rc = main(["eval", "--pursuer", "pure_pursuit", "--evader", "random", "--pursuers", "3", "--episodes", "8",
+               "--seed", "1", "--horizon", "40", "--json", str(out), "--plot", str(png)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert {"success_rate", "ci_low", "ci_high", "mean_steps_to_capture", "episodes"} <= set(data)
+    assert data["episodes"] == 8 and data["pursuers"] == 3
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "success" in capsys.readouterr().out
+
+
+def test_demo_prints_the_outcome(tmp_path, capsys):
+    png = tmp_path / "demo.png"
+    assert main(["demo", "--out", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert ("captured after" in text or "escaped" in text) and png.exists()
+
+
+def test_unknown_pursuer_and_evader_are_clear_errors(capsys):
+    assert main(["eval", "--pursuer", "no_such_policy.pt", "--evader", "random", "--episodes", "2"]) == 2
+    assert "no_such_policy.pt" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["eval", "--pursuer", "intercept", "--evader", "ddpg"])
+    assert main(["eval", "--pursuer", "intercept", "--pursuers", "9", "--episodes", "2"]) == 2
+    assert "n_pursuers" in capsys.readouterr().err

@@ -1,0 +1,60 @@
+"""The package mapping in pyproject.toml is complete, and the base install stays torch-free."""
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _pyproject():
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_every_package_folder_is_listed():
+    setup = _pyproject()["tool"]["setuptools"]
+    listed = set(setup["packages"])
+    found = set()
+    for name, folder in setup["package-dir"].items():
+        base = ROOT / folder
+        assert (base / "__init__.py").is_file(), f"{folder}/ has no __init__.py"
+        for init in base.rglob("__init__.py"):
+            rel = init.parent.relative_to(base)
+            found.add(".".join([name, *rel.parts]) if rel.parts else name)
+    assert found == listed, f"unlisted: {sorted(found - listed)}, listed but missing: {sorted(listed - found)}"
+    assert all(p == "sharkswarm" or p.startswith("sharkswarm.") for p in listed)
+
+
+def test_installed_subpackages_come_from_the_top_level_folders():
+    import sharkswarm.models
+    import sharkswarm.sim
+
+    assert Path(sharkswarm.sim.__file__).parent == ROOT / "sim"
+    assert Path(sharkswarm.models.__file__).parent == ROOT / "models"
+
+
+def test_torch_only_in_the_train_extra():
+    project = _pyproject()["project"]
+    assert not any(dep.startswith("torch") for dep in project["dependencies"])
+    torch_pin = [d for d in project["optional-dependencies"]["train"] if d.startswith("torch")]
+    assert torch_pin == ["torch>=2.4,<2.14"]
+
+
+def test_simulation_and_evaluation_import_without_torch():
+    code = ("import sys, sharkswarm.sim.world, sharkswarm.sim.env, sharkswarm.models.evaluate, "
+            "sharkswarm.models.cli; assert 'torch' not in sys.modules, 'torch was imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _quick_start_lines():
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    return [block.strip() for block in section.split("```")[1::2]]
+
+
+def test_readme_has_two_quick_start_commands_and_ci_runs_the_second():
+    lines = _quick_start_lines()
+    assert len(lines) == 2 and all("\n" not in line for line in lines)
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert lines[1] in ci, ".ci/run must run the README's test command"
