@@ -46,7 +46,7 @@ class RMSNormGated(nn.Module):
         x = x * F.silu(z)
         g = x.reshape(*x.shape[:-1], -1, self.group_size)
         g = g * torch.rsqrt(g.pow(2).mean(-1, keepdim=True) + self.eps)
-        return g.reshape(x.shape) * self.weight
+        return g.flatten(-2) * self.weight
 
 
 def segsum(x: Tensor) -> Tensor:
@@ -63,10 +63,12 @@ def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: T
     """Chunked SSD scan. x (B, L, H, P) already scaled by Δ, a = Δ·A (B, L, H), b, c (B, L, H, N),
     initial_state (B, H, P, N) → y (B, L, H, P) without the D skip, final state (B, H, P, N).
 
-    L is zero-padded up to a multiple of `chunk`; a padded step has a = 0 (no decay) and
-    b = x = 0 (no input), so it leaves the state unchanged.
+    A sequence shorter than `chunk` is one chunk; otherwise L is zero-padded up to a multiple
+    of `chunk`: a padded step has a = 0 (no decay) and b = x = 0 (no input), so it leaves the
+    state unchanged.
     """
     length = x.shape[1]
+    chunk = min(chunk, length)
     pad = (-length) % chunk
     if pad:
         x, b, c = (F.pad(t, (0, 0, 0, 0, 0, pad)) for t in (x, b, c))
@@ -135,9 +137,8 @@ class Mamba2(nn.Module):
         """Split the conv output into x (…, H, P), B, C (…, H, N) with B, C shared per group; Δ and A."""
         x, b, c = torch.split(xbc, [self.d_inner, self.ngroups * self.d_state, self.ngroups * self.d_state], -1)
         x = x.reshape(*x.shape[:-1], self.nheads, self.headdim)
-        per_group = self.nheads // self.ngroups
-        b, c = (t.reshape(*t.shape[:-1], self.ngroups, self.d_state).repeat_interleave(per_group, dim=-2)
-                for t in (b, c))
+        group_of_head = torch.arange(self.nheads, device=xbc.device) // (self.nheads // self.ngroups)
+        b, c = (t.reshape(*t.shape[:-1], self.ngroups, self.d_state)[..., group_of_head, :] for t in (b, c))
         dt = F.softplus(dt + self.dt_bias)
         a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
         return x, b, c, dt, a
@@ -167,5 +168,14 @@ class Mamba2(nn.Module):
         decay = torch.exp(dt * a).to(x.dtype)  # (B, H)
         ssm_state = ssm_state * decay[..., None, None] + (dt[..., None] * x)[..., None] * b[:, :, None, :]
         y = torch.einsum("bhpn,bhn->bhp", ssm_state, c) + x * self.D[:, None]
-        y = y.reshape(u.shape[0], self.d_inner)
+        y = y.flatten(-2)
         return self.out_proj(self.norm(y, z)), conv_state, ssm_state
+
+    def scan(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
+        """`forward` computed by stepping (a Python loop over L): the form deployment exports."""
+        conv_state, ssm_state = state if state is not None else self.init_state(u.shape[0], u.dtype, u.device)
+        ys = []
+        for t in range(u.shape[1]):
+            y, conv_state, ssm_state = self.step(u[:, t], conv_state, ssm_state)
+            ys.append(y)
+        return torch.stack(ys, 1), (conv_state, ssm_state)

@@ -1,0 +1,283 @@
+"""The Mamba policy of M²GRPO (paper, Method: Mamba Policy) and the team of pursuers that runs it.
+
+One pursuer's network, observation o_t = [s_t, g_t, p_t] (sim/observation.py):
+
+    temporal    F_tem = Mamba2(Linear(x_t)) over the pursuer's history, causal from the episode
+                start (Eq. 1); x_t = [s_t, g_t, mean_j p_t^j] so the width does not depend on N.
+    relational  N + 1 tokens (self, evader, one per other pursuer), each mapped by its type's
+                Linear + LayerNorm, through BiMamba2 (Eq. 2): a forward Mamba2 over the tokens
+                plus a second Mamba2 over the reversed tokens, flipped back; the two outputs are
+                summed per token and averaged over tokens into F_rel. Any N in 2–6 works.
+    fusion      H = F_rel + MHA(F_rel, W, W; M) (Eq. 3), W = F_tem of the last L steps, M masks the
+                window slots before the episode start; the residual keeps F_rel's information.
+    head        μ = tanh(W_μ H') α, σ = softplus(W_σ H') + η (Eq. 4), H' = SiLU(Linear(H)),
+                α = 2, η = 1e-3.
+
+Ablations (paper, Table: ablation), one switch each: `use_history=False` drops the temporal
+branch (H = F_rel); `use_relation=False` drops the relational branch (the current F_tem is
+the query); `backbone="mlp"` replaces both by an MLP on x_t.
+
+Two paths compute the same numbers: `forward` over whole trajectories (training, one
+batched call) and `step` with an explicit state for deployment (exported to ONNX):
+
+    conv_state (M, conv_dim, d_conv), ssm_state (M, nheads, headdim, d_state)  temporal Mamba2
+    window (M, L, hidden)   the last L temporal features, oldest first
+    valid  (M, L) bool      which window slots hold a step of this episode
+
+with M the number of pursuers being stepped; `init_state(M)` gives the episode-start state.
+
+Team (`TeamPolicy`): by default one network shared by all pursuers (parameter sharing, any
+team size 2–6); `shared=False` gives one network per pursuer (the paper's π_θi) for a fixed N.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from ..sim.observation import EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START
+from .mamba2 import Mamba2
+
+SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
+CHECKPOINT_FORMAT = "sharkswarm-m2grpo-policy"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    hidden: int = 64  # paper: hidden dimension 64
+    window: int = 16  # L: temporal features the fusion attends to
+    d_state: int = 16
+    expand: int = 1
+    headdim: int = 16
+    attention_heads: int = 4
+    use_history: bool = True
+    use_relation: bool = True
+    backbone: str = "mamba"  # "mamba" or "mlp"
+    alpha: float = 2.0  # action amplitude α
+    eta: float = 1e-3  # σ floor η
+
+    def __post_init__(self) -> None:
+        if self.backbone not in ("mamba", "mlp"):
+            raise ValueError(f"policy backbone must be 'mamba' or 'mlp', got {self.backbone!r}")
+        if self.backbone == "mamba" and not (self.use_history or self.use_relation):
+            raise ValueError("a mamba policy needs use_history or use_relation (or use backbone='mlp')")
+        if self.hidden < 1 or self.window < 1 or self.hidden % self.attention_heads:
+            raise ValueError(f"policy: hidden ({self.hidden}) must be a positive multiple of attention_heads "
+                             f"({self.attention_heads}) and window ({self.window}) >= 1")
+
+
+def summary_features(obs: Tensor) -> Tensor:
+    """x = [s, g, mean over teammates of p^j], (..., D) → (..., 19)."""
+    mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
+    return torch.cat([obs[..., :TEAMMATES_START], mates.mean(-2)], dim=-1)
+
+
+class Attention(nn.Module):
+    """Multi-head attention of one query over a window of keys/values with a validity mask (ONNX-friendly)."""
+
+    def __init__(self, dim: int, heads: int):
+        super().__init__()
+        self.heads = heads
+        self.q, self.k, self.v, self.out = (nn.Linear(dim, dim) for _ in range(4))
+
+    def forward(self, query: Tensor, window: Tensor, valid: Tensor) -> Tensor:
+        """query (M, h), window (M, L, h), valid (M, L) with at least one True per row → (M, h)."""
+        d = window.shape[-1] // self.heads
+        q = self.q(query).reshape(*query.shape[:-1], self.heads, d)
+        k, v = (f(window).reshape(*window.shape[:-1], self.heads, d) for f in (self.k, self.v))
+        scores = torch.einsum("mhd,mlhd->mhl", q, k) / d**0.5
+        weights = scores.masked_fill(~valid[:, None, :], -torch.inf).softmax(-1)
+        return self.out(torch.einsum("mhl,mlhd->mhd", weights, v).flatten(-2))
+
+
+class MambaPolicy(nn.Module):
+    """One pursuer's Gaussian policy π(a | o_t, h_t)."""
+
+    def __init__(self, config: PolicyConfig = PolicyConfig()):
+        super().__init__()
+        self.config = c = config
+        h = c.hidden
+        mamba = dict(d_state=c.d_state, expand=c.expand, headdim=c.headdim)
+        self.temporal = self.relational = None
+        if c.backbone == "mlp":
+            self.mlp = nn.Sequential(nn.Linear(SUMMARY_DIM, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU())
+        if c.backbone == "mamba" and c.use_history:
+            self.temporal_in = nn.Linear(SUMMARY_DIM, h)
+            self.temporal = Mamba2(h, chunk_size=16, **mamba)
+        if c.backbone == "mamba" and c.use_relation:
+            self.token_in = nn.ModuleDict(dict(self_=nn.Linear(SELF_DIM, h), evader=nn.Linear(EVADER_DIM, h),
+                                               teammate=nn.Linear(TEAMMATE_DIM, h)))
+            self.token_norm = nn.ModuleDict({k: nn.LayerNorm(h) for k in self.token_in})
+            self.relational = Mamba2(h, chunk_size=8, **mamba)
+            self.relational_reversed = Mamba2(h, chunk_size=8, **mamba)
+        if self.temporal is not None:
+            self.fusion = Attention(h, c.attention_heads)
+        self.trunk = nn.Linear(h, h)
+        self.mu = nn.Linear(h, 2)
+        self.sigma = nn.Linear(h, 2)
+
+    # ---- branches ---------------------------------------------------------------------
+    def _relational(self, obs: Tensor, recurrent: bool) -> Tensor:
+        """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
+
+        Training runs the chunked SSD; deployment (`recurrent`) steps over the N + 1 tokens,
+        which exports to ONNX as plain ops. Both give the same numbers (tests/models).
+        """
+        lead = obs.shape[:-1]
+        mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
+        tokens = torch.cat([
+            self.token_norm["self_"](self.token_in["self_"](obs[..., SELF_SLICE]))[..., None, :],
+            self.token_norm["evader"](self.token_in["evader"](obs[..., EVADER_SLICE]))[..., None, :],
+            self.token_norm["teammate"](self.token_in["teammate"](mates))], dim=-2).flatten(0, -3)
+        run = (lambda layer, x: layer.scan(x)[0]) if recurrent else (lambda layer, x: layer(x)[0])
+        forward = run(self.relational, tokens)
+        backward = run(self.relational_reversed, tokens.flip(1))
+        return (forward + backward.flip(1)).mean(1).unflatten(0, lead)
+
+    def _fuse_and_head(self, obs: Tensor, current: Tensor | None, window: Tensor | None,
+                       valid: Tensor | None, recurrent: bool) -> tuple[Tensor, Tensor]:
+        """obs (M, D), current temporal feature (M, h), window (M, L, h), valid (M, L) → μ, σ (M, 2)."""
+        c = self.config
+        if c.backbone == "mlp":
+            fused = self.mlp(summary_features(obs))
+        else:
+            query = self._relational(obs, recurrent) if self.relational is not None else current
+            if self.temporal is None:
+                fused = query
+            else:
+                fused = query + self.fusion(query, window, valid)
+        trunk = F.silu(self.trunk(fused))
+        mu = torch.tanh(self.mu(trunk)) * c.alpha
+        sigma = F.softplus(self.sigma(trunk)) + c.eta
+        return mu, sigma
+
+    # ---- the two paths --------------------------------------------------------------
+    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """Parallel pass over trajectories obs (M, T, D), each starting at its episode's first step → μ, σ (M, T, 2)."""
+        m, t, d = obs.shape
+        current = window = valid = None
+        if self.temporal is not None:
+            current, _ = self.temporal(self.temporal_in(summary_features(obs)))  # (M, T, h)
+            lw = self.config.window
+            padded = F.pad(current, (0, 0, lw - 1, 0))  # zeros before the episode start
+            window = padded.unfold(1, lw, 1).transpose(-1, -2).reshape(m * t, lw, -1)  # (M·T, L, h)
+            slot_step = torch.arange(t)[:, None] - (lw - 1) + torch.arange(lw)[None, :]
+            valid = (slot_step >= 0).expand(m, t, lw).reshape(m * t, lw)
+            current = current.reshape(m * t, -1)
+        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid, recurrent=False)
+        return mu.reshape(m, t, 2), sigma.reshape(m, t, 2)
+
+    def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Episode-start state (conv_state, ssm_state, window, valid) for `batch` pursuers, zeros / False."""
+        h, lw, dtype = self.config.hidden, self.config.window, self.trunk.weight.dtype
+        if self.temporal is not None:
+            conv, ssm = self.temporal.init_state(batch, dtype)
+        else:  # no temporal branch: empty placeholders keep the step signature the same
+            conv, ssm = torch.zeros(batch, 0, 1, dtype=dtype), torch.zeros(batch, 0, 1, 1, dtype=dtype)
+        return conv, ssm, torch.zeros(batch, lw, h, dtype=dtype), torch.zeros(batch, lw, dtype=torch.bool)
+
+    def step(self, obs: Tensor, conv_state: Tensor, ssm_state: Tensor, window: Tensor, valid: Tensor):
+        """One control step for M pursuers: obs (M, D) and the state → μ, σ (M, 2) and the new state."""
+        current = None
+        if self.temporal is not None:
+            current, conv_state, ssm_state = self.temporal.step(self.temporal_in(summary_features(obs)),
+                                                                conv_state, ssm_state)
+            window = torch.cat([window[:, 1:], current[:, None]], dim=1)
+            valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
+        mu, sigma = self._fuse_and_head(obs, current, window, valid, recurrent=True)
+        return mu, sigma, conv_state, ssm_state, window, valid
+
+
+def gaussian(mu: Tensor, sigma: Tensor, noise_std: float) -> torch.distributions.Normal:
+    """The behaviour distribution N(μ, σ² + ν²): the policy's σ widened by the annealed exploration noise ν."""
+    return torch.distributions.Normal(mu, torch.sqrt(sigma.square() + noise_std**2))
+
+
+class TeamPolicy(nn.Module):
+    """The pursuers' policies: one shared network (default) or one per pursuer."""
+
+    def __init__(self, config: PolicyConfig = PolicyConfig(), shared: bool = True, n_pursuers: int = 2):
+        super().__init__()
+        self.config, self.shared, self.n_pursuers = config, shared, n_pursuers
+        self.nets = nn.ModuleList([MambaPolicy(config) for _ in range(1 if shared else n_pursuers)])
+
+    def _check(self, n: int) -> None:
+        if not self.shared and n != self.n_pursuers:
+            raise ValueError(f"per-pursuer policy was built for {self.n_pursuers} pursuers, got {n}")
+
+    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """obs (B, N, T, D) → μ, σ (B, N, T, 2); the shared network runs all B·N trajectories in one call."""
+        b, n, t, d = obs.shape
+        self._check(n)
+        if self.shared:
+            mu, sigma = self.nets[0](obs.reshape(b * n, t, d))
+            return mu.reshape(b, n, t, 2), sigma.reshape(b, n, t, 2)
+        outs = [net(obs[:, i]) for i, net in enumerate(self.nets)]
+        return torch.stack([o[0] for o in outs], 1), torch.stack([o[1] for o in outs], 1)
+
+    def init_state(self, batch: int, n: int) -> list[tuple[Tensor, ...]]:
+        """Per network, its step state; the shared network's covers all B·N pursuers (env-major)."""
+        self._check(n)
+        return [net.init_state(batch * n if self.shared else batch) for net in self.nets]
+
+    def step(self, obs: Tensor, state: list[tuple[Tensor, ...]]) -> tuple[Tensor, Tensor, list]:
+        """obs (B, N, D) → μ, σ (B, N, 2) and the new state."""
+        b, n, d = obs.shape
+        self._check(n)
+        if self.shared:
+            mu, sigma, *new = self.nets[0].step(obs.reshape(b * n, d), *state[0])
+            return mu.reshape(b, n, 2), sigma.reshape(b, n, 2), [tuple(new)]
+        outs = [net.step(obs[:, i], *s) for i, (net, s) in enumerate(zip(self.nets, state))]
+        return (torch.stack([o[0] for o in outs], 1), torch.stack([o[1] for o in outs], 1),
+                [tuple(o[2:]) for o in outs])
+
+
+# ---- policy files -------------------------------------------------------------------------
+def save_policy(team: TeamPolicy, path: str | Path, **metadata) -> None:
+    """Weights + architecture in one file (no optimiser state): what eval and the exporter load."""
+    torch.save({"format": CHECKPOINT_FORMAT, "policy_config": dataclasses.asdict(team.config),
+                "shared": team.shared, "n_pursuers": team.n_pursuers,
+                "state_dict": team.state_dict(), "metadata": metadata}, path)
+
+
+def load_policy(path: str | Path) -> TeamPolicy:
+    """A TeamPolicy from a policy file or a training checkpoint; clear errors for anything else."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy file {str(path)!r} does not exist")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # truncated, not a torch file, …
+        raise ValueError(f"policy file {str(path)!r} is not a readable checkpoint ({type(err).__name__}: {err})")
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"policy file {str(path)!r} is not a {CHECKPOINT_FORMAT} checkpoint")
+    try:
+        team = TeamPolicy(PolicyConfig(**data["policy_config"]), data["shared"], data["n_pursuers"])
+        team.load_state_dict(data["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as err:
+        raise ValueError(f"policy file {str(path)!r} is corrupt or from another version: {err}")
+    return team.eval()
+
+
+class LearnedPursuer:
+    """A TeamPolicy behind the pursuer interface of sim/pursuers.py: deterministic actions μ."""
+
+    def __init__(self, team: TeamPolicy, name: str = "m2grpo"):
+        self.team, self.name, self.state = team, name, None
+
+    def reset(self, batch_size: int) -> None:
+        self.state = None  # built at the first act(), when N is known
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        if self.state is None:
+            self.state = self.team.init_state(obs_t.shape[0], obs_t.shape[1])
+        mu, _, self.state = self.team.step(obs_t, self.state)
+        return mu.double().numpy()

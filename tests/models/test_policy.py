@@ -1,0 +1,138 @@
+"""The Mamba policy: parallel pass == step-by-step deployment; ablations; team sizes; policy files."""
+
+import numpy as np
+import pytest
+import torch
+
+from sharkswarm.models.policy import (LearnedPursuer, PolicyConfig, TeamPolicy, load_policy, save_policy)
+from sharkswarm.sim.evaders import RandomEvader
+from sharkswarm.sim.world import PoolWorld, WorldConfig
+
+torch.set_num_threads(1)
+
+VARIANTS = {"full": {}, "no_history": dict(use_history=False), "no_relation": dict(use_relation=False),
+            "mlp": dict(backbone="mlp")}
+
+
+def rollout_obs(n, steps, seed=0):
+    """Observations (B, N, T, D) of a 200-step episode driven by random actions (no capture stop)."""
+    world = PoolWorld(WorldConfig(n_pursuers=n, horizon=steps, capture_radius=1e-3), 2, RandomEvader())
+    obs = [world.reset(seed)]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps - 1):
+        obs.append(world.step(rng.uniform(-2, 2, (2, n, 2))).obs)
+    return torch.as_tensor(np.stack(obs, 2))
+
+
+def stepped(team, obs):
+    b, n, t, _ = obs.shape
+    state = team.init_state(b, n)
+    mus, sigmas = [], []
+    for k in range(t):
+        mu, sigma, state = team.step(obs[:, :, k], state)
+        mus.append(mu)
+        sigmas.append(sigma)
+    return torch.stack(mus, 2), torch.stack(sigmas, 2)
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 1e-5)])
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_parallel_pass_equals_deployment_steps(dtype, tol, variant):
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(**VARIANTS[variant])).to(dtype)
+    obs = rollout_obs(2, 200).to(dtype)
+    with torch.no_grad():
+        mu_p, sigma_p = team(obs)
+        mu_s, sigma_s = stepped(team, obs)
+    assert mu_p.shape == (2, 2, 200, 2)
+    assert (mu_p - mu_s).abs().max() <= tol and (sigma_p - sigma_s).abs().max() <= tol
+    assert (mu_p.abs() <= 2.0).all() and (sigma_p >= 1e-3).all()
+    assert mu_p[:, :, 50:].std() > 1e-3  # the outputs do depend on the observations
+
+
+@pytest.mark.parametrize("n", [2, 4, 6])
+def test_one_shared_network_serves_every_team_size(n):
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4))
+    obs = rollout_obs(n, 12).float()
+    with torch.no_grad():
+        mu_p, _ = team(obs)
+        mu_s, _ = stepped(team, obs)
+    assert mu_p.shape == (2, n, 12, 2) and torch.allclose(mu_p, mu_s, atol=1e-5)
+
+
+def test_history_is_causal():
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4))
+    obs = rollout_obs(2, 20).float()
+    changed = obs.clone()
+    changed[:, :, 10:] += 0.5
+    with torch.no_grad():
+        a, b = team(obs)[0], team(changed)[0]
+    assert torch.equal(a[:, :, :10], b[:, :, :10]) and not torch.allclose(a[:, :, 10:], b[:, :, 10:])
+
+
+def test_per_pursuer_networks():
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4), shared=False, n_pursuers=2)
+    assert len(team.nets) == 2
+    obs = rollout_obs(2, 10).float()
+    with torch.no_grad():
+        assert torch.allclose(team(obs)[0], stepped(team, obs)[0], atol=1e-5)
+    with pytest.raises(ValueError, match="built for 2 pursuers"):
+        team(rollout_obs(3, 5).float())
+
+
+def test_policy_file_round_trip_and_errors(tmp_path):
+    team = TeamPolicy(PolicyConfig(window=4))
+    save_policy(team, tmp_path / "p.pt", note="x")
+    loaded = load_policy(tmp_path / "p.pt")
+    pursuer = LearnedPursuer(loaded)
+    obs = rollout_obs(2, 3).numpy()[:, :, 0]
+    pursuer.reset(2)
+    assert pursuer.act(obs).shape == (2, 2, 2)
+    with pytest.raises(FileNotFoundError):
+        load_policy(tmp_path / "missing.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        load_policy(tmp_path / "bad.pt")
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a sharkswarm"):
+        load_policy(tmp_path / "other.pt")
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="backbone"):
+        PolicyConfig(backbone="lstm")
+    with pytest.raises(ValueError, match="needs use_history or use_relation"):
+        PolicyConfig(use_history=False, use_relation=False)
+
+
+def test_step_exports_to_onnx(tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    torch.manual_seed(0)
+    net = TeamPolicy(PolicyConfig()).nets[0].eval()
+
+    class Step(torch.nn.Module):
+        def __init__(self, policy):
+            super().__init__()
+            self.policy = policy
+
+        def forward(self, obs, conv_state, ssm_state, window, valid):
+            return self.policy.step(obs, conv_state, ssm_state, window, valid)
+
+    names = ["obs", "conv_state", "ssm_state", "window", "valid"]
+    state = list(net.init_state(2))  # exported for a team of two: the batch axis is the pursuers
+    torch.onnx.export(Step(net), (torch.zeros(2, 19), *state), tmp_path / "step.onnx", dynamo=False,
+                      opset_version=17, input_names=names,
+                      output_names=["mu", "sigma", "conv_out", "ssm_out", "window_out", "valid_out"])
+    session = ort.InferenceSession(str(tmp_path / "step.onnx"))
+    obs = rollout_obs(2, 6).float()[0]  # (N=2, T, D): two pursuers of one episode
+    onnx_state = [s.numpy() for s in state]
+    torch_state = state
+    for t in range(6):
+        out = session.run(None, dict(zip(names, [obs[:, t].numpy(), *onnx_state])))
+        with torch.no_grad():
+            ref = net.step(obs[:, t], *torch_state)
+        assert np.abs(out[0] - ref[0].numpy()).max() < 1e-5
+        onnx_state, torch_state = out[2:], list(ref[2:])
