@@ -1,0 +1,126 @@
+"""The Zenoh bus on loopback: keys, pub/sub of every schema, bad payloads, liveliness, shutdown."""
+
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sharkswarm.comms import schemas as s
+from sharkswarm.comms.bus import Bus, BusConfig, Keys
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_for(condition, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
+@pytest.fixture
+def endpoint():
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def pair(endpoint):
+    a = Bus(BusConfig(pool="t", listen=(endpoint,)), "a")
+    b = Bus(BusConfig(pool="t", connect=(endpoint,)), "b")
+    yield a, b
+    b.close()
+    a.close()
+
+
+def test_keys_under_the_prefix():
+    keys = Keys.of(BusConfig.from_dict({"pool": "lab", "prefix": "sharkswarm", "connect": ["tcp/127.0.0.1:1"]}))
+    assert keys.tracks == "sharkswarm/lab/tracks"
+    assert keys.command(3) == "sharkswarm/lab/robots/3/command"
+    assert keys.telemetry() == "sharkswarm/lab/robots/*/telemetry"
+    assert keys.events == "sharkswarm/lab/events"
+    assert keys.node("tracker") == "sharkswarm/lab/nodes/tracker"
+
+
+@pytest.mark.parametrize("bad", [{"mode": "mesh"}, {"pool": "a/*"}, {"lease_ms": 3}])
+def test_bad_config_is_refused(bad):
+    with pytest.raises(ValueError):
+        BusConfig.from_dict(bad)
+
+
+def test_every_message_crosses_the_bus(pair):
+    a, b = pair
+    got = []
+    a.on_tracks(got.append)
+    a.on_command(got.append, robot_id=2)
+    a.on_telemetry(got.append)
+    a.on_events(got.append)
+    sent = [s.Tracks(1.0, 7, (s.RobotPose(0, 0.5, -0.5, 1.0, 0.1, 0.0),)), s.Command(1.0, 2, 9, 1.5, -0.25),
+            s.Command(1.0, 3, 9, 1.5, -0.25), s.RobotTelemetry(1.0, 4, 1.5, -0.25, 9, 1, 7.5),
+            s.Event(2.0, s.EventKind.CAPTURE, 1, "pursuer 1")]
+    assert wait_for(lambda: (b.publish(sent[0]), got)[1], timeout=5.0)  # wait until routes are up
+    time.sleep(0.1)
+    got.clear()
+    for msg in sent:
+        b.publish(msg)
+    assert wait_for(lambda: len(got) >= 4)
+    time.sleep(0.05)
+    assert got == [s.decode(s.encode(m)) for m in sent if not (isinstance(m, s.Command) and m.robot_id == 3)]
+
+
+def test_bad_payloads_are_counted_and_dropped(pair):
+    a, b = pair
+    got = []
+    rx = a.on_command(got.append)
+    good = s.Command(0.0, 1, 1, 1.0, 0.0)
+    assert wait_for(lambda: (b.publish(good), got)[1])
+    b.put(a.keys.command(1), b"SK\x07\x02")
+    b.put(a.keys.command(1), s.encode(s.Event(0.0, s.EventKind.START)))
+    b.publish(good)
+    assert wait_for(lambda: sum(rx.dropped.values()) == 2 and len(got) >= 2)
+    assert rx.dropped == {"version": 1, "kind": 1}
+
+
+def test_node_leaving_is_noticed_and_close_does_not_hang(endpoint):
+    a = Bus(BusConfig(listen=(endpoint,)), "monitor")
+    joined, left = [], []
+    a.watch_nodes(joined.append, left.append)
+    b = Bus(BusConfig(connect=(endpoint,)), "tracker")
+    assert wait_for(lambda: "tracker" in joined)
+    b.close()
+    b.close()
+    assert wait_for(lambda: "tracker" in left)
+    a.close()
+
+
+CRASHER = """
+import sys, time
+from sharkswarm.comms.bus import Bus, BusConfig
+bus = Bus(BusConfig(connect=(sys.argv[1],)), "doomed")
+print("up", flush=True)
+time.sleep(60)
+"""
+
+
+def test_crashed_node_is_noticed_within_a_second(endpoint):
+    a = Bus(BusConfig(listen=(endpoint,)), "monitor")
+    left = {}
+    joined = []
+    a.watch_nodes(joined.append, lambda name: left.setdefault(name, time.monotonic()))
+    proc = subprocess.Popen([sys.executable, "-c", CRASHER, endpoint], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        assert wait_for(lambda: "doomed" in joined, timeout=10.0)
+        killed = time.monotonic()
+        proc.kill()
+        assert wait_for(lambda: "doomed" in left, timeout=3.0)
+        assert left["doomed"] - killed < 1.0
+    finally:
+        proc.kill()
+        proc.wait()
+        a.close()
