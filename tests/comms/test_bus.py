@@ -1,5 +1,6 @@
 """The Zenoh bus on loopback: keys, pub/sub of every schema, bad payloads, liveliness, shutdown."""
 
+import signal
 import socket
 import subprocess
 import sys
@@ -107,7 +108,9 @@ time.sleep(60)
 """
 
 
-def test_crashed_node_is_noticed_within_a_second(endpoint):
+@pytest.mark.parametrize("death", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "frozen"])
+def test_dead_node_is_noticed_within_a_second(endpoint, death):
+    """Killed: its sockets close. Frozen (hung, or a pulled cable): only the 0.5 s link lease finds it."""
     a = Bus(BusConfig(listen=(endpoint,)), "monitor")
     left = {}
     joined = []
@@ -117,7 +120,7 @@ def test_crashed_node_is_noticed_within_a_second(endpoint):
         assert proc.stdout.readline().strip() == "up"
         assert wait_for(lambda: "doomed" in joined, timeout=10.0)
         killed = time.monotonic()
-        proc.kill()
+        proc.send_signal(death)
         assert wait_for(lambda: "doomed" in left, timeout=3.0)
         assert left["doomed"] - killed < 1.0
     finally:

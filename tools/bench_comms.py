@@ -1,0 +1,180 @@
+"""Comms benchmarks: bus track latency, frame codec cost, pty serial round trip, 1 % BER count.
+
+    taskset -c 0 python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000]
+
+Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import timeit
+
+import numpy as np
+
+from sharkswarm.comms import frame as rf
+from sharkswarm.comms import schemas
+from sharkswarm.comms.bus import Bus, BusConfig
+from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.comms.serial_link import SerialLink
+from sharkswarm.sim.world import WorldConfig
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _percentiles(samples_s: list[float]) -> dict:
+    a = np.asarray(samples_s) * 1e3
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+            "max_ms": float(a.max())}
+
+
+def bench_bus(seconds: float, rate: float = 30.0, robots: int = 6) -> dict:
+    """Tracks of `robots` robots at `rate` Hz between two peers on loopback TCP: publish → callback latency."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    latencies, arrived = [], threading.Event()
+    with Bus(BusConfig(pool="bench", listen=(endpoint,)), "subscriber") as sub, \
+            Bus(BusConfig(pool="bench", connect=(endpoint,)), "publisher") as pub:
+        def on_tracks(msg: schemas.Tracks) -> None:
+            latencies.append(time.perf_counter() - msg.stamp)
+            arrived.set()
+        sub.on_tracks(on_tracks)
+        poses = tuple(schemas.RobotPose(i, 0.1 * i, -0.1 * i, 0.5, 0.05, 0.0) for i in range(robots))
+        deadline = time.monotonic() + 10.0
+        while not arrived.is_set() and time.monotonic() < deadline:  # wait for the route
+            pub.publish(schemas.Tracks(time.perf_counter(), 0, poses))
+            arrived.wait(0.05)
+        time.sleep(0.2)
+        latencies.clear()
+        n = int(seconds * rate)
+        start = time.perf_counter()
+        for k in range(n):
+            next_t = start + k / rate
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+            pub.publish(schemas.Tracks(time.perf_counter(), k + 1, poses))
+        time.sleep(0.2)
+    out = _percentiles(latencies)
+    out.update(sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate, robots=robots)
+    return out
+
+
+def bench_liveliness(how: str, trials: int = 5) -> dict:
+    """Time from a node's death to on_leave: "kill" (SIGKILL: its sockets close) or "freeze"
+    (SIGSTOP: a hung node or a pulled cable, found by the link lease)."""
+    code = ("import sys,time\nfrom sharkswarm.comms.bus import Bus, BusConfig\n"
+            "bus = Bus(BusConfig(connect=(sys.argv[1],)), 'doomed'); print('up', flush=True); time.sleep(60)\n")
+    delays = []
+    for _ in range(trials):
+        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        left, joined = threading.Event(), threading.Event()
+        with Bus(BusConfig(listen=(endpoint,)), "monitor") as mon:
+            mon.watch_nodes(lambda n: n == "doomed" and joined.set(), lambda n: n == "doomed" and left.set())
+            proc = subprocess.Popen([sys.executable, "-c", code, endpoint], stdout=subprocess.PIPE, text=True)
+            proc.stdout.readline()
+            joined.wait(10.0)
+            t0 = time.monotonic()
+            proc.send_signal(signal.SIGKILL if how == "kill" else signal.SIGSTOP)
+            left.wait(5.0)
+            delays.append(time.monotonic() - t0)
+            proc.kill()
+            proc.wait()
+    return _percentiles(delays)
+
+
+def bench_codec(number: int = 20000) -> dict:
+    """Encode + decode of one frame (SET_CPG and TELEMETRY), µs per frame."""
+    out = {}
+    for name, msg in (("set_cpg", rf.SetCpg(1.234, -0.321)),
+                      ("telemetry", rf.Telemetry(1.234, -0.321, 77, rf.Failsafe.ACTIVE, 7.4))):
+        f = rf.Frame(3, rf.HOST_ID, 1234, msg)
+        wire = rf.encode(f)
+        enc = min(timeit.repeat(lambda: rf.encode(f), number=number, repeat=3)) / number
+        dec = min(timeit.repeat(lambda: rf.decode(wire), number=number, repeat=3)) / number
+        out[name] = {"encode_us": enc * 1e6, "decode_us": dec * 1e6, "wire_bytes": len(wire)}
+    bus = schemas.Tracks(0.0, 0, tuple(schemas.RobotPose(i, 0.1, 0.2, 0.3) for i in range(6)))
+    payload = schemas.encode(bus)
+    t = min(timeit.repeat(lambda: schemas.decode(schemas.encode(bus), schemas.Tracks), number=number, repeat=3))
+    out["bus_tracks_6"] = {"encode_decode_us": t / number * 1e6, "payload_bytes": len(payload)}
+    return out
+
+
+def bench_serial_round_trip(n: int = 2000) -> dict:
+    """HEARTBEAT → TELEMETRY through the pty with the simulated pool running in real time (1 ms service period)."""
+    pool = SimulatedPool(WorldConfig(n_pursuers=2))
+    radio = MockRadio(pool)
+    pool.start(period=0.001)
+    rtts = []
+    try:
+        with SerialLink(radio.port) as link:
+            for _ in range(n):
+                t0 = time.perf_counter()
+                link.heartbeat(1)
+                while True:
+                    if any(isinstance(f.msg, rf.Telemetry) for f in link.poll()):
+                        break
+                    if time.perf_counter() - t0 > 1.0:
+                        break
+                rtts.append(time.perf_counter() - t0)
+    finally:
+        pool.stop()
+        radio.close()
+    return _percentiles(rtts)
+
+
+def bench_ber(frames: int, ber: float = 0.01) -> dict:
+    """Send `frames` SET_CPG frames through the mock radio at `ber`; count what every robot applied."""
+    sent, applied = {}, []
+    pool = SimulatedPool(WorldConfig(n_pursuers=2),
+                         on_command=lambda robot, seq, w, b: applied.append((robot, seq, w, b)))
+    radio = MockRadio(pool, FaultModel(bit_error_rate=ber), seed=11)
+    rng = np.random.default_rng(5)
+    robots = len(pool.robots)
+    with SerialLink(radio.port) as link:
+        for k in range(frames):
+            robot = k % robots
+            w, b = round(float(rng.uniform(0, 2)), 3), round(float(rng.uniform(-0.5, 0.5)), 3)
+            seq = link.send(robot, rf.SetCpg(w, b))
+            sent[(robot, seq & 0xFFFF)] = (w, b)
+            if k % 50 == 49 or k == frames - 1:
+                pool.step(0.05)
+                link.poll()
+    radio.close()
+    wrong = sum(sent.get((robot, seq)) != (w, b) for robot, seq, w, b in applied)
+    rejected = sum((fw.decoder.rejected for fw in pool.robots), start=collections.Counter())
+    return {"frames_sent": frames, "bit_error_rate": ber, "receptions": frames * robots,
+            "corrupted_receptions": sum(c.corrupted for c in radio.down),
+            "commands_applied": len(applied),
+            "rejected_by_reason": dict(rejected), "corrupted_commands_applied": wrong}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bus-seconds", type=float, default=20.0)
+    ap.add_argument("--ber-frames", type=int, default=100_000)
+    args = ap.parse_args()
+    result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
+              f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
+    result["codec"] = bench_codec()
+    result["serial_round_trip"] = bench_serial_round_trip()
+    result["bus_tracks"] = bench_bus(args.bus_seconds)
+    result["liveliness_kill"] = bench_liveliness("kill")
+    result["liveliness_freeze"] = bench_liveliness("freeze")
+    result["ber"] = bench_ber(args.ber_frames)
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
