@@ -43,7 +43,7 @@ class TrackerConfig:
     max_jump_m: float = 0.05
     coast_time_s: float = 1.0
     full_search_period: int = 15  # frames; 1: always search the full frame
-    roi_margin_m: float = 0.06  # region of interest: marker half-diagonal + margin + 3σ of the prediction
+    roi_margin_m: float = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
     corner_refinement: str = "subpix"
 
 
