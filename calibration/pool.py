@@ -6,7 +6,8 @@ known pool positions. With intrinsics the camera pose is solved (solvePnP, 6 deg
 freedom, so a misplaced marker shows as a large residual) and the homography is
 K·[r1 r2 t]; without, a plain least-squares homography is fitted, which can absorb a
 misplaced marker's offset almost entirely (4 marker centres fix its 8 degrees of freedom).
-A calibration whose worst marker's RMS corner error exceeds `max_error_px` is refused.
+A calibration whose worst marker's RMS corner error exceeds `max_error_px` is refused,
+naming the marker that disagrees most with a fit of the other markers.
 """
 
 from __future__ import annotations
@@ -95,11 +96,29 @@ def calibrate_pool(frames: Iterable[Frame], markers: MarkerConfig | None = None,
         raise CalibrationError(f"frames are {size[0]}x{size[1]} px but the intrinsics were made for "
                                f"{image_size[0]}x{image_size[1]} px images")
     mapping = fit_pool_mapping(corners, markers, intrinsics)
-    worst = max(mapping.marker_errors_px, key=mapping.marker_errors_px.get)
-    if mapping.marker_errors_px[worst] > max_error_px:
+    errors = mapping.marker_errors_px
+    if max(errors.values()) > max_error_px:
+        culprit, held_out = _culprit(corners, markers, intrinsics)
         raise CalibrationError(
-            f"pool calibration refused: reference marker {worst} is off by {mapping.marker_errors_px[worst]:.2f} px "
-            f"RMS (threshold {max_error_px} px); check that it lies at {markers.reference_positions[worst]} m "
-            f"with its top edge towards +y. Errors per marker (px): "
-            + ", ".join(f"{m}: {e:.2f}" for m, e in mapping.marker_errors_px.items()))
+            f"pool calibration refused: reference marker {culprit} is off (RMS error {errors[culprit]:.2f} px, "
+            f"{held_out:.2f} px against a fit of the others; threshold {max_error_px} px); check that it lies at "
+            f"{markers.reference_positions[culprit]} m with its top edge towards +y. Errors per marker (px): "
+            + ", ".join(f"{m}: {e:.2f}" for m, e in errors.items()))
     return Calibration(size, intrinsics, mapping)
+
+
+def _culprit(corners: dict[int, np.ndarray], markers: MarkerConfig, intrinsics: Intrinsics | None) -> tuple[int, float]:
+    """The marker that disagrees most with a mapping fitted to the other markers, and its error (px).
+
+    A least-squares fit spreads one misplaced marker's offset over all markers; leaving
+    each marker out in turn isolates it.
+    """
+    held_out = {}
+    for m in corners:
+        others = {k: v for k, v in corners.items() if k != m}
+        fit = fit_pool_mapping(others, markers, intrinsics)
+        img = corners[m] if intrinsics is None else intrinsics.undistort(corners[m])
+        projected = cv2.perspectiveTransform(markers.reference_corners(m)[None], np.linalg.inv(fit.homography))[0]
+        held_out[m] = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=1))))
+    culprit = max(held_out, key=held_out.get)
+    return culprit, held_out[culprit]

@@ -1,0 +1,63 @@
+"""The `shark-runtime calibrate pool` and `track` commands on a mock-camera video."""
+
+import csv
+
+import cv2
+import pytest
+
+from sharkswarm.runtime.cli import main
+from sharkswarm.vision.mock_camera import MockCamera
+from sharkswarm.vision.track_log import CSV_COLUMNS
+
+
+@pytest.fixture(scope="module")
+def pool_video(tmp_path_factory, rig):
+    from conftest import circling
+    terms = [circling(0, (-0.8, 0.5), 0.5, 0.25), circling(2, (0.5, -0.6), 0.6, 0.3, clockwise=True)]
+    cam = MockCamera(lambda t: [term(t) for term in terms], rig, noise_std=2.0, blur_sigma_px=0.7)
+    path = tmp_path_factory.mktemp("video") / "pool.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, rig.image_size)
+    for _ in range(12):
+        writer.write(cam.read().image)
+    writer.release()
+    return path
+
+
+def test_calibrate_pool_then_track_writes_the_csv(pool_video, tmp_path, capsys):
+    calibration, tracks = tmp_path / "cal.json", tmp_path / "tracks.csv"
+    assert main(["calibrate", "pool", "--video", str(pool_video), "--out", str(calibration), "--frames", "3"]) == 0
+    assert main(["track", "--video", str(pool_video), "--calibration", str(calibration),
+                 "--tracks-out", str(tracks), "--annotated-out", str(tmp_path / "out.mp4")]) == 0
+    with open(tracks) as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == CSV_COLUMNS == ("frame_index", "time_s", "robot_id", "x_m", "y_m", "heading_rad",
+                                             "vx_mps", "vy_mps", "status")
+    body = [dict(zip(rows[0], r)) for r in rows[1:]]
+    assert len(body) == 12 * 2 and {r["robot_id"] for r in body} == {"0", "2"}
+    first = next(r for r in body if r["robot_id"] == "0")
+    assert abs(float(first["x_m"]) - (-0.3)) < 0.01 and abs(float(first["y_m"]) - 0.5) < 0.01
+    assert (tmp_path / "out.mp4").stat().st_size > 0
+
+
+def test_missing_video_is_a_clear_error(tmp_path, capsys):
+    assert main(["calibrate", "pool", "--video", str(tmp_path / "none.mp4"), "--out", str(tmp_path / "c.json")]) == 2
+    assert "video file not found" in capsys.readouterr().err
+
+
+def test_calibration_for_another_resolution_is_refused(pool_video, tmp_path, capsys):
+    from sharkswarm.calibration import Calibration
+    calibration = Calibration((1280, 720))
+    calibration.save(tmp_path / "small.json")
+    assert main(["track", "--video", str(pool_video), "--calibration", str(tmp_path / "small.json"),
+                 "--tracks-out", str(tmp_path / "t.csv")]) == 2
+    assert "1920x1080 px but the calibration was made for 1280x720" in capsys.readouterr().err
+
+
+def test_no_reference_markers_in_view(tmp_path, capsys):
+    path = tmp_path / "empty.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    for _ in range(3):
+        writer.write(cv2.UMat(480, 640, cv2.CV_8UC3, (120, 120, 120)).get())
+    writer.release()
+    assert main(["calibrate", "pool", "--video", str(path), "--out", str(tmp_path / "c.json")]) == 2
+    assert "no reference markers (ids [40, 41, 42, 43]) in view" in capsys.readouterr().err
