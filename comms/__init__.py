@@ -1,1 +1,9 @@
-"""sharkswarm.comms"""
+"""sharkswarm.comms: the pool's communication.
+
+- bus: the Zenoh session, key expressions and liveliness (`Bus`, `BusConfig`, `Keys`)
+- schemas: versioned bus messages (`Tracks`, `Command`, `RobotTelemetry`, `Event`)
+- frame: the RF frame codec of docs/rf-protocol.md (`encode`, `decode`, `StreamDecoder`)
+- serial_link: the host's radio port on pyserial (`SerialLink`)
+- mock_firmware, mock_radio, clock: the simulated robots behind a pty (`SimulatedPool`, `MockRadio`)
+- vectors: the shared RF test vectors (comms/firmware/rf_vectors.json)
+"""

@@ -48,7 +48,7 @@ class SerialLink:
         self._down_logged = False  # the current outage was logged; later retries log at debug
         self._backoff = backoff_initial
         self._next_open = 0.0
-        self._seq: dict[int, int] = {}
+        self._seq = 0xFFFF  # one counter for the link, so a robot's last_seq names one frame
         self._targets: dict[int, rf.SetCpg] = {}
         self._next_repeat = 0.0
         self._lock = threading.RLock()
@@ -81,8 +81,7 @@ class SerialLink:
     def send(self, dst: int, msg: rf.Message) -> int | None:
         """Write one frame to `dst`; returns its sequence number, None if the port is down."""
         with self._lock:
-            seq = self._seq.get(dst, -1) + 1 & 0xFFFF
-            self._seq[dst] = seq
+            seq = self._seq = (self._seq + 1) & 0xFFFF
             data = rf.encode(rf.Frame(dst, self.host_id, seq, msg))
             if not self._ensure_open():
                 self.unsent += 1

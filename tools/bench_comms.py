@@ -142,21 +142,23 @@ def bench_ber(frames: int, ber: float = 0.01) -> dict:
     radio = MockRadio(pool, FaultModel(bit_error_rate=ber), seed=11)
     rng = np.random.default_rng(5)
     robots = len(pool.robots)
+    n_applied = wrong = 0
     with SerialLink(radio.port) as link:
         for k in range(frames):
             robot = k % robots
             w, b = round(float(rng.uniform(0, 2)), 3), round(float(rng.uniform(-0.5, 0.5)), 3)
-            seq = link.send(robot, rf.SetCpg(w, b))
-            sent[(robot, seq & 0xFFFF)] = (w, b)
-            if k % 50 == 49 or k == frames - 1:
+            sent[(robot, link.send(robot, rf.SetCpg(w, b)))] = (w, b)
+            if k % 50 == 49 or k == frames - 1:  # deliver; sequence numbers are unique within a batch
                 pool.step(0.05)
                 link.poll()
+                n_applied += len(applied)
+                wrong += sum(sent.get((robot, seq)) != (w, b) for robot, seq, w, b in applied)
+                sent.clear()
+                applied.clear()
     radio.close()
-    wrong = sum(sent.get((robot, seq)) != (w, b) for robot, seq, w, b in applied)
     rejected = sum((fw.decoder.rejected for fw in pool.robots), start=collections.Counter())
     return {"frames_sent": frames, "bit_error_rate": ber, "receptions": frames * robots,
-            "corrupted_receptions": sum(c.corrupted for c in radio.down),
-            "commands_applied": len(applied),
+            "corrupted_receptions": sum(c.corrupted for c in radio.down), "commands_applied": n_applied,
             "rejected_by_reason": dict(rejected), "corrupted_commands_applied": wrong}
 
 

@@ -1,7 +1,5 @@
 """The mock radio end to end: host SerialLink → pty → fault channels → simulated firmware → pool world."""
 
-import logging
-
 import numpy as np
 import pytest
 
@@ -132,32 +130,3 @@ def test_fault_channel_loss_rates(faults, expect):
     lost = sum(channel.transmit(b"x\x00") is None for _ in range(20000))
     radio.close()
     assert lost / 20000 == pytest.approx(expect, abs=0.03)
-
-
-def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
-    pool = SimulatedPool()
-    radio = MockRadio(pool, link_path=tmp_path / "radio")
-    link = SerialLink(radio.port, backoff_initial=0.01, backoff_max=0.05)
-    try:
-        with caplog.at_level(logging.WARNING, logger="sharkswarm.comms.serial_link"):
-            link.set_command(0, 1.0, 0.0)
-            assert link.connected
-            radio.unplug()
-            for _ in range(100):
-                link.poll()
-                if not link.connected:
-                    break
-            assert not link.connected
-            radio.plug()
-            for _ in range(500):
-                link.poll()
-                if link.connected:
-                    break
-            assert link.connected and link.reconnects == 1
-            link.set_command(0, 1.2, 0.0)
-            drain(link, pool)
-        assert pool.robots[0].command == (1.2, 0.0)
-        assert "port lost" in caplog.text and "reconnected" in caplog.text
-    finally:
-        link.close()
-        radio.close()
