@@ -1,0 +1,347 @@
+"""MAGRPO: multi-agent group relative policy optimisation (paper, Policy Improvement; Algorithm 1).
+
+One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Per update:
+
+  1. sample `groups` initial states; each is copied into G environments (a GRPO group),
+  2. roll out T steps with the pursuers' policy, actions a ~ N(μ, σ² + ν²) (ν: exploration
+     noise annealed linearly 0.5 → 0), clipped to [−α, α]² by the world,
+  3. per-agent mean episode return R_g^i = Σ_t r_t^i / T (Algorithm 1),
+  4. group-normalised advantage A = (R − mean) / (std + τ) (Eq. 5), in one of two readings:
+       "env"   — for each agent i across the G environments of its group (the paper's equation)
+       "agent" — across the N agents within each environment (the paper's abstract),
+  5. K epochs of PPO-clip (Eq. 6) against the frozen old policy, Adam, gradient-norm clipping;
+     no value network, no GAE, every step of an agent's trajectory shares its advantage.
+
+Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..sim.evaders import FleeEvader, RandomEvader
+from ..sim.world import PoolWorld, WorldConfig
+from .evaluate import episode_seeds
+from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_policy
+
+EVADERS = {"heuristic": FleeEvader, "random": RandomEvader}
+CHECKPOINT = "checkpoint.pt"
+LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
+              "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s", "eval_heuristic",
+              "eval_random"]
+
+
+@dataclass
+class TrainConfig:
+    n_pursuers: int = 2
+    evader: str = "mixed"  # "heuristic" (flee), "random", or "mixed" (alternating per update)
+    group_size: int = 10  # G: environments per group, all from one initial state
+    groups: int = 4  # groups per update (the paper: 1)
+    updates: int = 150  # E: episodes of Algorithm 1
+    horizon: int = 60  # T: steps per training episode
+    epochs: int = 4  # K
+    lr: float = 1e-3
+    clip: float = 0.2  # ε
+    max_grad_norm: float = 0.5
+    tau: float = 1e-4  # τ of Eq. 5
+    advantage: str = "env"  # "env" or "agent" (see the module docstring)
+    noise_start: float = 0.5
+    noise_end: float = 0.0
+    shared: bool = True  # one network for all pursuers (False: one per pursuer)
+    seed: int = 1
+    eval_every: int = 25  # updates between evaluations (0: only at the end)
+    eval_episodes: int = 100
+    eval_horizon: int = 60
+    checkpoint_every: int = 50
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.policy, dict):
+            self.policy = PolicyConfig(**self.policy)
+        WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon)  # validates both
+        if self.evader not in (*EVADERS, "mixed"):
+            raise ValueError(f"evader must be one of {sorted(EVADERS) + ['mixed']}, got {self.evader!r}")
+        if self.advantage not in ("env", "agent"):
+            raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
+        for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.group_size < 2 and self.advantage == "env":
+            raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
+        if not (self.lr > 0 and 0 < self.clip < 1 and self.tau > 0 and self.noise_start >= 0 <= self.noise_end):
+            raise ValueError("lr, tau must be > 0, clip in (0, 1), noise_start/noise_end >= 0")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+PRESETS = {
+    # The paper's Algorithm and Implementation Details: G = 10, E = 600, T = 25, ε = 0.2, lr 1e-3
+    # (it gives no K for MAGRPO; K = 4 keeps the run within 10 minutes on 2 cores).
+    "paper": dict(group_size=10, groups=1, updates=600, horizon=25, epochs=4),
+    # Tuned (docs/results.md): episodes as long as the evaluation's, four groups per update.
+    "default": dict(group_size=10, groups=4, updates=150, horizon=60, epochs=4, eval_every=25),
+    # For tests: a few seconds.
+    "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
+                 eval_horizon=8, checkpoint_every=2, policy=dict(window=4)),
+}
+
+
+def make_config(preset: str = "default", file: str | Path | None = None, overrides: list[str] = ()) -> TrainConfig:
+    """Preset ← config file (JSON or TOML) ← `key=value` overrides (dotted keys for policy.*)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+    data = json.loads(json.dumps(PRESETS[preset]))
+    layers = []
+    if file is not None:
+        path = Path(file)
+        if not path.is_file():
+            raise FileNotFoundError(f"config file {str(path)!r} does not exist")
+        text = path.read_text()
+        try:
+            if path.suffix == ".toml":
+                import tomllib
+                layers.append(tomllib.loads(text))
+            else:
+                layers.append(json.loads(text))
+        except ValueError as err:
+            raise ValueError(f"config file {str(path)!r} is not valid {path.suffix.lstrip('.') or 'JSON'}: {err}")
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"override {item!r} is not key=value")
+        try:
+            value = json.loads(value)
+        except ValueError:
+            pass  # a bare string
+        layer: dict = {}
+        *parents, last = key.split(".")
+        node = layer
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[last] = value
+        layers.append(layer)
+    for layer in layers:
+        for key, value in layer.items():
+            if key == "policy" and isinstance(value, dict):
+                data.setdefault("policy", {}).update(value)
+            else:
+                data[key] = value
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"unknown config key(s) {sorted(unknown)}; known: {sorted(known)}")
+    pknown = {f.name for f in dataclasses.fields(PolicyConfig)}
+    if set(data.get("policy", {})) - pknown:
+        raise ValueError(f"unknown policy key(s) {sorted(set(data['policy']) - pknown)}; known: {sorted(pknown)}")
+    try:
+        return TrainConfig(**data)
+    except TypeError as err:
+        raise ValueError(f"bad config: {err}")
+
+
+def code_version() -> str:
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def evader_for(cfg: TrainConfig, update: int) -> str:
+    return cfg.evader if cfg.evader != "mixed" else ("heuristic", "random")[update % 2]
+
+
+def group_advantages(returns: np.ndarray, cfg: TrainConfig) -> tuple[np.ndarray, float]:
+    """Eq. 5 on returns (groups, G, N) → advantages of the same shape, fraction of zero-std groups."""
+    axis = 1 if cfg.advantage == "env" else 2  # over the G environments per agent, or over the N agents
+    mean = returns.mean(axis=axis, keepdims=True)
+    std = returns.std(axis=axis, keepdims=True)
+    return (returns - mean) / (std + cfg.tau), float((std < 1e-8).mean())
+
+
+@torch.no_grad()
+def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
+    """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps."""
+    evader = evader_for(cfg, update)
+    n, g, b = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups
+    world = PoolWorld(WorldConfig(n_pursuers=n, horizon=cfg.horizon), b, EVADERS[evader]())
+    seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
+    starts = world.sample_initial_state(seeds[b:])  # one initial state per group
+    obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
+    state = team.init_state(b, n)
+    all_obs, actions, active = [], [], []
+    rewards = np.zeros((b, n))
+    for _ in range(cfg.horizon):
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        mu, sigma, state = team.step(obs_t, state)
+        action = gaussian(mu, sigma, noise_std).sample()
+        all_obs.append(obs_t)
+        actions.append(action)
+        active.append(torch.as_tensor(~world.done))
+        result = world.step(action.double().numpy())
+        rewards += result.reward
+        obs = result.obs
+    returns = rewards / cfg.horizon  # R̄_g^i = R_g^i / T
+    batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2),
+                 mask=torch.stack(active, 1)[:, None, :].expand(b, n, cfg.horizon).float())
+    return batch, returns.reshape(cfg.groups, g, n), float(world.captured.mean()), evader
+
+
+def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
+    """Algorithm 1, lines 13–19: K epochs of PPO-clip against the frozen old policy (Eq. 6)."""
+    obs, actions, mask = batch["obs"], batch["actions"], batch["mask"]
+    adv = advantages[..., None]  # one advantage per agent trajectory, shared by its steps
+    with torch.no_grad():  # π_θold: the policy as it was before this update
+        old_logp = gaussian(*team(obs), noise_std).log_prob(actions).sum(-1)
+    count = mask.sum()
+    stats = {}
+    for _ in range(cfg.epochs):
+        dist = gaussian(*team(obs), noise_std)
+        logp = dist.log_prob(actions).sum(-1)
+        log_ratio = logp - old_logp
+        ratio = log_ratio.exp()  # ρ_{g,t}^i
+        surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
+        loss = -(surrogate * mask).sum() / count
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(team.parameters(), cfg.max_grad_norm)
+        optimizer.step()
+        with torch.no_grad():
+            stats = dict(objective=-loss.item(),
+                         approx_kl=(((ratio - 1) - log_ratio) * mask).sum().item() / count.item(),
+                         clip_fraction=(((ratio - 1).abs() > cfg.clip).float() * mask).sum().item() / count.item(),
+                         entropy=(dist.entropy().sum(-1) * mask).sum().item() / count.item())
+    return stats
+
+
+def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: int, horizon: int,
+                    seed: int = 0) -> tuple[int, int]:
+    """Deterministic (μ) trials on seeds disjoint from training's → (successes, episodes)."""
+    world = PoolWorld(WorldConfig(n_pursuers=n_pursuers, horizon=horizon), episodes, EVADERS[evader]())
+    pursuer = LearnedPursuer(team)
+    obs = world.reset(episode_seeds(seed, episodes))
+    pursuer.reset(episodes)
+    while not world.done.all():
+        obs = world.step(pursuer.act(obs)).obs
+    return int(world.captured.sum()), episodes
+
+
+def plot_log(csv_path: Path, png_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(csv_path.open()))
+    if not rows:
+        return
+    x = [int(r["update"]) for r in rows]
+    panels = ["mean_return", "success_rate", "approx_kl", "clip_fraction", "zero_std_fraction", "entropy"]
+    fig, axes = plt.subplots(2, 4, figsize=(15, 6))
+    for ax, key in zip(axes.flat, panels):
+        ax.plot(x, [float(r[key]) for r in rows], lw=0.8)
+        ax.set_title(key, fontsize=9)
+    ax = axes.flat[6]
+    for key in ("eval_heuristic", "eval_random"):
+        pts = [(int(r["update"]), float(r[key])) for r in rows if r[key] != ""]
+        if pts:
+            ax.plot(*zip(*pts), "o-", label=key)
+    ax.set_title("eval success (deterministic)", fontsize=9)
+    ax.legend(fontsize=7)
+    axes.flat[7].plot(x, [float(r["steps_per_s"]) for r in rows], lw=0.8)
+    axes.flat[7].set_title("env steps / s", fontsize=9)
+    for ax in axes.flat:
+        ax.set_xlabel("update", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool = True,
+          stop_after: int | None = None) -> dict:
+    """Train into `out` (config.json, log.csv, curves.png, checkpoint.pt, policy.pt, best.pt).
+
+    Resumes from out/checkpoint.pt when there is one (same config required); `stop_after`
+    ends this call after that many updates (checkpointed), as an interruption would.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr)
+    start, best = 0, -1.0
+    ckpt_path, log_path = out / CHECKPOINT, out / "log.csv"
+    if resume and ckpt_path.exists():
+        try:
+            ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        except Exception as err:  # truncated or not a torch file
+            raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
+        try:
+            if ckpt["config"] != cfg.to_dict():
+                raise ValueError(f"checkpoint {str(ckpt_path)!r} was trained with another config; "
+                                 f"use a new --out or the same config")
+            team.load_state_dict(ckpt["team"])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            torch.set_rng_state(ckpt["torch_rng"])
+            start, best = ckpt["update"], ckpt["best"]
+        except (KeyError, TypeError, RuntimeError) as err:
+            raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
+    (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "code_version": code_version()},
+                                                indent=2) + "\n")
+    if start == 0 or not log_path.exists():
+        with log_path.open("w", newline="") as f:
+            csv.writer(f).writerow(LOG_FIELDS)
+    t0 = time.perf_counter()
+    bar = tqdm(range(start, cfg.updates), initial=start, total=cfg.updates, disable=not progress, desc="MAGRPO")
+    for update in bar:
+        if stop_after is not None and update - start >= stop_after:
+            torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
+                            torch_rng=torch.get_rng_state(), update=update, best=best), ckpt_path)
+            return dict(updates=update, wall_s=time.perf_counter() - t0)
+        tick = time.perf_counter()
+        frac = update / max(cfg.updates - 1, 1)
+        noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing 0.5 → 0
+        team.eval()
+        batch, returns, success, evader = collect(team, cfg, update, noise_std)
+        advantages, zero_std = group_advantages(returns, cfg)
+        adv = torch.as_tensor(advantages.reshape(-1, cfg.n_pursuers), dtype=torch.float32)
+        team.train()
+        stats = ppo_update(team, optimizer, batch, adv, cfg, noise_std)
+        row = dict(update=update + 1, evader=evader, mean_return=float(returns.mean()), success_rate=success,
+                   zero_std_fraction=zero_std, noise_std=noise_std, **stats, eval_heuristic="", eval_random="")
+        last = update + 1 == cfg.updates
+        if last or (cfg.eval_every and (update + 1) % cfg.eval_every == 0):
+            team.eval()
+            for name in EVADERS:
+                ok, total = evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
+                                            seed=10_000 + update)
+                row[f"eval_{name}"] = ok / total
+            score = row["eval_heuristic"] + row["eval_random"]
+            if score > best:
+                best = score
+                save_policy(team, out / "best.pt", update=update + 1, eval_heuristic=row["eval_heuristic"],
+                            eval_random=row["eval_random"])
+        elapsed = time.perf_counter() - tick
+        row.update(wall_s=time.perf_counter() - t0,
+                   steps_per_s=cfg.group_size * cfg.groups * cfg.horizon / elapsed)
+        with log_path.open("a", newline="") as f:
+            csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
+        bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{success:.2f}", kl=f"{stats['approx_kl']:.4f}")
+        if (update + 1) % cfg.checkpoint_every == 0 or last:
+            torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
+                            torch_rng=torch.get_rng_state(), update=update + 1, best=best), ckpt_path)
+    save_policy(team, out / "policy.pt", updates=cfg.updates, code_version=code_version())
+    plot_log(log_path, out / "curves.png")
+    return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)

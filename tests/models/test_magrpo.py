@@ -1,0 +1,76 @@
+"""MAGRPO: advantages in both readings, config handling, a smoke run that resumes."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sharkswarm.models.magrpo import TrainConfig, group_advantages, make_config, train
+from sharkswarm.models.policy import load_policy
+
+torch.set_num_threads(1)
+
+
+def test_advantage_readings():
+    returns = np.array([[[1.0, 5.0], [3.0, 5.0], [2.0, 5.0]]])  # (groups=1, G=3, N=2)
+    adv_env, zero_env = group_advantages(returns, TrainConfig(advantage="env", group_size=3))
+    assert np.allclose(adv_env[0, :, 0], np.array([-1, 1, 0]) / (np.std([1, 3, 2]) + 1e-4))
+    assert np.allclose(adv_env[0, :, 1], 0.0) and zero_env == 0.5  # agent 1's group has no signal
+    adv_agent, zero_agent = group_advantages(returns, TrainConfig(advantage="agent", group_size=3))
+    assert np.allclose(adv_agent.sum(axis=2), 0.0) and (adv_agent[0, :, 0] < 0).all() and zero_agent == 0.0
+
+
+def test_config_layers_and_errors(tmp_path):
+    cfg = make_config("paper", overrides=["advantage=agent", "policy.window=8", "lr=0.002"])
+    assert (cfg.group_size, cfg.updates, cfg.horizon, cfg.advantage, cfg.policy.window, cfg.lr) == \
+        (10, 600, 25, "agent", 8, 0.002)
+    (tmp_path / "c.json").write_text(json.dumps({"epochs": 3, "policy": {"use_history": False}}))
+    cfg = make_config("default", tmp_path / "c.json")
+    assert cfg.epochs == 3 and not cfg.policy.use_history
+    for bad, message in [(["advantage=team"], "advantage"), (["nope=1"], "unknown config key"),
+                         (["policy.nope=1"], "unknown policy key"), (["groups"], "key=value"),
+                         (["n_pursuers=9"], "n_pursuers")]:
+        with pytest.raises(ValueError, match=message):
+            make_config("tiny", overrides=bad)
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_config("huge")
+    with pytest.raises(FileNotFoundError):
+        make_config("tiny", tmp_path / "missing.toml")
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ValueError, match="not valid json"):
+        make_config("tiny", tmp_path / "bad.json")
+
+
+def test_smoke_train_and_resume(tmp_path):
+    cfg = make_config("tiny")
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert len(rows) == cfg.updates
+    for row in rows:
+        for key in ("mean_return", "objective", "approx_kl", "entropy", "steps_per_s"):
+            assert math.isfinite(float(row[key])), key
+    assert any(float(r["approx_kl"]) > 0 for r in rows)  # the policy moved
+    assert rows[-1]["eval_heuristic"] != ""
+    for name in ("config.json", "curves.png", "checkpoint.pt", "policy.pt", "best.pt"):
+        assert (tmp_path / name).is_file(), name
+    assert "code_version" in json.loads((tmp_path / "config.json").read_text())
+    before = {k: v.clone() for k, v in load_policy(tmp_path / "policy.pt").state_dict().items()}
+    assert all(torch.isfinite(v).all() for v in before.values())
+    longer = make_config("tiny", overrides=["updates=4"])
+    with pytest.raises(ValueError, match="another config"):
+        train(longer, tmp_path, progress=False)  # the checkpoint's config differs
+    (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt"):
+        train(cfg, tmp_path, progress=False)
+
+
+def test_resume_continues_where_it_stopped(tmp_path):
+    cfg = make_config("tiny", overrides=["updates=4", "checkpoint_every=2"])
+    train(cfg, tmp_path / "full", progress=False)
+    full = [r["mean_return"] for r in csv.DictReader((tmp_path / "full" / "log.csv").open())]
+    assert train(cfg, tmp_path / "part", progress=False, stop_after=3)["updates"] == 3  # interrupted
+    train(cfg, tmp_path / "part", progress=False)  # resumed
+    assert [r["mean_return"] for r in csv.DictReader((tmp_path / "part" / "log.csv").open())] == full
