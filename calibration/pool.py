@@ -98,27 +98,22 @@ def calibrate_pool(frames: Iterable[Frame], markers: MarkerConfig | None = None,
     mapping = fit_pool_mapping(corners, markers, intrinsics)
     errors = mapping.marker_errors_px
     if max(errors.values()) > max_error_px:
-        culprit, held_out = _culprit(corners, markers, intrinsics)
+        culprit, rest = _culprit(corners, markers, intrinsics)
         raise CalibrationError(
-            f"pool calibration refused: reference marker {culprit} is off (RMS error {errors[culprit]:.2f} px, "
-            f"{held_out:.2f} px against a fit of the others; threshold {max_error_px} px); check that it lies at "
+            f"pool calibration refused: reference marker {culprit} is off (RMS error {errors[culprit]:.2f} px; without "
+            f"it the others agree to {rest:.2f} px; threshold {max_error_px} px); check that it lies at "
             f"{markers.reference_positions[culprit]} m with its top edge towards +y. Errors per marker (px): "
             + ", ".join(f"{m}: {e:.2f}" for m, e in errors.items()))
     return Calibration(size, intrinsics, mapping)
 
 
 def _culprit(corners: dict[int, np.ndarray], markers: MarkerConfig, intrinsics: Intrinsics | None) -> tuple[int, float]:
-    """The marker that disagrees most with a mapping fitted to the other markers, and its error (px).
+    """The marker without which the other markers agree best, and their RMS error (px) then.
 
-    A least-squares fit spreads one misplaced marker's offset over all markers; leaving
-    each marker out in turn isolates it.
+    A least-squares fit spreads one misplaced marker's offset over all markers; fitting
+    the others without each marker in turn isolates it.
     """
-    held_out = {}
-    for m in corners:
-        others = {k: v for k, v in corners.items() if k != m}
-        fit = fit_pool_mapping(others, markers, intrinsics)
-        img = corners[m] if intrinsics is None else intrinsics.undistort(corners[m])
-        projected = cv2.perspectiveTransform(markers.reference_corners(m)[None], np.linalg.inv(fit.homography))[0]
-        held_out[m] = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=1))))
-    culprit = max(held_out, key=held_out.get)
-    return culprit, held_out[culprit]
+    rest = {m: fit_pool_mapping({k: v for k, v in corners.items() if k != m}, markers, intrinsics).rms_error_px
+            for m in corners}
+    culprit = min(rest, key=rest.get)
+    return culprit, rest[culprit]

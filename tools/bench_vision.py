@@ -92,6 +92,7 @@ def accuracy(n_frames: int = 300, fps: float = 30.0, seed: int = 3) -> dict:
             "position_rmse_m": float(np.sqrt(np.mean(pos_err ** 2))), "position_max_m": float(pos_err.max()),
             "heading_rmse_deg": float(np.degrees(np.sqrt(np.mean(head_err ** 2)))),
             "coverage": covered / (3 * n_frames), "identity_switches": int(switches), "ghost_tracks": len(ghosts),
+            "missed_sightings_fraction": 1 - tracker.stats.sightings / (3 * n_frames),
             "rejected": tracker.stats.rejected, "full_searches": tracker.stats.full_searches,
             "unknown_markers": sum(tracker.stats.unknown_markers.values())}
 

@@ -27,10 +27,12 @@ def test_pool_mapping_round_trips_to_millimetres(intrinsics):
     np.testing.assert_allclose(cal.pool_to_image(pool), rig.pool_to_image(pool), atol=1.0)
 
 
-def test_a_misplaced_reference_marker_is_named():
+@pytest.mark.parametrize("marker_id", [40, 42])
+def test_a_misplaced_reference_marker_is_named(marker_id):
     moved = dict(MarkerConfig().reference_positions)
-    moved[42] = (1.8, 1.85)  # the marker lies 11 cm from where the calibration expects it
-    with pytest.raises(CalibrationError, match="reference marker 42 is off"):
+    x, y = moved[marker_id]
+    moved[marker_id] = (x + 0.05, y - 0.04)  # the marker lies 6 cm from where the calibration expects it
+    with pytest.raises(CalibrationError, match=f"reference marker {marker_id} is off"):
         calibrate_pool(frames(markers=MarkerConfig(reference_positions=moved)), intrinsics=INTRINSICS)
 
 
