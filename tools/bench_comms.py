@@ -43,32 +43,41 @@ def _percentiles(samples_s: list[float]) -> dict:
 
 
 def bench_bus(seconds: float, rate: float = 30.0, robots: int = 6) -> dict:
-    """Tracks of `robots` robots at `rate` Hz between two peers on loopback TCP: publish → callback latency."""
+    """Tracks of `robots` robots at `rate` Hz from this process to a subscriber process over
+    loopback TCP: latency from publish() to the subscriber's callback (perf_counter is system-wide)."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    latencies, arrived = [], threading.Event()
-    with Bus(BusConfig(pool="bench", listen=(endpoint,)), "subscriber") as sub, \
-            Bus(BusConfig(pool="bench", connect=(endpoint,)), "publisher") as pub:
-        def on_tracks(msg: schemas.Tracks) -> None:
-            latencies.append(time.perf_counter() - msg.stamp)
-            arrived.set()
-        sub.on_tracks(on_tracks)
-        poses = tuple(schemas.RobotPose(i, 0.1 * i, -0.1 * i, 0.5, 0.05, 0.0) for i in range(robots))
-        deadline = time.monotonic() + 10.0
-        while not arrived.is_set() and time.monotonic() < deadline:  # wait for the route
-            pub.publish(schemas.Tracks(time.perf_counter(), 0, poses))
-            arrived.wait(0.05)
-        time.sleep(0.2)
-        latencies.clear()
-        n = int(seconds * rate)
-        start = time.perf_counter()
-        for k in range(n):
-            next_t = start + k / rate
-            time.sleep(max(0.0, next_t - time.perf_counter()))
-            pub.publish(schemas.Tracks(time.perf_counter(), k + 1, poses))
-        time.sleep(0.2)
-    out = _percentiles(latencies)
-    out.update(sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate, robots=robots)
-    return out
+    sub = subprocess.Popen([sys.executable, __file__, "--bus-subscriber", endpoint], stdin=subprocess.PIPE,
+                           stdout=subprocess.PIPE, text=True)
+    poses = tuple(schemas.RobotPose(i, 0.1 * i, -0.1 * i, 0.5, 0.05, 0.0) for i in range(robots))
+    n = int(seconds * rate)
+    try:
+        assert sub.stdout.readline().strip() == "up"
+        with Bus(BusConfig(pool="bench", connect=(endpoint,)), "publisher") as pub:
+            time.sleep(1.0)  # routes up
+            start = time.perf_counter()
+            for k in range(n):
+                time.sleep(max(0.0, start + k / rate - time.perf_counter()))
+                pub.publish(schemas.Tracks(time.perf_counter(), k, poses))
+            time.sleep(0.3)
+            out, _ = sub.communicate("\n", timeout=30)
+    finally:
+        sub.kill()
+        sub.wait()
+    latencies = json.loads(out.strip().splitlines()[-1])
+    result = _percentiles(latencies)
+    result.update(sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate,
+                  robots=robots)
+    return result
+
+
+def bus_subscriber(endpoint: str) -> None:
+    """The subscriber process of bench_bus: records latencies until a line arrives on stdin."""
+    latencies = []
+    with Bus(BusConfig(pool="bench", listen=(endpoint,)), "subscriber") as bus:
+        bus.on_tracks(lambda msg: latencies.append(time.perf_counter() - msg.stamp))
+        print("up", flush=True)
+        sys.stdin.readline()
+    print(json.dumps(latencies))
 
 
 def bench_liveliness(how: str, trials: int = 5) -> dict:
@@ -166,7 +175,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bus-seconds", type=float, default=20.0)
     ap.add_argument("--ber-frames", type=int, default=100_000)
+    ap.add_argument("--bus-subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.bus_subscriber:
+        return bus_subscriber(args.bus_subscriber)
     result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
               f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
     result["codec"] = bench_codec()
