@@ -44,3 +44,13 @@ def test_too_few_views_is_an_error():
     blank = [Frame(k, 0.0, np.full((600, 800), 128, np.uint8)) for k in range(6)]
     with pytest.raises(CalibrationError, match="only 0 of 6 frames show the ChArUco board"):
         calibrate_intrinsics(blank)
+
+
+def test_cli_writes_an_intrinsics_file(tmp_path):
+    from sharkswarm.calibration import Calibration
+    from sharkswarm.runtime.cli import main
+    for frame in board_views(CharucoBoardSpec(), 8):
+        cv2.imwrite(str(tmp_path / f"view{frame.index:02d}.png"), frame.image)
+    assert main(["calibrate", "intrinsics", "--images", str(tmp_path), "--out", str(tmp_path / "cam.toml")]) == 0
+    cal = Calibration.load(tmp_path / "cam.toml")
+    assert cal.pool is None and cal.intrinsics.camera_matrix[0, 0] == pytest.approx(700, rel=0.03)
