@@ -13,11 +13,12 @@ STEP = 0.05  # s per pool step
 
 @pytest.fixture
 def rig(request):
-    """(pool, radio, link) on a manual clock; the link is polled by hand."""
+    """(pool, radio, link) on a manual clock; the link is polled by hand and repeats no commands
+    (its repetition runs on the wall clock)."""
     faults = getattr(request, "param", FaultModel())
     pool = SimulatedPool(seed=3)
     radio = MockRadio(pool, faults, seed=1)
-    link = SerialLink(radio.port)
+    link = SerialLink(radio.port, repeat_period=float("inf"))
     yield pool, radio, link
     link.close()
     radio.close()
