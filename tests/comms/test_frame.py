@@ -19,8 +19,10 @@ messages = st.one_of(
     st.builds(rf.Telemetry, omega, offset, u16, st.sampled_from(rf.Failsafe), u16.map(lambda q: q / rf.BATTERY_SCALE)),
 )
 frames = st.builds(rf.Frame, st.integers(0, 255), st.integers(0, 255), u16, messages)
+no_deadline = settings(deadline=None)  # no per-example time limit: the test machine is shared
 
 
+@no_deadline
 @given(frames)
 def test_round_trip_every_message(f):
     wire = rf.encode(f)
@@ -29,6 +31,7 @@ def test_round_trip_every_message(f):
     assert rf.decode(wire) == f
 
 
+@no_deadline
 @given(st.floats(0, 65.5), st.floats(-32.7, 32.7))
 def test_set_cpg_quantises_to_the_wire_step(w, b):
     got = rf.decode(rf.encode(rf.Frame(1, rf.HOST_ID, 0, rf.SetCpg(w, b)))).msg
@@ -42,7 +45,7 @@ def test_out_of_range_commands_are_not_encoded(msg):
         rf.encode(rf.Frame(1, rf.HOST_ID, 0, msg))
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(frames, st.data())
 def test_every_frame_with_corrupted_bytes_is_rejected(f, data):
     wire = bytearray(rf.encode(f))
@@ -56,6 +59,7 @@ def test_every_frame_with_corrupted_bytes_is_rejected(f, data):
 garbage = st.binary(max_size=60)
 
 
+@no_deadline
 @given(st.lists(st.tuples(garbage, frames), max_size=8), st.data())
 def test_garbage_with_interleaved_frames_yields_exactly_the_frames(pairs, data):
     stream = b"".join(g + b"\x00" + rf.encode(f) for g, f in pairs) + data.draw(garbage)
@@ -65,6 +69,7 @@ def test_garbage_with_interleaved_frames_yields_exactly_the_frames(pairs, data):
     assert got == [f for _, f in pairs]
 
 
+@no_deadline
 @given(garbage, frames, frames)
 def test_decoder_resynchronises_within_one_frame(junk, first, second):
     got = rf.StreamDecoder().feed(junk + rf.encode(first) + rf.encode(second))

@@ -3,7 +3,7 @@
 import logging
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sharkswarm.comms import schemas as s
@@ -19,8 +19,10 @@ messages = st.one_of(
               st.integers(0, 3), st.floats(0, 20, width=32)),
     st.builds(s.Event, stamp, st.sampled_from(s.EventKind), st.integers(-1, 63), st.text(max_size=60)),
 )
+no_deadline = settings(deadline=None)  # no per-example time limit: the test machine is shared
 
 
+@no_deadline
 @given(messages)
 def test_round_trip(msg):
     assert s.decode(s.encode(msg), type(msg)) == msg
@@ -31,6 +33,7 @@ def test_tracks_of_six_robots_are_compact():
     assert len(s.encode(tracks)) == 4 + 13 + 7 * 22
 
 
+@no_deadline
 @given(messages, st.data())
 def test_truncated_or_extended_payloads_are_rejected(msg, data):
     payload = s.encode(msg)
@@ -42,6 +45,7 @@ def test_truncated_or_extended_payloads_are_rejected(msg, data):
             s.decode(payload + b"\x00" * data.draw(st.integers(1, 30)), type(msg))
 
 
+@no_deadline
 @given(st.binary(max_size=200))
 def test_random_bytes_never_crash(payload):
     try:
