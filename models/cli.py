@@ -36,6 +36,23 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    """MAGRPO training (needs the train extra: torch)."""
+    try:
+        import torch
+
+        from . import magrpo
+    except ImportError as err:
+        raise ValueError(f"training needs torch (pip install 'sharkswarm[train]'): {err}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    config = magrpo.make_config(args.preset, args.config, args.overrides)
+    figures = magrpo.train(config, args.out, resume=not args.fresh, progress=not args.quiet)
+    print(f"trained {figures['updates']} updates in {figures['wall_s']:.0f} s; policy: {args.out}/policy.pt, "
+          f"best: {args.out}/best.pt, log: {args.out}/log.csv, curves: {args.out}/curves.png")
+    return 0
+
+
 def _add_world_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evader", default="heuristic", choices=sorted(ev.EVADERS), help="evader policy")
     p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
@@ -58,6 +75,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo.png", help="trajectory PNG")
     _add_world_args(p)
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("train", help="train the M²GRPO pursuers (MAGRPO, Mamba policy)")
+    p.add_argument("--preset", default="default", help="paper, default or tiny")
+    p.add_argument("--config", help="JSON or TOML file of config keys (applied over the preset)")
+    p.add_argument("--out", required=True, help="run folder: log.csv, curves.png, checkpoint.pt, policy.pt")
+    p.add_argument("--fresh", action="store_true", help="do not resume from OUT/checkpoint.pt")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides, e.g. advantage=agent "
+                   "policy.window=8")
+    p.set_defaults(func=cmd_train)
     return parser
 
 

@@ -46,6 +46,16 @@ def make_pursuer(spec: str, config: WorldConfig):
     if not path.exists():
         raise FileNotFoundError(f"pursuer {spec!r} is neither a heuristic ({', '.join(HEURISTIC_PURSUERS)}) "
                                 f"nor an existing policy file")
+    if path.suffix == ".pt":  # a trained policy or training checkpoint; torch only on this path
+        try:
+            from .policy import LearnedPursuer, load_policy
+        except ImportError as err:
+            raise ValueError(f"pursuer file {spec!r} needs torch (pip install 'sharkswarm[train]'): {err}")
+        team = load_policy(path)
+        if not team.shared and team.n_pursuers != config.n_pursuers:
+            raise ValueError(f"pursuer file {spec!r} has one network per pursuer for {team.n_pursuers} "
+                             f"pursuers; the world has {config.n_pursuers}")
+        return LearnedPursuer(team, name=path.stem)
     raise ValueError(f"pursuer file {spec!r}: no loader for {path.suffix or 'this'} files")
 
 

@@ -45,9 +45,9 @@ class TrainConfig:
     n_pursuers: int = 2
     evader: str = "mixed"  # "heuristic" (flee), "random", or "mixed" (alternating per update)
     group_size: int = 10  # G: environments per group, all from one initial state
-    groups: int = 4  # groups per update (the paper: 1)
-    updates: int = 150  # E: episodes of Algorithm 1
-    horizon: int = 60  # T: steps per training episode
+    groups: int = 2  # groups per update (the paper: 1)
+    updates: int = 100  # E: episodes of Algorithm 1
+    horizon: int = 40  # T: steps per training episode
     epochs: int = 4  # K
     lr: float = 1e-3
     clip: float = 0.2  # ε
@@ -58,7 +58,7 @@ class TrainConfig:
     noise_end: float = 0.0
     shared: bool = True  # one network for all pursuers (False: one per pursuer)
     seed: int = 1
-    eval_every: int = 25  # updates between evaluations (0: only at the end)
+    eval_every: int = 20  # updates between evaluations (0: only at the end)
     eval_episodes: int = 100
     eval_horizon: int = 60
     checkpoint_every: int = 50
@@ -88,8 +88,8 @@ PRESETS = {
     # The paper's Algorithm and Implementation Details: G = 10, E = 600, T = 25, ε = 0.2, lr 1e-3
     # (it gives no K for MAGRPO; K = 4 keeps the run within 10 minutes on 2 cores).
     "paper": dict(group_size=10, groups=1, updates=600, horizon=25, epochs=4),
-    # Tuned (docs/results.md): episodes as long as the evaluation's, four groups per update.
-    "default": dict(group_size=10, groups=4, updates=150, horizon=60, epochs=4, eval_every=25),
+    # Tuned (docs/results.md): longer episodes, two groups (initial states) per update.
+    "default": dict(group_size=10, groups=2, updates=100, horizon=40, epochs=4, eval_every=20),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, policy=dict(window=4)),

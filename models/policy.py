@@ -255,6 +255,10 @@ def load_policy(path: str | Path) -> TeamPolicy:
         data = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # truncated, not a torch file, …
         raise ValueError(f"policy file {str(path)!r} is not a readable checkpoint ({type(err).__name__}: {err})")
+    if isinstance(data, dict) and "team" in data and "config" in data:  # a training checkpoint (magrpo.py)
+        cfg = data["config"]
+        data = {"format": CHECKPOINT_FORMAT, "policy_config": cfg.get("policy", {}), "shared": cfg.get("shared"),
+                "n_pursuers": cfg.get("n_pursuers"), "state_dict": data["team"]}
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"policy file {str(path)!r} is not a {CHECKPOINT_FORMAT} checkpoint")
     try:
