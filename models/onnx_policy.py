@@ -1,0 +1,141 @@
+"""Run an exported policy step graph with onnxruntime (torch-free: the pool computer's side).
+
+`OnnxPolicy` loads the graph and its model card, builds the episode-start state and steps
+it after validating every input; `OnnxPursuer` holds the state per pursuer and serves the
+pursuer interface of sim/pursuers.py (`reset`, `act`), so `shark-policy eval` and the
+runtime's agents run exactly the graph that goes to the pool.
+
+Graph interface (models/export.py writes it; batch axis M is dynamic, K = N − 1):
+
+    inputs   self_obs (M, 6), evader_obs (M, 9), teammates (M, K, 4), teammate_mask (M, K) bool,
+             conv_state, ssm_state, window (M, L, h), valid (M, L) bool
+    outputs  mu (M, 2), sigma (M, 2), next_conv_state, next_ssm_state, next_window, next_valid
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.observation import EVADER_SLICE, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START
+from .model_card import CARD_KEY, ModelCard
+
+OBS_INPUTS = ("self_obs", "evader_obs", "teammates", "teammate_mask")
+STATE_NAMES = ("conv_state", "ssm_state", "window", "valid")
+OUTPUTS = ("mu", "sigma") + tuple(f"next_{name}" for name in STATE_NAMES)
+
+
+@dataclass
+class PolicyState:
+    """Recurrent state of M pursuers for one model (arrays with the batch axis first)."""
+
+    model_id: str
+    arrays: dict[str, np.ndarray]
+
+    @property
+    def batch_size(self) -> int:
+        return next(iter(self.arrays.values())).shape[0]
+
+    def take(self, index) -> "PolicyState":
+        return PolicyState(self.model_id, {k: v[index] for k, v in self.arrays.items()})
+
+
+class OnnxPolicy:
+    """An exported step graph and its model card."""
+
+    def __init__(self, path: str | Path, threads: int = 1):
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy graph {str(path)!r} does not exist")
+        blob = path.read_bytes()
+        self.path = path
+        self.model_id = hashlib.sha256(blob).hexdigest()[:16]
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(blob, options, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own exception types
+            raise ValueError(f"{str(path)!r} is not a loadable ONNX graph: {err}") from None
+        meta = self.session.get_modelmeta().custom_metadata_map
+        if CARD_KEY not in meta:
+            raise ValueError(f"{str(path)!r} has no sharkswarm model card (metadata key {CARD_KEY!r})")
+        self.card = ModelCard.from_json(meta[CARD_KEY])
+        inputs = {i.name: i for i in self.session.get_inputs()}
+        expected = set(OBS_INPUTS + STATE_NAMES)
+        if set(inputs) != expected or {o.name for o in self.session.get_outputs()} != set(OUTPUTS):
+            raise ValueError(f"{str(path)!r} does not have the step-graph interface: inputs {sorted(inputs)}")
+        # State shapes after the batch axis, read off the graph itself.
+        self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}
+        self.state_dtypes = {name: np.bool_ if "bool" in inputs[name].type else np.float32 for name in STATE_NAMES}
+
+    def initial_state(self, batch_size: int) -> PolicyState:
+        """The episode-start state: zeros, and no valid history."""
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        return PolicyState(self.model_id, {name: np.zeros((batch_size, *self.state_shapes[name]),
+                                                          dtype=self.state_dtypes[name])
+                                           for name in STATE_NAMES})
+
+    def step(self, obs: np.ndarray, state: PolicyState) -> tuple[np.ndarray, np.ndarray, PolicyState]:
+        """μ, σ (M, 2) and the next state for flat observations obs (M, D) of one team size."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2:
+            raise ValueError(f"observations must be (M, D), got shape {obs.shape}")
+        width = obs.shape[1] - TEAMMATES_START
+        if width < 0 or width % TEAMMATE_DIM:
+            raise ValueError(f"observation width {obs.shape[1]} is not 15 + 4 (N − 1) for any team size N")
+        n_pursuers = width // TEAMMATE_DIM + 1
+        if n_pursuers not in self.card.team_sizes:
+            raise ValueError(f"team size {n_pursuers} not supported by this model ({self.card.team_sizes})")
+        if not np.isfinite(obs).all():
+            bad = sorted(set(np.nonzero(~np.isfinite(obs))[0].tolist()))
+            raise ValueError(f"observations of rows {bad} contain NaN or infinite values")
+        self._check_state(state, obs.shape[0])
+        mates = obs[:, TEAMMATES_START:].reshape(obs.shape[0], n_pursuers - 1, TEAMMATE_DIM)
+        feed = {"self_obs": np.ascontiguousarray(obs[:, SELF_SLICE]),
+                "evader_obs": np.ascontiguousarray(obs[:, EVADER_SLICE]),
+                "teammates": np.ascontiguousarray(mates),
+                "teammate_mask": np.ones(mates.shape[:2], dtype=np.bool_), **state.arrays}
+        mu, sigma, *next_state = self.session.run(OUTPUTS, feed)
+        return mu, sigma, PolicyState(self.model_id, dict(zip(STATE_NAMES, next_state)))
+
+    def _check_state(self, state: PolicyState, batch: int) -> None:
+        if not isinstance(state, PolicyState):
+            raise TypeError(f"state must be a PolicyState from initial_state(), got {type(state).__name__}")
+        if state.model_id != self.model_id:
+            raise ValueError(f"state belongs to another model ({state.model_id}), not {self.model_id}")
+        for name in STATE_NAMES:
+            arr = state.arrays.get(name)
+            want = (batch, *self.state_shapes[name])
+            if arr is None or arr.shape != want:
+                raise ValueError(f"state {name} must have shape {want}, got "
+                                 f"{None if arr is None else arr.shape}")
+
+
+class OnnxPursuer:
+    """Deterministic pursuers (actions μ) from an exported graph, one recurrent state each."""
+
+    def __init__(self, policy: OnnxPolicy | str | Path, name: str | None = None):
+        self.policy = policy if isinstance(policy, OnnxPolicy) else OnnxPolicy(policy)
+        self.name = name or self.policy.path.stem
+        self.state: PolicyState | None = None
+
+    def reset(self, batch_size: int) -> None:
+        self.state = None  # sized at the first act(), when the team size is known
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (B, N, 2) for observations (B, N, D), stepping every pursuer's state."""
+        obs = np.asarray(obs)
+        b, n, d = obs.shape
+        if self.state is None:
+            self.state = self.policy.initial_state(b * n)
+        elif self.state.batch_size != b * n:
+            raise ValueError(f"{b}×{n} pursuers after an episode started with {self.state.batch_size}; call reset()")
+        mu, _, self.state = self.policy.step(obs.reshape(b * n, d), self.state)
+        return mu.reshape(b, n, 2).astype(np.float64)
