@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class RobotTelemetry:
+class ReceivedTelemetry:
     """The latest telemetry of one robot and when it arrived (host monotonic s)."""
 
     received: float
@@ -40,7 +40,7 @@ class SerialLink:
         self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
         self.read_timeout = read_timeout
         self.decoder = rf.StreamDecoder()
-        self.telemetry: dict[int, RobotTelemetry] = {}
+        self.telemetry: dict[int, ReceivedTelemetry] = {}
         self.reconnects = 0  # successful opens after the first
         self.unsent = 0  # frames that could not be written (port down)
         self._port: serial.SerialBase | None = None
@@ -120,7 +120,7 @@ class SerialLink:
         now = time.monotonic()
         for f in frames:
             if isinstance(f.msg, rf.Telemetry) and f.dst == self.host_id:
-                self.telemetry[f.src] = RobotTelemetry(now, f.seq, f.msg)
+                self.telemetry[f.src] = ReceivedTelemetry(now, f.seq, f.msg)
         return frames
 
     # ---- lifecycle ------------------------------------------------------------------

@@ -1,5 +1,7 @@
 """The mock radio end to end: host SerialLink → pty → fault channels → simulated firmware → pool world."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,21 @@ def test_fault_channel_loss_rates(faults, expect):
     lost = sum(channel.transmit(b"x\x00") is None for _ in range(20000))
     radio.close()
     assert lost / 20000 == pytest.approx(expect, abs=0.03)
+
+
+def test_pool_and_link_run_in_real_time():
+    pool = SimulatedPool(seed=1)
+    radio = MockRadio(pool)
+    pool.start(period=0.005)
+    try:
+        with SerialLink(radio.port).start() as link:
+            link.set_command(0, 1.0, 0.2)
+            deadline = time.monotonic() + 5.0
+            while 0 not in link.telemetry and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert link.telemetry[0].telemetry.failsafe == rf.Failsafe.ACTIVE
+            with pool.lock:
+                assert pool.robots[0].command == (1.0, 0.2)
+    finally:
+        pool.stop()
+        radio.close()
