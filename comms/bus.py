@@ -19,7 +19,7 @@ import dataclasses
 import json
 import logging
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import zenoh
