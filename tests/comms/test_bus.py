@@ -64,13 +64,15 @@ def test_every_message_crosses_the_bus(pair):
     sent = [s.Tracks(1.0, 7, (s.RobotPose(0, 0.5, -0.5, 1.0, 0.1, 0.0),)), s.Command(1.0, 2, 9, 1.5, -0.25),
             s.Command(1.0, 3, 9, 1.5, -0.25), s.RobotTelemetry(1.0, 4, 1.5, -0.25, 9, 1, 7.5),
             s.Event(2.0, s.EventKind.CAPTURE, 1, "pursuer 1")]
-    warm_up = s.Tracks(0.0, 0, ())
-    assert wait_for(lambda: (b.publish(warm_up), got)[1], timeout=5.0)  # wait until routes are up
+    warm_ups = [s.Tracks(0.0, 0, ()), s.Command(0.0, 2, 0, 0.0, 0.0), s.RobotTelemetry(0.0, 0, 0.0, 0.0, 0, 0, 0.0),
+                s.Event(0.0, s.EventKind.START)]
+    assert wait_for(lambda: ([b.publish(m) for m in warm_ups], all(m in got for m in warm_ups))[1])  # routes up
     for msg in sent:
         b.publish(msg)
     expected = [s.decode(s.encode(m)) for m in sent if not (isinstance(m, s.Command) and m.robot_id == 3)]
-    assert wait_for(lambda: len([m for m in got if m != warm_up]) >= len(expected))
-    assert [m for m in got if m != warm_up] == expected
+    arrived = lambda: [m for m in got if m not in warm_ups]  # noqa: E731
+    assert wait_for(lambda: len(arrived()) >= len(expected))
+    assert sorted(arrived(), key=repr) == sorted(expected, key=repr)  # no order across keys is promised
 
 
 def test_bad_payloads_are_counted_and_dropped(pair):
