@@ -53,6 +53,23 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """The policy as a recurrent ONNX step graph with its model card (needs the train extra)."""
+    try:
+        from .export import export_policy
+    except ImportError as err:
+        raise ValueError(f"export needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
+    card = export_policy(args.checkpoint, args.out, pursuer_index=args.pursuer_index,
+                         eval_episodes=args.eval_episodes, seed=args.seed)
+    print(f"exported {card.variant} {card.role} policy to {args.out} (team sizes {card.team_sizes}, "
+          f"dt {card.dt} s, history L = {card.history_length})")
+    for evader, figures in card.evaluation.items():
+        print(f"  vs {evader} evader: success {100 * figures['success_rate']:.0f} % "
+              f"(95 % CI {100 * figures['ci_low']:.0f}–{100 * figures['ci_high']:.0f} %) "
+              f"over {figures['episodes']} trials")
+    return 0
+
+
 def _add_world_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evader", default="heuristic", choices=sorted(ev.EVADERS), help="evader policy")
     p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
@@ -85,6 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides, e.g. advantage=agent "
                    "policy.window=8")
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("export", help="export a policy as a recurrent ONNX step graph with a model card")
+    p.add_argument("checkpoint", help="policy file or training checkpoint (.pt)")
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.add_argument("--pursuer-index", type=int, default=0, help="which network of a per-pursuer policy")
+    p.add_argument("--eval-episodes", type=int, default=100,
+                   help="trials per evader measured on the exported graph for the model card (0: none)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_export)
     return parser
 
 

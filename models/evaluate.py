@@ -56,7 +56,15 @@ def make_pursuer(spec: str, config: WorldConfig):
             raise ValueError(f"pursuer file {spec!r} has one network per pursuer for {team.n_pursuers} "
                              f"pursuers; the world has {config.n_pursuers}")
         return LearnedPursuer(team, name=path.stem)
-    raise ValueError(f"pursuer file {spec!r}: no loader for {path.suffix or 'this'} files")
+    if path.suffix == ".onnx":  # an exported step graph: onnxruntime only, as on the pool computer
+        from .onnx_policy import OnnxPursuer
+
+        pursuer = OnnxPursuer(path)
+        if config.n_pursuers not in pursuer.policy.card.team_sizes:
+            raise ValueError(f"pursuer file {spec!r} supports team sizes {pursuer.policy.card.team_sizes}, "
+                             f"not {config.n_pursuers}")
+        return pursuer
+    raise ValueError(f"pursuer file {spec!r}: no loader for {path.suffix or 'this'} files (.pt or .onnx)")
 
 
 @dataclass

@@ -44,7 +44,7 @@ class RMSNormGated(nn.Module):
 
     def forward(self, x: Tensor, z: Tensor) -> Tensor:
         x = x * F.silu(z)
-        g = x.reshape(*x.shape[:-1], -1, self.group_size)
+        g = x.unflatten(-1, (-1, self.group_size))
         g = g * torch.rsqrt(g.pow(2).mean(-1, keepdim=True) + self.eps)
         return g.flatten(-2) * self.weight
 
@@ -136,9 +136,9 @@ class Mamba2(nn.Module):
     def _ssm_inputs(self, xbc: Tensor, dt: Tensor):
         """Split the conv output into x (…, H, P), B, C (…, H, N) with B, C shared per group; Δ and A."""
         x, b, c = torch.split(xbc, [self.d_inner, self.ngroups * self.d_state, self.ngroups * self.d_state], -1)
-        x = x.reshape(*x.shape[:-1], self.nheads, self.headdim)
+        x = x.unflatten(-1, (self.nheads, self.headdim))
         group_of_head = torch.arange(self.nheads, device=xbc.device) // (self.nheads // self.ngroups)
-        b, c = (t.reshape(*t.shape[:-1], self.ngroups, self.d_state)[..., group_of_head, :] for t in (b, c))
+        b, c = (t.unflatten(-1, (self.ngroups, self.d_state))[..., group_of_head, :] for t in (b, c))
         dt = F.softplus(dt + self.dt_bias)
         a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
         return x, b, c, dt, a
@@ -173,7 +173,11 @@ class Mamba2(nn.Module):
 
     def scan(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
         """`forward` computed by stepping (a Python loop over L): the form deployment exports."""
-        conv_state, ssm_state = state if state is not None else self.init_state(u.shape[0], u.dtype, u.device)
+        if state is None:  # zeros broadcast from u's batch, so that an exported graph keeps it dynamic
+            zero = u[:, 0, :1, None] * 0  # (B, 1, 1); u is finite
+            conv_zeros, ssm_zeros = self.init_state(1, u.dtype, u.device)
+            state = (zero + conv_zeros, zero[..., None] + ssm_zeros)
+        conv_state, ssm_state = state
         ys = []
         for t in range(u.shape[1]):
             y, conv_state, ssm_state = self.step(u[:, t], conv_state, ssm_state)

@@ -5,7 +5,8 @@ it after validating every input; `OnnxPursuer` holds the state per pursuer and s
 pursuer interface of sim/pursuers.py (`reset`, `act`), so `shark-policy eval` and the
 runtime's agents run exactly the graph that goes to the pool.
 
-Graph interface (models/export.py writes it; batch axis M is dynamic, K = N − 1):
+Graph interface (models/export.py writes it; batch axis M is dynamic; K = 5 teammate slots,
+the N − 1 real teammates first, the rest masked out):
 
     inputs   self_obs (M, 6), evader_obs (M, 9), teammates (M, K, 4), teammate_mask (M, K) bool,
              conv_state, ssm_state, window (M, L, h), valid (M, L) bool
@@ -72,6 +73,7 @@ class OnnxPolicy:
             raise ValueError(f"{str(path)!r} does not have the step-graph interface: inputs {sorted(inputs)}")
         # State shapes after the batch axis, read off the graph itself.
         self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}
+        self.teammate_slots = int(inputs["teammates"].shape[1])
         self.state_dtypes = {name: np.bool_ if "bool" in inputs[name].type else np.float32 for name in STATE_NAMES}
 
     def initial_state(self, batch_size: int) -> PolicyState:
@@ -97,11 +99,13 @@ class OnnxPolicy:
             bad = sorted(set(np.nonzero(~np.isfinite(obs))[0].tolist()))
             raise ValueError(f"observations of rows {bad} contain NaN or infinite values")
         self._check_state(state, obs.shape[0])
-        mates = obs[:, TEAMMATES_START:].reshape(obs.shape[0], n_pursuers - 1, TEAMMATE_DIM)
+        mates = np.zeros((obs.shape[0], self.teammate_slots, TEAMMATE_DIM), dtype=np.float32)
+        mates[:, : n_pursuers - 1] = obs[:, TEAMMATES_START:].reshape(obs.shape[0], n_pursuers - 1, TEAMMATE_DIM)
+        mask = np.zeros((obs.shape[0], self.teammate_slots), dtype=np.bool_)
+        mask[:, : n_pursuers - 1] = True
         feed = {"self_obs": np.ascontiguousarray(obs[:, SELF_SLICE]),
                 "evader_obs": np.ascontiguousarray(obs[:, EVADER_SLICE]),
-                "teammates": np.ascontiguousarray(mates),
-                "teammate_mask": np.ones(mates.shape[:2], dtype=np.bool_), **state.arrays}
+                "teammates": mates, "teammate_mask": mask, **state.arrays}
         mu, sigma, *next_state = self.session.run(OUTPUTS, feed)
         return mu, sigma, PolicyState(self.model_id, dict(zip(STATE_NAMES, next_state)))
 

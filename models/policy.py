@@ -72,10 +72,19 @@ class PolicyConfig:
                              f"({self.attention_heads}) and window ({self.window}) >= 1")
 
 
-def summary_features(obs: Tensor) -> Tensor:
-    """x = [s, g, mean over teammates of p^j], (..., D) → (..., 19)."""
+def teammate_weights(obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
+    """Per-teammate weights (..., N − 1, 1): the mask as floats, all ones without one."""
+    k = (obs.shape[-1] - TEAMMATES_START) // TEAMMATE_DIM
+    if teammate_mask is None:
+        return obs.new_ones(*obs.shape[:-1], k, 1)
+    return teammate_mask.to(obs.dtype)[..., None]
+
+
+def summary_features(obs: Tensor, teammate_mask: Tensor | None = None) -> Tensor:
+    """x = [s, g, mean over (unmasked) teammates of p^j], (..., D) → (..., 19)."""
     mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
-    return torch.cat([obs[..., :TEAMMATES_START], mates.mean(-2)], dim=-1)
+    w = teammate_weights(obs, teammate_mask)
+    return torch.cat([obs[..., :TEAMMATES_START], (mates * w).sum(-2) / w.sum(-2)], dim=-1)
 
 
 class Attention(nn.Module):
@@ -89,8 +98,8 @@ class Attention(nn.Module):
     def forward(self, query: Tensor, window: Tensor, valid: Tensor) -> Tensor:
         """query (M, h), window (M, L, h), valid (M, L) with at least one True per row → (M, h)."""
         d = window.shape[-1] // self.heads
-        q = self.q(query).reshape(*query.shape[:-1], self.heads, d)
-        k, v = (f(window).reshape(*window.shape[:-1], self.heads, d) for f in (self.k, self.v))
+        q = self.q(query).unflatten(-1, (self.heads, d))  # unflatten keeps the batch axis dynamic in ONNX
+        k, v = (f(window).unflatten(-1, (self.heads, d)) for f in (self.k, self.v))
         scores = torch.einsum("mhd,mlhd->mhl", q, k) / d**0.5
         weights = scores.masked_fill(~valid[:, None, :], -torch.inf).softmax(-1)
         return self.out(torch.einsum("mhl,mlhd->mhd", weights, v).flatten(-2))
@@ -123,11 +132,13 @@ class MambaPolicy(nn.Module):
         self.sigma = nn.Linear(h, 2)
 
     # ---- branches ---------------------------------------------------------------------
-    def _relational(self, obs: Tensor, recurrent: bool) -> Tensor:
+    def _relational(self, obs: Tensor, recurrent: bool, teammate_mask: Tensor | None = None) -> Tensor:
         """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
 
         Training runs the chunked SSD; deployment (`recurrent`) steps over the N + 1 tokens,
         which exports to ONNX as plain ops. Both give the same numbers (tests/models).
+        teammate_mask (..., N − 1) marks real teammates; they must come first (padding last),
+        so neither scan carries a padded token into a real one and padding changes nothing.
         """
         lead = obs.shape[:-1]
         mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
@@ -135,19 +146,27 @@ class MambaPolicy(nn.Module):
             self.token_norm["self_"](self.token_in["self_"](obs[..., SELF_SLICE]))[..., None, :],
             self.token_norm["evader"](self.token_in["evader"](obs[..., EVADER_SLICE]))[..., None, :],
             self.token_norm["teammate"](self.token_in["teammate"](mates))], dim=-2).flatten(0, -3)
+        weights = teammate_weights(obs, teammate_mask)
+        present = torch.ones_like(weights[..., :1, :])  # self and evader: always there (shape-agnostic for ONNX)
+        valid = torch.cat([present, present, weights], dim=-2).flatten(0, -3)  # (M', N + 1, 1)
+        count = valid.sum(1, keepdim=True)
+        # The reversed pass reads the real tokens backwards; padded slots stay where they are.
+        slot = torch.arange(tokens.shape[1], device=tokens.device, dtype=tokens.dtype)[None, :, None]
+        reverse = torch.where(slot < count, count - 1 - slot, slot).long().expand_as(tokens)
         run = (lambda layer, x: layer.scan(x)[0]) if recurrent else (lambda layer, x: layer(x)[0])
         forward = run(self.relational, tokens)
-        backward = run(self.relational_reversed, tokens.flip(1))
-        return (forward + backward.flip(1)).mean(1).unflatten(0, lead)
+        backward = run(self.relational_reversed, tokens.gather(1, reverse)).gather(1, reverse)
+        return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
 
     def _fuse_and_head(self, obs: Tensor, current: Tensor | None, window: Tensor | None,
-                       valid: Tensor | None, recurrent: bool) -> tuple[Tensor, Tensor]:
+                       valid: Tensor | None, recurrent: bool,
+                       teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """obs (M, D), current temporal feature (M, h), window (M, L, h), valid (M, L) → μ, σ (M, 2)."""
         c = self.config
         if c.backbone == "mlp":
-            fused = self.mlp(summary_features(obs))
+            fused = self.mlp(summary_features(obs, teammate_mask))
         else:
-            query = self._relational(obs, recurrent) if self.relational is not None else current
+            query = self._relational(obs, recurrent, teammate_mask) if self.relational is not None else current
             if self.temporal is None:
                 fused = query
             else:
@@ -182,15 +201,19 @@ class MambaPolicy(nn.Module):
             conv, ssm = torch.zeros(batch, 0, 1, dtype=dtype), torch.zeros(batch, 0, 1, 1, dtype=dtype)
         return conv, ssm, torch.zeros(batch, lw, h, dtype=dtype), torch.zeros(batch, lw, dtype=torch.bool)
 
-    def step(self, obs: Tensor, conv_state: Tensor, ssm_state: Tensor, window: Tensor, valid: Tensor):
-        """One control step for M pursuers: obs (M, D) and the state → μ, σ (M, 2) and the new state."""
+    def step(self, obs: Tensor, conv_state: Tensor, ssm_state: Tensor, window: Tensor, valid: Tensor,
+             teammate_mask: Tensor | None = None):
+        """One control step for M pursuers: obs (M, D) and the state → μ, σ (M, 2) and the new state.
+
+        teammate_mask (M, N − 1): real teammates first, padding after (the exported graph's input).
+        """
         current = None
         if self.temporal is not None:
-            current, conv_state, ssm_state = self.temporal.step(self.temporal_in(summary_features(obs)),
-                                                                conv_state, ssm_state)
+            current, conv_state, ssm_state = self.temporal.step(
+                self.temporal_in(summary_features(obs, teammate_mask)), conv_state, ssm_state)
             window = torch.cat([window[:, 1:], current[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
-        mu, sigma = self._fuse_and_head(obs, current, window, valid, recurrent=True)
+        mu, sigma = self._fuse_and_head(obs, current, window, valid, recurrent=True, teammate_mask=teammate_mask)
         return mu, sigma, conv_state, ssm_state, window, valid
 
 

@@ -58,3 +58,18 @@ def test_readme_has_two_quick_start_commands_and_ci_runs_the_second():
     assert len(lines) == 2 and all("\n" not in line for line in lines)
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert lines[1] in ci, ".ci/run must run the README's test command"
+
+
+def test_wheel_ships_the_firmware_codec_and_policies(tmp_path):
+    """Package data outside the package folders' top level (comms/firmware, models/policies) is in the wheel."""
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(tmp_path), str(ROOT)], check=True, cwd=tmp_path)
+    names = zipfile.ZipFile(next(tmp_path.glob("sharkswarm-*.whl"))).namelist()
+    assert "sharkswarm/comms/firmware/rf_frame.c" in names
+    assert "sharkswarm/comms/firmware/rf_vectors.json" in names
+    assert not any(n.startswith(("models/", "runtime/", "sim/")) for n in names)
+    shipped = sorted((ROOT / "models" / "policies").glob("*.onnx"))
+    for graph in shipped:
+        assert f"sharkswarm/models/policies/{graph.name}" in names
