@@ -1,0 +1,159 @@
+"""Agents: tracks → observation → policy → CPG command, stepped by the camera's clock.
+
+An agent steps when a Tracks message's camera stamp reaches its next control tick (the
+model card's dt after the previous one; the first message of an episode is tick 0) and
+uses that message's poses, so the same tracks give the same commands: no wall clock.
+`PursuerAgent` runs the exported ONNX step graph (action μ, torch-free), building its
+observation with sim/observation.py exactly as in training; `EvaderAgent` runs a sim
+evader policy (heuristic or random) on a world view made from the tracks.
+"""
+
+from __future__ import annotations
+
+import types
+from pathlib import Path
+
+import numpy as np
+
+import sharkswarm.models
+from sharkswarm.comms import schemas
+from sharkswarm.models.onnx_policy import OnnxPolicy
+from sharkswarm.sim.evaders import make_evader
+from sharkswarm.sim.motion import action_to_command
+from sharkswarm.sim.observation import pursuer_observations
+from sharkswarm.sim.world import WorldState
+
+from .config import ConfigError, RuntimeConfig
+from .team import Team, team_arrays
+
+TICK_TOLERANCE = 1e-6  # s: a stamp this close below a tick counts as reaching it
+
+
+def default_policy_path() -> Path:
+    """The shipped pursuer graph inside the installed package."""
+    return Path(sharkswarm.models.__file__).parent / "policies" / "pursuer.onnx"
+
+
+def load_pursuer_policy(config: RuntimeConfig) -> OnnxPolicy:
+    """The configured (or shipped) pursuer graph; ConfigError naming the path if it is missing or bad."""
+    path = config.path(config.policy.pursuer) if config.policy.pursuer else default_policy_path()
+    if not path.is_file():
+        where = "policy.pursuer" if config.policy.pursuer else "the shipped pursuer policy (policy.pursuer unset)"
+        raise ConfigError(f"{where}: {path} does not exist; export one with `shark-policy export` "
+                          "or set policy.pursuer in the config")
+    try:
+        return OnnxPolicy(path)
+    except ValueError as err:
+        raise ConfigError(f"policy.pursuer: {err}") from None
+
+
+def model_differences(policy: OnnxPolicy, config: RuntimeConfig) -> list[str]:
+    """What in the config does not fit the model card (empty: it fits)."""
+    card = policy.card
+    pursuer = config.pursuers[0].motion_profile(config.base_dir).to_dict()
+    out = card.differences(dt=config.pool.dt, n_pursuers=len(config.pursuers), motion_profile=pursuer,
+                           role="pursuer")
+    for r in config.pursuers[1:]:
+        if r.motion_profile(config.base_dir).to_dict() != pursuer:
+            out.append(f"robot {r.id}: pursuers with different motion profiles cannot share one model")
+    return out
+
+
+class ControlTicks:
+    """Control ticks t0 + k·dt from camera stamps, t0 the first stamp after reset()."""
+
+    def __init__(self, dt: float):
+        self.dt = dt
+        self.reset()
+
+    def reset(self) -> None:
+        self.origin: float | None = None
+        self.count = 0
+
+    def due(self, stamp: float) -> bool:
+        return self.origin is None or stamp >= self.origin + self.count * self.dt - TICK_TOLERANCE
+
+    def advance(self, stamp: float) -> None:
+        """Mark the tick at or before `stamp` done (skips ticks missed by a stamp gap)."""
+        if self.origin is None:
+            self.origin = stamp
+        while self.origin + self.count * self.dt <= stamp + TICK_TOLERANCE:
+            self.count += 1
+
+
+class Agent:
+    """Base: one robot's commands from tracks at its control ticks."""
+
+    def __init__(self, team: Team, robot_id: int, dt: float):
+        self.team, self.robot_id = team, robot_id
+        self.profile = team.profile(robot_id)
+        self.ticks = ControlTicks(dt)
+        self.seq = 0
+        self.skipped = 0  # due ticks without every robot in the tracks
+
+    def reset(self, seed: int = 0) -> None:
+        self.ticks.reset()
+
+    def on_tracks(self, tracks: schemas.Tracks) -> schemas.Command | None:
+        """The command for this message if it reaches a control tick and holds every robot, else None."""
+        if not self.ticks.due(tracks.stamp):
+            return None
+        arrays = team_arrays(tracks, self.team)
+        if arrays is None:
+            self.skipped += 1
+            return None
+        action = self.act(*arrays)
+        self.ticks.advance(tracks.stamp)
+        omega, offset = action_to_command(action, self.profile.max_frequency, self.profile.max_offset)
+        self.seq += 1
+        return schemas.Command(tracks.stamp, self.robot_id, self.seq, float(omega), float(offset))
+
+    def act(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class PursuerAgent(Agent):
+    """A pursuer on the exported graph: observation as in sim/observation.py, action μ."""
+
+    def __init__(self, team: Team, robot_id: int, policy: OnnxPolicy):
+        super().__init__(team, robot_id, policy.card.dt)
+        self.policy = policy
+        self.slot = team.index(robot_id)
+        self.state = policy.initial_state(1)
+
+    def reset(self, seed: int = 0) -> None:
+        super().reset(seed)
+        self.state = self.policy.initial_state(1)
+
+    def observation(self, pos, vel, heading) -> np.ndarray:
+        return pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0, self.slot]
+
+    def act(self, pos, vel, heading) -> np.ndarray:
+        mu, _, self.state = self.policy.step(self.observation(pos, vel, heading)[None], self.state)
+        return mu[0].astype(np.float64)
+
+
+class EvaderAgent(Agent):
+    """The evader robot on a sim evader policy ("heuristic" or "random"), seeded per episode."""
+
+    def __init__(self, team: Team, policy_name: str, dt: float):
+        super().__init__(team, team.evader_id, dt)
+        self.policy = make_evader(policy_name)
+        self.reset(0)
+
+    def reset(self, seed: int = 0) -> None:
+        super().reset(seed)
+        self.policy.reset(1, np.array([seed], dtype=np.uint64), self.team.world)
+
+    def act(self, pos, vel, heading) -> np.ndarray:
+        zeros = np.zeros(heading.shape)
+        view = types.SimpleNamespace(config=self.team.world, batch_size=1,
+                                     state=WorldState(pos=pos, heading=heading, speed=zeros, yaw_rate=zeros, vel=vel))
+        return np.asarray(self.policy.act(view), dtype=np.float64)[0]
+
+
+def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[Agent]:
+    """One agent per robot in world order: pursuers on `policy`, the evader on its configured policy."""
+    agents: list[Agent] = [PursuerAgent(team, i, policy) for i in team.pursuer_ids]
+    agents.append(EvaderAgent(team, config.policy.evader, policy.card.dt))
+    return agents

@@ -1,0 +1,289 @@
+"""The pool runtime's one TOML configuration, validated with errors that name the field.
+
+`load_config(path)` reads a file, `RuntimeConfig.from_dict(data)` a parsed table, and
+`mock_config(n_pursuers)` is the embedded default of `shark-runtime run --mock`. Every
+section is a frozen dataclass below; docs/runtime.md is the reference with an example.
+Unknown keys, wrong types, bad values and missing files raise ConfigError naming the
+field as `section.key` (robots as `robots[i].key`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomli_w
+
+from sharkswarm.comms.bus import BusConfig
+from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
+from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS
+
+MOCK = "mock"
+ROLES = ("pursuer", "evader")
+EVADER_POLICIES = ("heuristic", "random")
+DEFAULT_PROFILES = {"pursuer": PURSUER_PROFILE, "evader": EVADER_PROFILE}
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the field."""
+
+
+@dataclass(frozen=True)
+class PoolSection:
+    name: str = "pool"  # bus pool name (key prefix chunk)
+    half_size: float = 2.0  # m: walls at |x| = |y| = half_size
+    capture_radius: float = 0.3  # m
+    horizon_s: float = 30.0  # s: an episode ends here without capture
+    dt: float | None = None  # s: control period; None = the model card's
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    id: int
+    role: str  # pursuer | evader
+    marker: int | None = None  # ArUco id; None = the robot id
+    radio_address: int | None = None  # RF address; None = the robot id
+    profile: str | dict = ""  # "" = the role's default, a TOML file, or an inline table
+    yaw_offset: float = 0.0  # rad: marker heading → robot heading
+
+    def motion_profile(self, base: Path | None = None) -> MotionProfile:
+        if isinstance(self.profile, dict):
+            return MotionProfile.from_dict(self.profile)
+        if not self.profile:
+            return DEFAULT_PROFILES[self.role]
+        path = Path(self.profile)
+        return MotionProfile.from_toml(path if path.is_absolute() or base is None else base / path)
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    source: str = MOCK  # "mock", a camera index ("0"), a URL or a video file
+    fps: float = 20.0  # mock camera frame rate; for files, their own
+    width: int = 960
+    height: int = 540
+    calibration: str = ""  # calibration file; "" with the mock camera = its true calibration
+    noise_std: float = 0.0  # mock camera sensor noise (DN)
+    blur_sigma_px: float = 0.5
+
+
+@dataclass(frozen=True)
+class PolicySection:
+    pursuer: str = ""  # ONNX step graph; "" = the shipped models/policies/pursuer.onnx
+    evader: str = "heuristic"  # heuristic | random (the evader robot's agent)
+
+
+@dataclass(frozen=True)
+class RadioSection:
+    port: str = MOCK  # "mock" or a serial device / pyserial URL
+    repeat_period: float = 0.1  # s between repeats of a robot's command
+    failsafe_timeout: float = 1.0  # s: the mock firmware's failsafe
+
+
+@dataclass(frozen=True)
+class SafetySection:
+    stale_track_s: float = 0.3  # stop a robot whose last sighting is older
+    camera_timeout_s: float = 0.3  # wall-clock s without any tracks → stop every robot
+    geofence_m: float = 2.15  # stop a robot tracked beyond |x| or |y| of this
+    max_command_rate_hz: float = 10.0  # per robot; faster commands are dropped
+    max_omega_hz: float | None = None  # None = the robot's profile max_frequency
+    max_offset_rad: float | None = None  # None = the robot's profile max_offset
+
+
+@dataclass(frozen=True)
+class RunSection:
+    episodes: int = 3
+    seed: int = 0
+    realtime: bool = False  # mock: pace to the wall clock
+    lockstep_timeout_s: float = 1.0  # mock: wait this long for a tick's commands
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    robots: tuple[RobotConfig, ...]
+    pool: PoolSection = field(default_factory=PoolSection)
+    camera: CameraSection = field(default_factory=CameraSection)
+    policy: PolicySection = field(default_factory=PolicySection)
+    bus: dict = field(default_factory=dict)  # BusConfig fields
+    radio: RadioSection = field(default_factory=RadioSection)
+    safety: SafetySection = field(default_factory=SafetySection)
+    run: RunSection = field(default_factory=RunSection)
+    base_dir: Path | None = field(default=None, compare=False)  # relative paths resolve here
+
+    # ---- derived --------------------------------------------------------------------
+    @property
+    def pursuers(self) -> tuple[RobotConfig, ...]:
+        return tuple(r for r in self.robots if r.role == "pursuer")
+
+    @property
+    def evader(self) -> RobotConfig:
+        return next(r for r in self.robots if r.role == "evader")
+
+    @property
+    def team(self) -> tuple[RobotConfig, ...]:
+        """Robots in world order: pursuers first (by id), the evader last."""
+        return self.pursuers + (self.evader,)
+
+    @property
+    def is_mock(self) -> bool:
+        return self.camera.source == MOCK
+
+    def bus_config(self) -> BusConfig:
+        return BusConfig.from_dict({"pool": self.pool.name, **self.bus})
+
+    def path(self, value: str) -> Path:
+        p = Path(value)
+        return p if p.is_absolute() or self.base_dir is None else self.base_dir / p
+
+    def to_toml(self) -> str:
+        data = dataclasses.asdict(self)
+        data.pop("base_dir")
+        return tomli_w.dumps(_drop_none(data))
+
+    @classmethod
+    def from_dict(cls, data: dict, base_dir: Path | None = None) -> "RuntimeConfig":
+        config = _build(cls, {**data, "base_dir": base_dir}, "")
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        """Cross-field checks (types are checked on construction from a table)."""
+        roles = [r.role for r in self.robots]
+        if roles.count("evader") != 1:
+            raise ConfigError(f"robots: need exactly one evader, got {roles.count('evader')}")
+        n = roles.count("pursuer")
+        if not MIN_PURSUERS <= n <= MAX_PURSUERS:
+            raise ConfigError(f"robots: need {MIN_PURSUERS}–{MAX_PURSUERS} pursuers, got {n}")
+        for what in ("id", "marker", "radio_address"):
+            values = [getattr(r, what) if getattr(r, what) is not None else r.id for r in self.robots]
+            if len(set(values)) != len(values):
+                raise ConfigError(f"robots: {what} values {values} are not unique")
+        for i, r in enumerate(self.robots):
+            if r.role not in ROLES:
+                raise ConfigError(f"robots[{i}].role: must be one of {ROLES}, got {r.role!r}")
+            if not 0 <= r.id <= 49:
+                raise ConfigError(f"robots[{i}].id: must be in 0–49 (DICT_4X4_50 markers), got {r.id}")
+            try:
+                r.motion_profile(self.base_dir)
+            except (ValueError, FileNotFoundError, tomllib.TOMLDecodeError) as err:
+                raise ConfigError(f"robots[{i}].profile: {err}") from None
+        if self.policy.evader not in EVADER_POLICIES:
+            raise ConfigError(f"policy.evader: must be one of {EVADER_POLICIES}, got {self.policy.evader!r}")
+        if self.policy.pursuer and not self.path(self.policy.pursuer).is_file():
+            raise ConfigError(f"policy.pursuer: file not found: {self.path(self.policy.pursuer)}")
+        if self.camera.calibration and not self.path(self.camera.calibration).is_file():
+            raise ConfigError(f"camera.calibration: file not found: {self.path(self.camera.calibration)}")
+        if not self.is_mock and not self.camera.calibration:
+            raise ConfigError("camera.calibration: a real camera needs a calibration file")
+        if self.is_mock != (self.radio.port == MOCK):
+            raise ConfigError("radio.port: the mock camera and the mock radio go together "
+                              f"(camera.source = {self.camera.source!r}, radio.port = {self.radio.port!r})")
+        positive = {"pool.half_size": self.pool.half_size, "pool.capture_radius": self.pool.capture_radius,
+                    "pool.horizon_s": self.pool.horizon_s, "camera.fps": self.camera.fps,
+                    "safety.stale_track_s": self.safety.stale_track_s,
+                    "safety.camera_timeout_s": self.safety.camera_timeout_s,
+                    "safety.max_command_rate_hz": self.safety.max_command_rate_hz,
+                    "radio.repeat_period": self.radio.repeat_period,
+                    "radio.failsafe_timeout": self.radio.failsafe_timeout,
+                    "run.lockstep_timeout_s": self.run.lockstep_timeout_s}
+        if self.pool.dt is not None:
+            positive["pool.dt"] = self.pool.dt
+        for name, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"{name}: must be > 0, got {value}")
+        if self.safety.geofence_m < self.pool.half_size:
+            raise ConfigError(f"safety.geofence_m: {self.safety.geofence_m} m is inside the pool "
+                              f"(pool.half_size = {self.pool.half_size} m)")
+        if self.run.episodes < 1:
+            raise ConfigError(f"run.episodes: must be >= 1, got {self.run.episodes}")
+        try:
+            self.bus_config()
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"bus: {err}") from None
+
+
+def load_config(path: str | Path) -> RuntimeConfig:
+    """Read and validate a pool TOML file; relative paths in it resolve next to it."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+    try:
+        return RuntimeConfig.from_dict(data, base_dir=path.parent)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def mock_config(n_pursuers: int = 2, **sections) -> RuntimeConfig:
+    """The embedded `--mock` configuration: ids 0…N−1 pursuers, N the evader, mock camera and radio."""
+    robots = [{"id": i, "role": "pursuer"} for i in range(n_pursuers)] + [{"id": n_pursuers, "role": "evader"}]
+    return RuntimeConfig.from_dict({"robots": robots, **sections})
+
+
+# ---- typed construction -------------------------------------------------------------
+def _build(cls, data, where: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'}: expected a table, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; known: {sorted(names - {'base_dir'})}")
+    values = {}
+    for f in dataclasses.fields(cls):
+        name = f"{where}.{f.name}" if where else f.name
+        if f.name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{name}: missing")
+            continue
+        values[f.name] = _value(hints[f.name], data[f.name], name)
+    return cls(**values)
+
+
+def _value(kind, value, name: str):
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        for option in options:
+            try:
+                return _value(option, value, name)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{name}: expected {' or '.join(_type_name(a) for a in options)}, "
+                          f"got {type(value).__name__} {value!r}")
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{name}: expected an array, got {type(value).__name__}")
+        return tuple(_value(args[0], v, f"{name}[{i}]") for i, v in enumerate(value))
+    if dataclasses.is_dataclass(kind):
+        return _build(kind, value, name)
+    if kind is Path:
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+        return float(value)
+    if kind is int and isinstance(value, bool) or not isinstance(value, kind):
+        raise ConfigError(f"{name}: expected {_type_name(kind)}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _type_name(kind) -> str:
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+            dict: "a table"}.get(kind, getattr(kind, "__name__", str(kind)))
+
+
+def _drop_none(data):
+    if isinstance(data, dict):
+        return {k: _drop_none(v) for k, v in data.items() if v is not None}
+    if isinstance(data, (list, tuple)):
+        return [_drop_none(v) for v in data]
+    return data

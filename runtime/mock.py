@@ -1,0 +1,57 @@
+"""The mock pool: the simulated world behind a mock radio (pty + simulated firmware) and a mock camera.
+
+Time is simulated: `step()` advances the world one camera frame period through
+SimulatedPool.step on its ManualClock (servicing the radio first), and the camera renders
+the world at that time. Nothing else of the runtime is mocked.
+"""
+
+from __future__ import annotations
+
+from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.vision import Frame, MockCamera
+
+from .config import RuntimeConfig
+from .team import Team
+from .tracking import marker_config, mock_rig
+
+
+class MockPool:
+    """SimulatedPool + MockRadio + MockCamera for a team; robots are simulated by robot id order."""
+
+    def __init__(self, config: RuntimeConfig, team: Team, faults: FaultModel = FaultModel()):
+        if list(team.ids) != list(range(len(team.ids))):
+            raise ValueError(f"the mock pool needs robot ids 0…{len(team.ids) - 1} in world order "
+                             f"(pursuers first, the evader last), got {list(team.ids)}")
+        self.frame_period = 1.0 / config.camera.fps
+        self.pool = SimulatedPool(team.world, seed=config.run.seed, failsafe_timeout=config.radio.failsafe_timeout)
+        self.radio = MockRadio(self.pool, faults, seed=config.run.seed)
+        self.camera = MockCamera(self.pool.world, mock_rig(config), marker_config(config), fps=config.camera.fps,
+                                 noise_std=config.camera.noise_std, blur_sigma_px=config.camera.blur_sigma_px,
+                                 color=False, seed=config.run.seed, clock=lambda: self.time)
+        self.frames = 0
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s) since the pool was made; camera timestamps use it."""
+        return self.frames * self.frame_period
+
+    @property
+    def world(self):
+        return self.pool.world
+
+    def reset(self, seed: int) -> None:
+        """New seeded initial state (every pursuer ≥ min_start_distance from the evader)."""
+        with self.pool.lock:
+            self.pool.world.reset(seed)
+
+    def read(self) -> Frame:
+        return self.camera.read()
+
+    def step(self) -> None:
+        """One frame period: radio serviced, firmware failsafes run, world advanced."""
+        self.pool.step(self.frame_period)
+        self.frames += 1
+
+    def close(self) -> None:
+        self.radio.close()

@@ -1,0 +1,115 @@
+"""The radio bridge: bus commands → RF frames over the serial link, telemetry → bus.
+
+It is the last hop before the robots, so it enforces what the supervisor decides: a
+robot stopped by a STOP/CAPTURE event (or everyone, robot −1; E-stop latches) gets RF
+STOP and no further commands until a START event. It also applies the command limits:
+ω and b are clamped to the robot's range and commands faster than the rate limit (in
+camera time) are dropped; the first intervention of each kind per robot is a SAFETY event.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from typing import Callable
+
+from sharkswarm.comms import schemas
+from sharkswarm.comms.schemas import EventKind
+from sharkswarm.comms.serial_link import SerialLink
+
+from .config import RuntimeConfig
+from .team import Team
+
+ALL = -1
+
+
+class RadioBridge:
+    """Commands to robots through `link`; `publish` sends events and telemetry to the bus."""
+
+    def __init__(self, link: SerialLink, config: RuntimeConfig, team: Team,
+                 publish: Callable[[schemas.Message], None], clock: Callable[[], float] = time.monotonic):
+        self.link, self.team, self.publish, self.clock = link, team, publish, clock
+        self.address = {r.id: r.id if r.radio_address is None else r.radio_address for r in config.robots}
+        self.robot_of_address = {a: r for r, a in self.address.items()}
+        s = config.safety
+        self.max_omega = {i: s.max_omega_hz if s.max_omega_hz is not None else team.profile(i).max_frequency
+                          for i in team.ids}
+        self.max_offset = {i: s.max_offset_rad if s.max_offset_rad is not None else team.profile(i).max_offset
+                           for i in team.ids}
+        self.min_interval = 1.0 / s.max_command_rate_hz
+        self.stopped: dict[int, str] = {}  # robot id → why
+        self.estopped = False
+        self.last_stamp: dict[int, float] = {}  # robot → camera stamp of the last command handled
+        self.last_command: dict[int, tuple[float, float]] = {}  # robot → (ω, b) written
+        self.counts: Counter[str] = Counter()
+        self.on_written: Callable[[schemas.Command, float], None] | None = None  # latency probe
+        self._warned: set[tuple[str, int]] = set()
+        self._lock = threading.RLock()
+
+    # ---- commands -------------------------------------------------------------------
+    def on_command(self, cmd: schemas.Command) -> None:
+        with self._lock:
+            if cmd.robot_id not in self.address:
+                self.counts["unknown robot"] += 1
+                return
+            previous = self.last_stamp.get(cmd.robot_id)
+            self.last_stamp[cmd.robot_id] = cmd.stamp
+            if self.estopped or cmd.robot_id in self.stopped:
+                self.counts["held (stopped)"] += 1
+                return
+            if previous is not None and cmd.stamp - previous < self.min_interval - 1e-9:
+                self.counts["dropped (rate limit)"] += 1
+                self._safety("rate", cmd.robot_id, f"commands faster than {1 / self.min_interval:g} Hz dropped")
+                return
+            omega = min(max(cmd.omega, 0.0), self.max_omega[cmd.robot_id])
+            offset = min(max(cmd.offset, -self.max_offset[cmd.robot_id]), self.max_offset[cmd.robot_id])
+            if (omega, offset) != (cmd.omega, cmd.offset):
+                self.counts["clamped (range)"] += 1
+                self._safety("range", cmd.robot_id, f"command ({cmd.omega:.3f} Hz, {cmd.offset:.3f} rad) clamped")
+            self.link.set_command(self.address[cmd.robot_id], omega, offset)
+            self.last_command[cmd.robot_id] = (omega, offset)
+            self.counts["forwarded"] += 1
+        if self.on_written is not None:
+            self.on_written(cmd, time.perf_counter())
+
+    # ---- supervisor decisions ---------------------------------------------------------
+    def on_event(self, event: schemas.Event) -> None:
+        with self._lock:
+            if event.kind == EventKind.START:
+                if event.robot_id == ALL:
+                    self.stopped.clear()
+                else:
+                    self.stopped.pop(event.robot_id, None)
+            elif event.kind in (EventKind.STOP, EventKind.CAPTURE, EventKind.ESTOP):
+                self.estopped |= event.kind == EventKind.ESTOP
+                everyone = event.kind == EventKind.CAPTURE  # capture stops every robot; robot_id names the capturer
+                self.stop(ALL if everyone else event.robot_id, event.text or event.kind.name)
+
+    def stop(self, robot_id: int = ALL, reason: str = "stop") -> None:
+        """RF STOP to one robot (or every robot) now; its commands are held until START."""
+        with self._lock:
+            targets = self.team.ids if robot_id == ALL else (robot_id,)
+            for i in targets:
+                self.stopped[i] = reason
+                self.last_command[i] = (0.0, 0.0)
+            if robot_id == ALL:
+                self.link.stop()
+            elif robot_id in self.address:
+                self.link.stop(self.address[robot_id])
+
+    # ---- telemetry --------------------------------------------------------------------
+    def publish_telemetry(self) -> None:
+        """Publish the latest telemetry of every robot heard from."""
+        for address, t in list(self.link.telemetry.items()):
+            robot = self.robot_of_address.get(address)
+            if robot is None:
+                continue
+            m = t.telemetry
+            self.publish(schemas.RobotTelemetry(t.received, robot, m.omega, m.offset, m.last_seq, int(m.failsafe),
+                                                m.battery))
+
+    def _safety(self, what: str, robot_id: int, text: str) -> None:
+        if (what, robot_id) not in self._warned:
+            self._warned.add((what, robot_id))
+            self.publish(schemas.Event(self.clock(), EventKind.SAFETY, robot_id, text))

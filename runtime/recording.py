@@ -1,0 +1,181 @@
+"""The run folder's recordings: every bus message in MCAP, camera frames as lossless video.
+
+    bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type (Foxglove
+                 and the `mcap` CLI open it); chunks are closed every FLUSH_PERIOD s, so a killed
+                 process loses at most that much and leaves a file `read_messages` can read.
+    camera.mkv   FFV1 gray frames (lossless: replay feeds the tracker the very same pixels)
+    frames.csv   frame_index, timestamp_s, episode — one row per recorded frame, flushed each frame
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import threading
+import time
+from enum import IntEnum
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import CompressionType, Writer
+
+from sharkswarm.comms import schemas
+from sharkswarm.comms.bus import Bus
+from sharkswarm.vision import Frame, FrameSourceError
+from sharkswarm.vision.frames import to_gray
+
+FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
+BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
+TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
+_JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
+
+
+def _json_schema(cls) -> dict:
+    props = {}
+    for f in dataclasses.fields(cls):
+        if f.name == "robots":
+            props[f.name] = {"type": "array", "items": _json_schema(schemas.RobotPose)}
+        else:
+            props[f.name] = {"type": _JSON_TYPES.get(str(f.type), "integer")}
+    return {"type": "object", "title": f"sharkswarm.{cls.__name__}", "properties": props}
+
+
+def _to_json(msg) -> bytes:
+    def plain(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return int(value) if isinstance(value, IntEnum) else value
+    return json.dumps(plain(msg)).encode()
+
+
+def _from_json(type_name: str, data: bytes) -> schemas.Message:
+    d = json.loads(data)
+    cls = TYPES[type_name]
+    if cls is schemas.Tracks:
+        return schemas.Tracks(d["stamp"], d["frame"], tuple(schemas.RobotPose(**p) for p in d["robots"]))
+    if cls is schemas.Event:
+        return schemas.Event(d["stamp"], schemas.EventKind(d["kind"]), d["robot_id"], d["text"])
+    return cls(**d)
+
+
+class BusRecorder:
+    """Subscribes to every key of a pool and writes each message to an MCAP file."""
+
+    def __init__(self, bus: Bus, path: str | Path):
+        self.bus, self.path = bus, Path(path)
+        self._stream = open(self.path, "wb")
+        self._writer = Writer(self._stream, compression=CompressionType.NONE, chunk_size=256 * 1024)
+        self._writer.start(profile="", library="sharkswarm-runtime")
+        self._schemas = {name: self._writer.register_schema(f"sharkswarm.{name}", "jsonschema",
+                                                            json.dumps(_json_schema(cls)).encode())
+                         for name, cls in TYPES.items()}
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self.count = 0
+        keys = bus.keys
+        for key, cls in ((keys.tracks, schemas.Tracks), (keys.command(), schemas.Command),
+                         (keys.telemetry(), schemas.RobotTelemetry), (keys.events, schemas.Event)):
+            bus.subscribe(key, cls, self.write)
+        self.topic_root = keys.root
+
+    def write(self, msg: schemas.Message) -> None:
+        name = type(msg).__name__
+        topic = {"Tracks": "tracks", "Event": "events"}.get(name) or \
+            f"robots/{msg.robot_id}/{'command' if name == 'Command' else 'telemetry'}"
+        now = time.time_ns()
+        with self._lock:
+            if self._closed:
+                return
+            channel = self._channels.get(topic)
+            if channel is None:
+                channel = self._channels[topic] = self._writer.register_channel(
+                    f"{self.topic_root}/{topic}", "json", self._schemas[name], {"key": topic})
+            self._writer.add_message(channel, now, _to_json(msg), int(msg.stamp * 1e9), self.count)
+            self.count += 1
+            if time.monotonic() - self._last_flush > FLUSH_PERIOD:
+                self._writer.flush()
+                self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self.bus.close()
+        with self._lock:
+            self._writer.finish()
+            self._stream.close()
+
+
+def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
+    """(topic, message) in recording order; a file cut short by a killed process reads up to the cut."""
+    path = Path(path)
+    with open(path, "rb") as stream:
+        try:
+            reader = make_reader(stream)
+            records = list(reader.iter_messages(log_time_order=False))
+        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
+            records = None
+        if records is None:
+            stream.seek(0)
+            records = []
+            try:
+                for item in NonSeekingReader(stream).iter_messages(log_time_order=False):
+                    records.append(item)
+            except Exception:  # noqa: BLE001 - the truncated tail of a killed recording
+                pass
+    for schema, channel, message in records:
+        yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
+
+
+class FrameRecorder:
+    """Lossless gray video of the camera frames plus their timestamps."""
+
+    def __init__(self, folder: str | Path, fps: float, image_size: tuple[int, int]):
+        folder = Path(folder)
+        self._video = cv2.VideoWriter(str(folder / VIDEO_FILE), cv2.VideoWriter_fourcc(*"FFV1"), fps, image_size,
+                                      isColor=False)
+        if not self._video.isOpened():
+            raise FrameSourceError(f"cannot write {folder / VIDEO_FILE} (FFV1)")
+        self._csv_file = open(folder / FRAMES_FILE, "w", newline="")
+        self._csv = csv.writer(self._csv_file)
+        self._csv.writerow(["frame_index", "timestamp_s", "episode"])
+        self.count = 0
+
+    def write(self, frame: Frame, episode: int) -> None:
+        self._video.write(to_gray(frame.image))
+        self._csv.writerow([frame.index, repr(frame.timestamp), episode])
+        self._csv_file.flush()
+        self.count += 1
+
+    def close(self) -> None:
+        self._video.release()
+        self._csv_file.close()
+
+
+def read_frames(folder: str | Path) -> Iterator[tuple[Frame, int]]:
+    """(frame, episode) of a run folder's recorded video, with the recorded indices and timestamps."""
+    folder = Path(folder)
+    with open(folder / FRAMES_FILE, newline="") as f:
+        rows = list(csv.DictReader(f))
+    capture = cv2.VideoCapture(str(folder / VIDEO_FILE))
+    if not capture.isOpened():
+        raise FrameSourceError(f"cannot open {folder / VIDEO_FILE}")
+    try:
+        for row in rows:
+            ok, image = capture.read()
+            if not ok:
+                return  # the video ends before the CSV (a killed run)
+            yield Frame(int(row["frame_index"]), float(row["timestamp_s"]), to_gray(image)), int(row["episode"])
+    finally:
+        capture.release()
+

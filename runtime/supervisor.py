@@ -1,0 +1,167 @@
+"""The safety supervisor: decides when robots must stop, and says so on the bus as events.
+
+Reasons a robot is stopped (each added reason is one event; a robot runs again, START,
+when its last reason clears): its track is stale (no sighting for `stale_track_s` of
+camera time) or lost, it is tracked outside the geofence, its agent's liveliness token
+is gone, no tracks at all arrived for `camera_timeout_s` of wall time (frozen camera:
+everyone), a capture (everyone, until the next episode), E-stop (everyone, latched) and
+shutdown. The radio bridge applies the STOP/START events; `summary()` counts them.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from typing import Callable
+
+from sharkswarm.comms import schemas
+from sharkswarm.comms.schemas import EventKind
+
+from .config import RuntimeConfig
+from .team import Team, nearest_pursuer
+
+ALL = -1
+AGENT_PREFIX = "agent-"
+
+
+def agent_node_name(robot_id: int) -> str:
+    return f"{AGENT_PREFIX}{robot_id}"
+
+
+def start_event_text(episode: int, seed: int) -> str:
+    return f"episode {episode} seed {seed}"
+
+
+def parse_start(event: schemas.Event) -> tuple[int, int] | None:
+    """(episode, seed) of an episode START event, else None."""
+    if event.kind != EventKind.START or event.robot_id != ALL or not event.text.startswith("episode "):
+        return None
+    words = event.text.split()
+    return int(words[1]), int(words[3])
+
+
+class Supervisor:
+    """Watches tracks and node liveliness; publishes STOP/START/CAPTURE/ESTOP events."""
+
+    def __init__(self, config: RuntimeConfig, team: Team, publish: Callable[[schemas.Message], None],
+                 wall_clock: Callable[[], float] = time.monotonic):
+        self.team, self.publish, self.wall_clock = team, publish, wall_clock
+        self.safety = config.safety
+        self.capture_radius = config.pool.capture_radius
+        self.reasons: dict[int, set[str]] = {i: set() for i in team.ids}
+        self.last_seen: dict[int, float] = {}
+        self.stamp = 0.0  # latest camera stamp
+        self.last_tracks_wall: float | None = None
+        self.estopped = False
+        self.captured = False
+        self.interventions: Counter[str] = Counter()
+        self.log: list[schemas.Event] = []
+        self._lock = threading.RLock()
+
+    # ---- episodes ---------------------------------------------------------------------
+    def start_episode(self, episode: int, seed: int) -> None:
+        """Clear every reason but E-stop and announce the episode (agents and tracker reset on it)."""
+        with self._lock:
+            for reasons in self.reasons.values():
+                reasons.clear()
+            self.last_seen.clear()
+            self.captured = False
+            self.last_tracks_wall = None
+            self._emit(EventKind.START, ALL, start_event_text(episode, seed))
+
+    def end_episode(self, why: str) -> None:
+        """Stop every robot at the end of an episode without a tracked capture."""
+        with self._lock:
+            for reasons in self.reasons.values():
+                reasons.add("episode end")
+            self._emit(EventKind.STOP, ALL, f"episode end: {why}")
+
+    # ---- inputs -----------------------------------------------------------------------
+    def on_tracks(self, tracks: schemas.Tracks) -> None:
+        with self._lock:
+            self.stamp = tracks.stamp
+            self.last_tracks_wall = self.wall_clock()
+            self._clear_everyone("camera")
+            by_id = {p.robot_id: p for p in tracks.robots}
+            for i in self.team.ids:
+                p = by_id.get(i)
+                if p is not None and p.measured:
+                    self.last_seen[i] = tracks.stamp
+                stale = i in self.last_seen and tracks.stamp - self.last_seen[i] > self.safety.stale_track_s
+                self._set(i, "track lost", p is None)
+                self._set(i, "stale track", p is not None and stale)
+                outside = p is not None and max(abs(p.x), abs(p.y)) > self.safety.geofence_m
+                self._set(i, "geofence", outside)
+            gap = nearest_pursuer(tracks, self.team)
+            if gap is not None and gap[1] <= self.capture_radius and not self.captured:
+                self.captured = True
+                self._emit(EventKind.CAPTURE, gap[0], f"pursuer {gap[0]} within {gap[1]:.3f} m of the evader", "capture")
+                for reasons in self.reasons.values():
+                    reasons.add("capture")
+
+    def on_node_join(self, name: str) -> None:
+        robot = self._robot_of_node(name)
+        if robot is not None:
+            with self._lock:
+                self._set(robot, "agent gone", False)
+
+    def on_node_leave(self, name: str) -> None:
+        robot = self._robot_of_node(name)
+        if robot is not None:
+            with self._lock:
+                self._set(robot, "agent gone", True)
+
+    def watchdog(self) -> None:
+        """Call periodically: no tracks for camera_timeout_s of wall time → stop everyone."""
+        with self._lock:
+            if self.last_tracks_wall is None:
+                return
+            silent = self.wall_clock() - self.last_tracks_wall
+            if silent > self.safety.camera_timeout_s and not all("camera" in r for r in self.reasons.values()):
+                for reasons in self.reasons.values():
+                    reasons.add("camera")
+                self._emit(EventKind.STOP, ALL, f"camera: no tracks for {silent:.2f} s", "camera silent")
+
+    def estop(self, why: str) -> None:
+        with self._lock:
+            self.estopped = True
+            self._emit(EventKind.ESTOP, ALL, f"E-stop: {why}", "E-stop")
+
+    def shutdown(self) -> None:
+        with self._lock:
+            self._emit(EventKind.STOP, ALL, "shutdown", "shutdown")
+
+    # ---- report -----------------------------------------------------------------------
+    def summary(self) -> dict:
+        return {"interventions": dict(self.interventions), "estopped": self.estopped}
+
+    # ---- helpers ----------------------------------------------------------------------
+    def _robot_of_node(self, name: str) -> int | None:
+        if name.startswith(AGENT_PREFIX) and name[len(AGENT_PREFIX):].isdigit():
+            robot = int(name[len(AGENT_PREFIX):])
+            return robot if robot in self.reasons else None
+        return None
+
+    def _set(self, robot: int, reason: str, active: bool) -> None:
+        reasons = self.reasons[robot]
+        if active and reason not in reasons:
+            reasons.add(reason)
+            self._emit(EventKind.STOP, robot, f"robot {robot}: {reason}", reason)
+        elif not active and reason in reasons:
+            reasons.discard(reason)
+            if not reasons:
+                self._emit(EventKind.START, robot, f"robot {robot}: {reason} cleared")
+
+    def _clear_everyone(self, reason: str) -> None:
+        if any(reason in r for r in self.reasons.values()):
+            for robot in self.team.ids:
+                self._set(robot, reason, False)
+
+    def _emit(self, kind: EventKind, robot: int, text: str, reason: str | None = None) -> None:
+        """Publish an event; `reason` counts it as an intervention."""
+        event = schemas.Event(self.stamp, kind, robot, text)
+        if reason is not None:
+            self.interventions[reason] += 1
+        self.log.append(event)
+        self.publish(event)

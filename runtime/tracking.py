@@ -1,0 +1,55 @@
+"""The tracker node's work: camera frames → vision Tracker → one bus Tracks message per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
+from sharkswarm.comms import schemas
+from sharkswarm.vision import LOST, TRACKING, CameraRig, Frame, MarkerConfig, Tracker, TrackerConfig
+
+from .config import RuntimeConfig
+
+
+def marker_config(config: RuntimeConfig) -> MarkerConfig:
+    """Robot markers and yaw offsets of the configured robots."""
+    return MarkerConfig(robot_of_marker={r.id if r.marker is None else r.marker: r.id for r in config.robots},
+                        yaw_offset={r.id: r.yaw_offset for r in config.robots if r.yaw_offset})
+
+
+def mock_rig(config: RuntimeConfig) -> CameraRig:
+    return CameraRig(image_size=(config.camera.width, config.camera.height), half_size=config.pool.half_size)
+
+
+def mock_calibration(rig: CameraRig) -> Calibration:
+    """The mock camera's true calibration (its pinhole model, no estimation error)."""
+    return Calibration(rig.image_size, Intrinsics(rig.K, rig.distortion), PoolMapping(np.linalg.inv(rig.homography())))
+
+
+def load_calibration(config: RuntimeConfig) -> Calibration:
+    if config.camera.calibration:
+        return Calibration.load(config.path(config.camera.calibration))
+    return mock_calibration(mock_rig(config))
+
+
+class TrackerNode:
+    """Frames in time order → Tracks (tracking and coasting robots; `measured` = seen in this frame)."""
+
+    def __init__(self, calibration: Calibration, markers: MarkerConfig, config: TrackerConfig | None = None):
+        self.calibration, self.markers, self.config = calibration, markers, config or TrackerConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track (a new episode: the robots were moved)."""
+        self.tracker = Tracker(self.calibration, self.config, self.markers)
+
+    def process(self, frame: Frame) -> schemas.Tracks:
+        tracks = self.tracker.update(frame)
+        poses = tuple(schemas.RobotPose(t.robot_id, t.x, t.y, t.heading, t.vx, t.vy, t.status == TRACKING)
+                      for t in tracks if t.status != LOST)
+        return schemas.Tracks(frame.timestamp, frame.index, poses)
+
+
+def on_the_wire(msg: schemas.Message) -> schemas.Message:
+    """`msg` as a subscriber receives it (float32 fields): what replay must compare against."""
+    return schemas.decode(schemas.encode(msg))
