@@ -3,14 +3,21 @@
     shark-runtime calibrate intrinsics --images DIR_OR_VIDEO --out FILE
     shark-runtime calibrate pool --video FILE [--intrinsics FILE] --out FILE
     shark-runtime track --video FILE --calibration FILE --tracks-out tracks.csv [--annotated-out out.mp4]
+    shark-runtime run (--mock | --config pool.toml) [--episodes N] [--out RUNDIR] [--realtime]
+    shark-runtime check pool.toml
+    shark-runtime replay RUNDIR [--speed X | --fast] [--start S] [--check]
+    shark-runtime plot RUNDIR / render RUNDIR
+    shark-runtime bench [--pursuers 6] [--frames 300]
 
-Errors (missing or corrupt input, wrong image size, refused calibration) are printed as
-one line `shark-runtime: error: …` with exit status 2.
+Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
+printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
+runtime/episodes.py, replay.py, plots.py and bench.py; docs/runtime.md is the guide.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from sharkswarm.calibration import Calibration, CalibrationError
@@ -53,6 +60,112 @@ def _track(args) -> None:
           f"unknown marker ids (sightings): {unknown} → {args.tracks_out}")
 
 
+def _config(args):
+    from .config import ConfigError, load_config, mock_config
+
+    policy = {k: v for k, v in (("pursuer", args.policy), ("evader", args.evader)) if v}
+    overrides = {"policy": policy} if policy else {}
+    if args.config:
+        if overrides:
+            raise ConfigError("--policy/--evader apply to --mock without a config; set [policy] in the file")
+        return load_config(args.config)
+    if not args.mock:
+        raise ConfigError("give --mock or --config pool.toml")
+    return mock_config(args.pursuers, run={"seed": args.seed}, **overrides)
+
+
+def _run(args) -> None:
+    import signal
+    from pathlib import Path
+
+    from .episodes import MockRun
+
+    config = _config(args)
+    if not config.is_mock:
+        raise SystemExit("shark-runtime: error: live runs start the nodes with `shark-runtime node …` "
+                         "on the pool computers (see docs/runtime.md)")
+    realtime = args.realtime or config.run.realtime
+    config = dataclasses.replace(config, run=dataclasses.replace(config.run, realtime=realtime))
+    out = Path(args.out) if args.out else None
+    run = MockRun(config, out)
+    episodes = args.episodes or config.run.episodes
+    print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
+          f"{config.camera.fps:g} fps {config.camera.width}x{config.camera.height}, "
+          + ("paced to the wall clock" if realtime else "simulated clock, as fast as this machine allows"))
+
+    def estop(signum, frame):
+        run.session.supervisor.supervisor.estop("Ctrl-C")
+        run.stop_requested = "E-stop (Ctrl-C)"
+    previous = signal.signal(signal.SIGINT, estop)
+    try:
+        run.run(episodes)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        summary = run.close()
+    print(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
+          f"({100 * summary['success_rate']:.0f} %); in the simulator: {summary['captured_in_simulator']}")
+    print("supervisor interventions: " + (", ".join(f"{k}: {v}" for k, v in
+                                                     summary["supervisor"]["interventions"].items()) or "none"))
+    if out is not None:
+        print(f"run folder: {out}")
+
+
+def _check(args) -> None:
+    from .agents import load_pursuer_policy, model_differences
+    from .config import ConfigError, load_config
+
+    config = load_config(args.config)
+    policy = load_pursuer_policy(config)
+    differences = model_differences(policy, config)
+    if differences:
+        raise ConfigError(f"{args.config}: the model card of {policy.path} does not fit: " + "; ".join(differences))
+    print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
+          f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
+
+
+def _node(args) -> None:
+    from .standalone import run_node
+
+    run_node(args.kind, _config(args), args.robot)
+
+
+def _replay(args) -> None:
+    from .replay import replay
+
+    speed = None if args.fast or args.speed is None else args.speed
+    report = replay(args.run_dir, speed=speed, start_s=args.start, check=args.check)
+    print(report.text())
+    if args.check and not report.identical:
+        raise SystemExit(1)
+
+
+def _plot(args) -> None:
+    from .plots import plot
+
+    print(f"→ {plot(args.run_dir, args.out)}")
+
+
+def _render(args) -> None:
+    from .plots import render
+
+    print(f"→ {render(args.run_dir, args.out)}")
+
+
+def _bench(args) -> None:
+    from .bench import bench, report
+
+    print(report(bench(args.pursuers, args.frames, policy=args.policy or "")))
+
+
+def _add_config_args(p, episodes: bool = False) -> None:
+    p.add_argument("--config", help="pool TOML file (docs/runtime.md)")
+    p.add_argument("--mock", action="store_true", help="the embedded mock pool: mock camera, radio and world")
+    p.add_argument("--pursuers", type=int, default=2, help="--mock: pursuers (default 2, plus the evader)")
+    p.add_argument("--policy", help="--mock: pursuer ONNX graph (default: the shipped one)")
+    p.add_argument("--evader", choices=["heuristic", "random"], help="--mock: the evader's policy")
+    p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shark-runtime", description="sharkswarm pool runtime")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -79,6 +192,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracks-out", required=True)
     p.add_argument("--annotated-out")
     p.set_defaults(func=_track)
+
+    p = commands.add_parser("run", help="run the swarm: episodes in the mock pool (--mock)")
+    _add_config_args(p)
+    p.add_argument("--episodes", type=int, help="episodes (default: the config's run.episodes, 3)")
+    p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
+    p.add_argument("--realtime", action="store_true", help="pace the mock pool to the wall clock")
+    p.set_defaults(func=_run)
+
+    p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")
+    p.add_argument("kind", choices=["tracker", "agent", "radio", "supervisor"])
+    p.add_argument("--robot", type=int, help="agent: the robot id")
+    _add_config_args(p)
+    p.set_defaults(func=_node)
+
+    p = commands.add_parser("check", help="validate a config and the model card against it")
+    p.add_argument("config")
+    p.set_defaults(func=_check)
+
+    p = commands.add_parser("replay", help="recorded frames through tracker and agents; compare the commands")
+    p.add_argument("run_dir")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--speed", type=float, help="X × the recorded rate")
+    speed.add_argument("--fast", action="store_true", help="as fast as possible (default)")
+    p.add_argument("--start", type=float, default=0.0, help="pace from this camera time (s)")
+    p.add_argument("--check", action="store_true", help="exit 1 on the first differing command")
+    p.set_defaults(func=_replay)
+
+    for name, func, what in (("plot", _plot, "positions and distances (PNG)"),
+                             ("render", _render, "annotated video (MP4)")):
+        p = commands.add_parser(name, help=what)
+        p.add_argument("run_dir")
+        p.add_argument("--out")
+        p.set_defaults(func=func)
+
+    p = commands.add_parser("bench", help="end-to-end latency p50/p99")
+    p.add_argument("--pursuers", type=int, default=6)
+    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--policy")
+    p.set_defaults(func=_bench)
     return parser
 
 
@@ -86,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (CalibrationError, FrameSourceError, OSError) as exc:
+    except (CalibrationError, FrameSourceError, OSError, ValueError, TimeoutError) as exc:
         print(f"shark-runtime: error: {exc}", file=sys.stderr)
         return 2
     return 0

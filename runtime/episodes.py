@@ -11,6 +11,7 @@ within R_c of the evader in the tracks) or in the simulator — or at the horizo
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import subprocess
@@ -81,7 +82,9 @@ class MockRun:
         self.pool = MockPool(config, self.team, **({"faults": faults} if faults is not None else {}))
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            (out / CONFIG_FILE).write_text(config.to_toml())
+            used = dataclasses.replace(config, policy=dataclasses.replace(config.policy,
+                                                                          pursuer=str(policy.path.resolve())))
+            (out / CONFIG_FILE).write_text(used.to_toml())
             (out / "version.txt").write_text(code_version() + "\n")
             self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
         else:

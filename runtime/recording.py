@@ -162,20 +162,25 @@ class FrameRecorder:
         self._csv_file.close()
 
 
+def read_frame_index(folder: str | Path) -> list[tuple[int, float, int]]:
+    """(frame_index, timestamp_s, episode) of every recorded frame."""
+    with open(Path(folder) / FRAMES_FILE, newline="") as f:
+        return [(int(r["frame_index"]), float(r["timestamp_s"]), int(r["episode"])) for r in csv.DictReader(f)]
+
+
 def read_frames(folder: str | Path) -> Iterator[tuple[Frame, int]]:
     """(frame, episode) of a run folder's recorded video, with the recorded indices and timestamps."""
     folder = Path(folder)
-    with open(folder / FRAMES_FILE, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_frame_index(folder)
     capture = cv2.VideoCapture(str(folder / VIDEO_FILE))
     if not capture.isOpened():
         raise FrameSourceError(f"cannot open {folder / VIDEO_FILE}")
     try:
-        for row in rows:
+        for index, timestamp, episode in rows:
             ok, image = capture.read()
             if not ok:
                 return  # the video ends before the CSV (a killed run)
-            yield Frame(int(row["frame_index"]), float(row["timestamp_s"]), to_gray(image)), int(row["episode"])
+            yield Frame(index, timestamp, to_gray(image)), episode
     finally:
         capture.release()
 

@@ -55,6 +55,7 @@ class Supervisor:
         self.last_tracks_wall: float | None = None
         self.estopped = False
         self.captured = False
+        self.shut_down = False
         self.interventions: Counter[str] = Counter()
         self.log: list[schemas.Event] = []
         self._lock = threading.RLock()
@@ -108,7 +109,7 @@ class Supervisor:
 
     def on_node_leave(self, name: str) -> None:
         robot = self._robot_of_node(name)
-        if robot is not None:
+        if robot is not None and not self.shut_down:
             with self._lock:
                 self._set(robot, "agent gone", True)
 
@@ -130,6 +131,7 @@ class Supervisor:
 
     def shutdown(self) -> None:
         with self._lock:
+            self.shut_down = True
             self._emit(EventKind.STOP, ALL, "shutdown", "shutdown")
 
     # ---- report -----------------------------------------------------------------------

@@ -1,0 +1,110 @@
+"""Figures of a run folder: trajectories and distances (`plot`), the annotated video (`render`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sharkswarm.comms import schemas
+
+from .config import load_config
+from .episodes import CONFIG_FILE
+from .recording import BUS_FILE, read_frame_index, read_frames, read_messages
+from .tracking import load_calibration
+
+NEAR_M = 0.5  # yellow circle within this distance (red within the capture radius)
+
+
+def _tracks(run_dir: Path) -> dict[int, schemas.Tracks]:
+    return {m.frame: m for topic, m in read_messages(run_dir / BUS_FILE) if isinstance(m, schemas.Tracks)}
+
+
+def plot(run_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Positions over time and pursuer–evader distances with the capture radius, one row per episode."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    config = load_config(run_dir / CONFIG_FILE)
+    evader = config.evader.id
+    tracks = _tracks(run_dir)
+    episodes: dict[int, list[schemas.Tracks]] = {}
+    for frame, _, episode in read_frame_index(run_dir):
+        if frame in tracks:
+            episodes.setdefault(episode, []).append(tracks[frame])
+    fig, axes = plt.subplots(len(episodes), 2, figsize=(11, 4.5 * len(episodes)), squeeze=False)
+    h = config.pool.half_size
+    for row, (episode, series) in zip(axes, sorted(episodes.items())):
+        t0 = series[0].stamp
+        ids = sorted({p.robot_id for t in series for p in t.robots})
+        for i in ids:
+            pts = np.array([[p.x, p.y] for t in series for p in t.robots if p.robot_id == i])
+            row[0].plot(pts[:, 0], pts[:, 1], "r-" if i == evader else "-", label=f"{'evader' if i == evader else 'pursuer'} {i}")
+            row[0].plot(*pts[0], "o", color=row[0].lines[-1].get_color())
+            if i == evader:
+                continue
+            d = [(t.stamp - t0, np.hypot(a.x - b.x, a.y - b.y)) for t in series
+                 for a in t.robots if a.robot_id == i for b in t.robots if b.robot_id == evader]
+            if d:
+                row[1].plot(*np.array(d).T, label=f"pursuer {i}")
+        row[0].set(xlim=(-h, h), ylim=(-h, h), aspect="equal", title=f"episode {episode}: tracked positions",
+                   xlabel="x (m)", ylabel="y (m)")
+        row[0].legend(fontsize=8)
+        row[1].axhline(config.pool.capture_radius, color="k", ls="--", label=f"capture {config.pool.capture_radius} m")
+        row[1].set(title="pursuer–evader distance", xlabel="t (s)", ylabel="distance (m)")
+        row[1].legend(fontsize=8)
+    out = Path(out) if out else run_dir / "plot.png"
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def render(run_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Annotated video: heading arrows; a circle of R_c around the evader, red when a pursuer is
+    within R_c, yellow within 0.5 m."""
+    run_dir = Path(run_dir)
+    config = load_config(run_dir / CONFIG_FILE)
+    calibration = load_calibration(config)
+    evader, rc = config.evader.id, config.pool.capture_radius
+    tracks = _tracks(run_dir)
+    out = Path(out) if out else run_dir / "render.mp4"
+    writer = None
+    try:
+        for frame, episode in read_frames(run_dir):
+            image = cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+            if writer is None:
+                writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), config.camera.fps,
+                                         (image.shape[1], image.shape[0]))
+            t = tracks.get(frame.index)
+            if t is not None:
+                _annotate(image, t, calibration, evader, rc)
+            cv2.putText(image, f"episode {episode}  t = {frame.timestamp:.2f} s", (10, 24),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+            writer.write(image)
+    finally:
+        if writer is not None:
+            writer.release()
+    return out
+
+
+def _annotate(image, tracks: schemas.Tracks, calibration, evader: int, rc: float) -> None:
+    by_id = {p.robot_id: p for p in tracks.robots}
+    e = by_id.get(evader)
+    for p in tracks.robots:
+        tip = (p.x + 0.2 * np.cos(p.heading), p.y + 0.2 * np.sin(p.heading))
+        (cx, cy), (tx, ty) = calibration.pool_to_image(np.array([[p.x, p.y], tip]))
+        colour = (60, 60, 255) if p.robot_id == evader else (255, 160, 0)
+        cv2.arrowedLine(image, (int(cx), int(cy)), (int(tx), int(ty)), colour, 2, cv2.LINE_AA, tipLength=0.3)
+        cv2.putText(image, str(p.robot_id), (int(cx) + 8, int(cy) - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1)
+    if e is None:
+        return
+    gaps = [np.hypot(p.x - e.x, p.y - e.y) for p in tracks.robots if p.robot_id != evader]
+    nearest = min(gaps, default=np.inf)
+    colour = (0, 0, 255) if nearest <= rc else (0, 220, 255) if nearest <= NEAR_M else (200, 200, 200)
+    ring = np.array([[e.x + rc * np.cos(a), e.y + rc * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 48)])
+    px = calibration.pool_to_image(ring).astype(np.int32)
+    cv2.polylines(image, [px], True, colour, 2, cv2.LINE_AA)

@@ -1,0 +1,93 @@
+"""Deterministic replay: a run folder's recorded frames through tracker and agents (radio: a null sink).
+
+The agents step on camera stamps only, so the same frames give the same commands; every
+replayed command is compared, as it would cross the bus, with the recorded one of the same
+robot and sequence number. `check=True` stops at the first difference.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sharkswarm.comms import schemas
+
+from .agents import load_pursuer_policy, make_agents
+from .config import load_config
+from .episodes import CONFIG_FILE
+from .recording import BUS_FILE, read_frames, read_messages
+from .supervisor import parse_start
+from .team import Team
+from .tracking import TrackerNode, load_calibration, marker_config, on_the_wire
+
+
+@dataclass
+class ReplayReport:
+    frames: int = 0
+    commands: int = 0
+    matched: int = 0
+    differences: list[str] = field(default_factory=list)
+    missing: int = 0  # recorded commands that replay did not produce
+
+    @property
+    def identical(self) -> bool:
+        return not self.differences and self.missing == 0 and self.commands > 0
+
+    def text(self) -> str:
+        head = f"replayed {self.frames} frames: {self.commands} commands, {self.matched} identical to the recording"
+        if self.identical:
+            return head + " — every command identical"
+        tail = [f"{self.missing} recorded commands not reproduced"] if self.missing else []
+        return "\n".join([head, *self.differences[:10], *tail])
+
+
+def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0, check: bool = False,
+           print_fn=print) -> ReplayReport:
+    """Replay `run_dir`; speed None: as fast as possible, else X × the recorded rate from start_s."""
+    run_dir = Path(run_dir)
+    config = load_config(run_dir / CONFIG_FILE)
+    policy = load_pursuer_policy(config)
+    team = Team.from_config(config, config.pool.dt or policy.card.dt)
+    tracker = TrackerNode(load_calibration(config), marker_config(config))
+    agents = make_agents(config, policy, team)
+    recorded: dict[tuple[int, int], schemas.Command] = {}
+    seeds: dict[int, int] = {}
+    for topic, msg in read_messages(run_dir / BUS_FILE):
+        if isinstance(msg, schemas.Command):
+            recorded[(msg.robot_id, msg.seq)] = msg
+        elif isinstance(msg, schemas.Event) and parse_start(msg) is not None:
+            episode, seed = parse_start(msg)
+            seeds[episode] = seed
+    report = ReplayReport()
+    episode, wall0, stamp0 = None, None, None
+    for frame, frame_episode in read_frames(run_dir):
+        if frame_episode != episode:
+            episode = frame_episode
+            tracker.reset()
+            for agent in agents:
+                agent.reset(seeds.get(episode, 0))
+        if speed is not None and frame.timestamp >= start_s:
+            if wall0 is None:
+                wall0, stamp0 = time.monotonic(), frame.timestamp
+            time.sleep(max(0.0, wall0 + (frame.timestamp - stamp0) / speed - time.monotonic()))
+        tracks = on_the_wire(tracker.process(frame))
+        report.frames += 1
+        for agent in agents:
+            cmd = agent.on_tracks(tracks)
+            if cmd is None:
+                continue
+            cmd = on_the_wire(cmd)
+            report.commands += 1
+            want = recorded.pop((cmd.robot_id, cmd.seq), None)
+            if want == cmd:
+                report.matched += 1
+                continue
+            report.differences.append(f"frame {frame.index} ({frame.timestamp:.3f} s), robot {cmd.robot_id} "
+                                      f"command {cmd.seq}: replay ({cmd.omega:.6f} Hz, {cmd.offset:.6f} rad), "
+                                      f"recorded {'none' if want is None else f'({want.omega:.6f} Hz, {want.offset:.6f} rad)'}")
+            if check:
+                return report
+    last_stamp = frame.timestamp if report.frames else -1.0
+    report.missing = sum(1 for c in recorded.values() if c.stamp <= last_stamp)
+    return report
