@@ -1,0 +1,122 @@
+"""Mock hardware-in-the-loop: episodes with every component, deterministic replay, faults."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sharkswarm.comms.frame import Failsafe
+from sharkswarm.runtime.agents import default_policy_path
+from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.config import mock_config
+from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.recording import BUS_FILE, read_messages
+from sharkswarm.runtime.replay import replay
+
+
+def test_mock_episodes_write_a_run_folder_that_replays_identically(tmp_path, policy_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--mock", "--policy", str(policy_path), "--episodes", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "episode 0 (seed 0)" in text and "episode 1 (seed 1)" in text and "success:" in text
+    for name in ("config.toml", "version.txt", "episodes.csv", "episodes.json", "summary.json", "bus.mcap",
+                 "camera.mkv", "frames.csv"):
+        assert (out / name).is_file(), name
+    topics = {topic for topic, _ in read_messages(out / BUS_FILE)}
+    assert {"tracks", "events", "robots/0/command", "robots/2/command", "robots/0/telemetry"} <= topics
+    report = replay(out, check=True)
+    assert report.identical and report.commands > 50, report.text()
+    assert main(["replay", str(out), "--check"]) == 0
+    assert main(["plot", str(out)]) == 0 and (out / "plot.png").stat().st_size > 10_000
+
+
+def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path):
+    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
+                  print_fn=lambda s: None)
+    run.run(1)
+    run.close()
+    assert replay(tmp_path, check=True).identical
+    frames = (tmp_path / "frames.csv").read_text().splitlines()
+    index, stamp, episode = frames[3].split(",")
+    frames[3] = f"{index},{float(stamp) + 0.013},{episode}"  # one frame's timestamp altered
+    (tmp_path / "frames.csv").write_text("\n".join(frames) + "\n")
+    assert not replay(tmp_path, check=True).identical
+    assert main(["render", str(tmp_path)]) == 0 and (tmp_path / "render.mp4").stat().st_size > 10_000
+
+
+def _fault_run(policy_path, fault, at_s=1.5, horizon_s=4.0, **sections):
+    """A realtime mock episode; `fault(run)` once at `at_s`; returns (run, wall time of the fault)."""
+    config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": horizon_s},
+                         run={"realtime": True, "seed": 4}, **sections)
+    run = MockRun(config, None, print_fn=lambda s: None)
+    state = {}
+
+    def hook(r):
+        if "fault" not in state and r.pool.time >= at_s:
+            assert all(fw.state == Failsafe.ACTIVE for fw in r.pool.pool.robots), "robots not running before the fault"
+            state["fault"] = time.monotonic()
+            fault(r)
+        for i, fw in enumerate(r.pool.pool.robots):
+            if "fault" in state and fw.state in (Failsafe.STOPPED, Failsafe.TRIPPED):
+                state.setdefault(i, (time.monotonic() - state["fault"], r.pool.time - at_s, fw.state))
+    run.frame_hooks.append(hook)
+    try:
+        run.run(1)
+    finally:
+        run.close()
+    return state
+
+
+def test_killed_agent_stops_its_robot_within_half_a_second(policy_path):
+    state = _fault_run(policy_path, lambda r: r.session.agents[0].close())
+    wall, sim, how = state[0]
+    assert how == Failsafe.STOPPED and wall <= 0.5, state
+    assert 1 not in state or state[1][0] > wall  # the other robots keep going
+
+
+def test_frozen_camera_stops_every_robot(policy_path):
+    state = _fault_run(policy_path, lambda r: setattr(r, "camera_frozen", True))
+    for i in range(3):
+        assert state[i][2] == Failsafe.STOPPED and state[i][0] <= 0.3 + 0.2, state
+
+
+def test_cut_radio_trips_the_firmware_failsafe(policy_path):
+    state = _fault_run(policy_path, lambda r: r.pool.radio.cut(), horizon_s=3.5, radio={"failsafe_timeout": 1.0})
+    for i in range(3):
+        wall, sim, how = state[i]
+        assert how == Failsafe.TRIPPED and 0.9 <= sim <= 1.0 + 0.1, state
+
+
+def test_sigkilled_runtime_leaves_a_readable_recording(tmp_path, policy_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.cli", "run", "--mock", "--policy",
+                             str(policy_path), "--episodes", "5", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not ((out / BUS_FILE).exists() and (out / BUS_FILE).stat().st_size > 50_000):
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+        time.sleep(1.0)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    messages = list(read_messages(out / BUS_FILE))
+    kinds = {type(m).__name__ for _, m in messages}
+    assert {"Tracks", "Command", "Event"} <= kinds and len(messages) > 100
+
+
+@pytest.mark.slow
+def test_shipped_policy_captures_the_heuristic_evader_in_90_percent(tmp_path):
+    if not default_policy_path().is_file():
+        pytest.skip(f"the shipped policy {default_policy_path()} does not exist yet")
+    run = MockRun(mock_config(2), tmp_path)
+    try:
+        results = run.run(20)
+    finally:
+        run.close()
+    assert replay(tmp_path, check=True).identical
+    assert sum(r.captured for r in results) >= 18, [r.line() for r in results]
