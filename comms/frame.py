@@ -87,34 +87,31 @@ class SetCpg:
         return cls(w / OMEGA_SCALE, b / OFFSET_SCALE)
 
 
+class _NoPayload:
+    """A message whose type says everything: an empty payload."""
+
+    LAYOUT = struct.Struct("<")
+
+    def pack(self) -> bytes:
+        return b""
+
+    @classmethod
+    def unpack(cls, data: bytes):
+        return cls()
+
+
 @dataclass(frozen=True)
-class Stop:
+class Stop(_NoPayload):
     """Host → robot: stop the tail now (ω = 0, b = 0) until the next SET_CPG."""
 
     TYPE = MsgType.STOP
-    LAYOUT = struct.Struct("<")
-
-    def pack(self) -> bytes:
-        return b""
-
-    @classmethod
-    def unpack(cls, data: bytes) -> "Stop":
-        return cls()
 
 
 @dataclass(frozen=True)
-class Heartbeat:
+class Heartbeat(_NoPayload):
     """Host → robot: link check; the robot answers with telemetry. Does not feed the failsafe."""
 
     TYPE = MsgType.HEARTBEAT
-    LAYOUT = struct.Struct("<")
-
-    def pack(self) -> bytes:
-        return b""
-
-    @classmethod
-    def unpack(cls, data: bytes) -> "Heartbeat":
-        return cls()
 
 
 @dataclass(frozen=True)
