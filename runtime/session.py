@@ -77,6 +77,7 @@ class Session:
             time.sleep(0.002)
 
     def close(self) -> None:
+        time.sleep(0.2)  # messages in flight reach the recorder
         self.supervisor.supervisor.shutdown()
         for agent in self.agents:
             agent.close()
