@@ -52,7 +52,7 @@ class RMSNormGated(nn.Module):
 def segsum(x: Tensor) -> Tensor:
     """Stable segment sums: out[..., i, j] = x[..., j+1] + … + x[..., i] for i ≥ j, −inf above the diagonal."""
     t = x.size(-1)
-    x = x[..., None].expand(*x.shape, t)  # [..., i, j] = x[..., i]
+    x = x[..., None] + x.new_zeros(t)  # [..., i, j] = x[..., i]; a broadcast keeps ONNX shapes dynamic
     strict = torch.tril(torch.ones(t, t, dtype=torch.bool, device=x.device), diagonal=-1)
     x = torch.cumsum(x.masked_fill(~strict, 0.0), dim=-2)
     lower = torch.tril(torch.ones(t, t, dtype=torch.bool, device=x.device), diagonal=0)
@@ -73,10 +73,10 @@ def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: T
     if pad:
         x, b, c = (F.pad(t, (0, 0, 0, 0, 0, pad)) for t in (x, b, c))
         a = F.pad(a, (0, 0, 0, pad))
-    bsz, total, h, p = x.shape
-    n = b.shape[-1]
-    x, b, c = (t.reshape(bsz, total // chunk, chunk, h, t.shape[-1]) for t in (x, b, c))
-    a = a.reshape(bsz, total // chunk, chunk, h).permute(0, 3, 1, 2)  # (B, H, chunks, l)
+    total = x.shape[1]
+    # unflatten/flatten (not reshape with the batch size) keep the batch axis dynamic in ONNX.
+    x, b, c = (t.unflatten(1, (total // chunk, chunk)) for t in (x, b, c))
+    a = a.unflatten(1, (total // chunk, chunk)).permute(0, 3, 1, 2)  # (B, H, chunks, l)
     a_cum = torch.cumsum(a, dim=-1)
     # 1. within each chunk: y = (C Bᵀ ∘ L) x with the decay matrix L = exp(segsum(a)).
     decay = torch.exp(segsum(a))
@@ -91,7 +91,7 @@ def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: T
     states, final = states[:, :-1], states[:, -1]
     # 4. the state entering each chunk, read out at every step of the chunk.
     y_off = torch.einsum("bclhn,bchpn,bhcl->bclhp", c, states, torch.exp(a_cum))
-    y = (y_diag + y_off).reshape(bsz, total, h, p)[:, :length]
+    y = (y_diag + y_off).flatten(1, 2)[:, :length]
     return y, final
 
 
@@ -130,6 +130,12 @@ class Mamba2(nn.Module):
         return (torch.zeros(batch, self.conv_dim, self.d_conv, **kw),
                 torch.zeros(batch, self.nheads, self.headdim, self.d_state, **kw))
 
+    def zero_state_like(self, u: Tensor) -> tuple[Tensor, Tensor]:
+        """init_state for u's batch (B, L, d_model), broadcast from u so an exported graph keeps B dynamic."""
+        zero = u[:, 0, :1, None] * 0  # (B, 1, 1); u is finite
+        conv_zeros, ssm_zeros = self.init_state(1, u.dtype, u.device)
+        return zero + conv_zeros, zero[..., None] + ssm_zeros
+
     def _split(self, zxbcdt: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         return torch.split(zxbcdt, [self.d_inner, self.conv_dim, self.nheads], dim=-1)
 
@@ -145,8 +151,7 @@ class Mamba2(nn.Module):
 
     def forward(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
         """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state."""
-        bsz, length, _ = u.shape
-        conv_state, ssm_state = state if state is not None else self.init_state(bsz, u.dtype, u.device)
+        conv_state, ssm_state = state if state is not None else self.zero_state_like(u)
         z, xbc, dt = self._split(self.in_proj(u))
         # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state.
         xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)  # (B, conv_dim, d_conv − 1 + L)
@@ -154,7 +159,7 @@ class Mamba2(nn.Module):
         xbc = F.silu(F.conv1d(xbc, self.conv1d.weight, self.conv1d.bias, groups=self.conv_dim)).transpose(1, 2)
         x, b, c, dt, a = self._ssm_inputs(xbc, dt)
         y, new_ssm_state = ssd(x * dt[..., None], (dt * a).to(x.dtype), b, c, self.chunk_size, ssm_state)
-        y = (y + x * self.D[:, None]).reshape(bsz, length, self.d_inner)
+        y = (y + x * self.D[:, None]).flatten(-2)
         return self.out_proj(self.norm(y, z)), (new_conv_state, new_ssm_state)
 
     def step(self, u: Tensor, conv_state: Tensor, ssm_state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -170,16 +175,3 @@ class Mamba2(nn.Module):
         y = torch.einsum("bhpn,bhn->bhp", ssm_state, c) + x * self.D[:, None]
         y = y.flatten(-2)
         return self.out_proj(self.norm(y, z)), conv_state, ssm_state
-
-    def scan(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
-        """`forward` computed by stepping (a Python loop over L): the form deployment exports."""
-        if state is None:  # zeros broadcast from u's batch, so that an exported graph keeps it dynamic
-            zero = u[:, 0, :1, None] * 0  # (B, 1, 1); u is finite
-            conv_zeros, ssm_zeros = self.init_state(1, u.dtype, u.device)
-            state = (zero + conv_zeros, zero[..., None] + ssm_zeros)
-        conv_state, ssm_state = state
-        ys = []
-        for t in range(u.shape[1]):
-            y, conv_state, ssm_state = self.step(u[:, t], conv_state, ssm_state)
-            ys.append(y)
-        return torch.stack(ys, 1), (conv_state, ssm_state)

@@ -132,11 +132,11 @@ class MambaPolicy(nn.Module):
         self.sigma = nn.Linear(h, 2)
 
     # ---- branches ---------------------------------------------------------------------
-    def _relational(self, obs: Tensor, recurrent: bool, teammate_mask: Tensor | None = None) -> Tensor:
+    def _relational(self, obs: Tensor, teammate_mask: Tensor | None = None) -> Tensor:
         """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
 
-        Training runs the chunked SSD; deployment (`recurrent`) steps over the N + 1 tokens,
-        which exports to ONNX as plain ops. Both give the same numbers (tests/models).
+        The N + 1 ≤ 7 tokens fit one SSD chunk, so both directions are one quadratic-form
+        pass (models/mamba2.py `ssd`), in training and in the exported step graph alike.
         teammate_mask (..., N − 1) marks real teammates; they must come first (padding last),
         so neither scan carries a padded token into a real one and padding changes nothing.
         """
@@ -153,20 +153,18 @@ class MambaPolicy(nn.Module):
         # The reversed pass reads the real tokens backwards; padded slots stay where they are.
         slot = torch.arange(tokens.shape[1], device=tokens.device, dtype=tokens.dtype)[None, :, None]
         reverse = torch.where(slot < count, count - 1 - slot, slot).long().expand_as(tokens)
-        run = (lambda layer, x: layer.scan(x)[0]) if recurrent else (lambda layer, x: layer(x)[0])
-        forward = run(self.relational, tokens)
-        backward = run(self.relational_reversed, tokens.gather(1, reverse)).gather(1, reverse)
+        forward = self.relational(tokens)[0]
+        backward = self.relational_reversed(tokens.gather(1, reverse))[0].gather(1, reverse)
         return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
 
     def _fuse_and_head(self, obs: Tensor, current: Tensor | None, window: Tensor | None,
-                       valid: Tensor | None, recurrent: bool,
-                       teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+                       valid: Tensor | None, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """obs (M, D), current temporal feature (M, h), window (M, L, h), valid (M, L) → μ, σ (M, 2)."""
         c = self.config
         if c.backbone == "mlp":
             fused = self.mlp(summary_features(obs, teammate_mask))
         else:
-            query = self._relational(obs, recurrent, teammate_mask) if self.relational is not None else current
+            query = self._relational(obs, teammate_mask) if self.relational is not None else current
             if self.temporal is None:
                 fused = query
             else:
@@ -189,7 +187,7 @@ class MambaPolicy(nn.Module):
             slot_step = torch.arange(t)[:, None] - (lw - 1) + torch.arange(lw)[None, :]
             valid = (slot_step >= 0).expand(m, t, lw).reshape(m * t, lw)
             current = current.reshape(m * t, -1)
-        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid, recurrent=False)
+        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid)
         return mu.reshape(m, t, 2), sigma.reshape(m, t, 2)
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -213,7 +211,7 @@ class MambaPolicy(nn.Module):
                 self.temporal_in(summary_features(obs, teammate_mask)), conv_state, ssm_state)
             window = torch.cat([window[:, 1:], current[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
-        mu, sigma = self._fuse_and_head(obs, current, window, valid, recurrent=True, teammate_mask=teammate_mask)
+        mu, sigma = self._fuse_and_head(obs, current, window, valid, teammate_mask)
         return mu, sigma, conv_state, ssm_state, window, valid
 
 
