@@ -12,6 +12,7 @@ The model card (models/model_card.py) goes into the graph's metadata_props.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
 
 import torch
@@ -80,7 +81,11 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
     example = (torch.zeros(m, len(SELF_FIELDS)), torch.zeros(m, len(EVADER_FIELDS)),
                torch.zeros(m, k, len(TEAMMATE_FIELDS)), torch.ones(m, k, dtype=torch.bool), *net.init_state(m))
     dynamic = {name: {0: "batch"} for name in OBS_INPUTS + STATE_NAMES + OUTPUTS}
-    with torch.no_grad():
+    with torch.no_grad(), warnings.catch_warnings():
+        # The tracer notes the fixed token count (5 teammate slots) and the legacy exporter; both intended.
+        warnings.simplefilter("ignore", category=torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")
         torch.onnx.export(StepGraph(net), example, str(out), input_names=list(OBS_INPUTS + STATE_NAMES),
                           output_names=list(OUTPUTS), dynamic_axes=dynamic, opset_version=opset, dynamo=False)
     write_card(out, card)
