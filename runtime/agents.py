@@ -6,11 +6,18 @@ uses that message's poses, so the same tracks give the same commands: no wall cl
 `PursuerAgent` runs the exported ONNX step graph (action μ, torch-free), building its
 observation with sim/observation.py exactly as in training; `EvaderAgent` runs a sim
 evader policy (heuristic or random) on a world view made from the tracks.
+
+The pursuers of a team share one model, so they share one `PursuerBatch`: the first agent
+to reach a control tick steps every pursuer in one batched ONNX call and the others take
+their row. An agent running alone (`shark-runtime node agent`) steps the same batch, so its
+commands are bit-identical to the one-process run's and to replay's.
 """
 
 from __future__ import annotations
 
+import threading
 import types
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +96,7 @@ class Agent:
         self.profile = team.profile(robot_id)
         self.ticks = ControlTicks(dt)
         self.seq = 0
-        self.skipped = 0  # due ticks without every robot in the tracks
+        self.skipped = 0  # due ticks without a command (a robot not in the tracks, or too late for the batch)
 
     def reset(self, seed: int = 0) -> None:
         self.ticks.reset()
@@ -102,35 +109,61 @@ class Agent:
         if arrays is None:
             self.skipped += 1
             return None
-        action = self.act(*arrays)
+        action = self.act(tracks.stamp, *arrays)
         self.ticks.advance(tracks.stamp)
+        if action is None:
+            self.skipped += 1
+            return None
         omega, offset = action_to_command(action, self.profile.max_frequency, self.profile.max_offset)
         self.seq += 1
         return schemas.Command(tracks.stamp, self.robot_id, self.seq, float(omega), float(offset))
 
-    def act(self, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    def act(self, stamp: float, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray) -> np.ndarray | None:
+        """The action (2,) at the control tick `stamp`; None if it can no longer be had."""
         raise NotImplementedError
 
 
+class PursuerBatch:
+    """Every pursuer of a team stepped in one batched ONNX call per control tick.
+
+    Results are kept for the last `keep` ticks, by camera stamp, so each agent takes its row
+    of the tick it is at; the recurrent state restarts at an agent's first tick of an episode.
+    """
+
+    def __init__(self, team: Team, policy: OnnxPolicy, keep: int = 4):
+        self.team, self.policy, self.keep = team, policy, keep
+        self.state = policy.initial_state(team.n_pursuers)
+        self.actions: OrderedDict[float, np.ndarray] = OrderedDict()  # stamp → μ (N, 2)
+        self._lock = threading.Lock()
+
+    def step(self, stamp: float, first_tick: bool, pos, vel, heading) -> np.ndarray | None:
+        """μ (N, 2) of every pursuer at the tick `stamp`; None for a tick older than the kept ones."""
+        with self._lock:
+            if stamp in self.actions:
+                return self.actions[stamp]
+            if first_tick:
+                self.state = self.policy.initial_state(self.team.n_pursuers)
+            elif self.actions and stamp < next(reversed(self.actions)):
+                return None
+            obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0]
+            mu, _, self.state = self.policy.step(obs, self.state)
+            self.actions[stamp] = mu.astype(np.float64)
+            while len(self.actions) > self.keep:
+                self.actions.popitem(last=False)
+            return self.actions[stamp]
+
+
 class PursuerAgent(Agent):
-    """A pursuer on the exported graph: observation as in sim/observation.py, action μ."""
+    """A pursuer on the exported graph (observation as in sim/observation.py, action μ): its row of the batch."""
 
-    def __init__(self, team: Team, robot_id: int, policy: OnnxPolicy):
-        super().__init__(team, robot_id, policy.card.dt)
-        self.policy = policy
+    def __init__(self, team: Team, robot_id: int, batch: PursuerBatch):
+        super().__init__(team, robot_id, batch.policy.card.dt)
+        self.batch = batch
         self.slot = team.index(robot_id)
-        self.state = policy.initial_state(1)
 
-    def reset(self, seed: int = 0) -> None:
-        super().reset(seed)
-        self.state = self.policy.initial_state(1)
-
-    def observation(self, pos, vel, heading) -> np.ndarray:
-        return pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0, self.slot]
-
-    def act(self, pos, vel, heading) -> np.ndarray:
-        mu, _, self.state = self.policy.step(self.observation(pos, vel, heading)[None], self.state)
-        return mu[0].astype(np.float64)
+    def act(self, stamp, pos, vel, heading) -> np.ndarray | None:
+        mu = self.batch.step(stamp, self.ticks.origin is None, pos, vel, heading)
+        return None if mu is None else mu[self.slot]
 
 
 class EvaderAgent(Agent):
@@ -145,7 +178,7 @@ class EvaderAgent(Agent):
         super().reset(seed)
         self.policy.reset(1, np.array([seed], dtype=np.uint64), self.team.world)
 
-    def act(self, pos, vel, heading) -> np.ndarray:
+    def act(self, stamp, pos, vel, heading) -> np.ndarray:
         zeros = np.zeros(heading.shape)
         view = types.SimpleNamespace(config=self.team.world, batch_size=1,
                                      state=WorldState(pos=pos, heading=heading, speed=zeros, yaw_rate=zeros, vel=vel))
@@ -153,7 +186,8 @@ class EvaderAgent(Agent):
 
 
 def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[Agent]:
-    """One agent per robot in world order: pursuers on `policy`, the evader on its configured policy."""
-    agents: list[Agent] = [PursuerAgent(team, i, policy) for i in team.pursuer_ids]
+    """One agent per robot in world order: pursuers on one batch of `policy`, the evader on its configured policy."""
+    batch = PursuerBatch(team, policy)
+    agents: list[Agent] = [PursuerAgent(team, i, batch) for i in team.pursuer_ids]
     agents.append(EvaderAgent(team, config.policy.evader, policy.card.dt))
     return agents

@@ -2,13 +2,14 @@
 
 Every node of a one-process session runs as in `run --mock` (real Zenoh bus, pty radio to
 the simulated firmware) but every agent steps on every frame (control period = frame
-period), so each frame yields one command per robot. Per frame: t_capture when the frame
+period), so each frame yields one command per robot; a new episode every 100 frames keeps
+the robots in the pool, and the camera watchdog is off (the bench waits for each frame's
+commands, which a slow frame would turn into a camera-silent stop). Per frame: t_capture when the frame
 is read, the tracker's Tracks publish, each agent's command publish, and the radio
 bridge's serial write of the last robot's command. Reported: p50/p99 per stage and end to end.
 """
 
 from __future__ import annotations
-
 
 import platform
 import threading
@@ -23,7 +24,7 @@ from .episodes import MockRun
 def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str = "", fps: float = 20.0) -> dict:
     """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader."""
     config = mock_config(n_pursuers, policy={"pursuer": policy} if policy else {},
-                         camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0})
+                         camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0, "camera_timeout_s": 1e6})
     run = MockRun(config, None, print_fn=lambda s: None)
     run.dt = 1.0 / fps
     for node in run.session.agents:
@@ -51,12 +52,12 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
     for node in run.session.agents:
         node.on_command = commanded
     pool, session = run.pool, run.session
-    session.supervisor.supervisor.start_episode(0, 0)
-    session.wait_for_episode(0)
     rows = []
     for k in range(frames + warmup):
         if k % 100 == 0:
-            pool.reset(k)  # keep the robots in the pool
+            pool.reset(k)
+            session.supervisor.supervisor.start_episode(k // 100, k)
+            session.wait_for_episode(k // 100)
         frame = pool.read()
         done.clear()
         t_capture = time.perf_counter()
@@ -64,7 +65,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
             marks[frame.timestamp] = {"commanded": [], "written": []}
         session.tracker.process(frame)
         t_tracks = time.perf_counter()
-        ok = done.wait(1.0)
+        ok = done.wait(0.5)
         with lock:
             m = marks.pop(frame.timestamp)
         if ok and k >= warmup:
@@ -97,6 +98,3 @@ def report(result: dict) -> str:
     for name, s in result["stages"].items():
         lines.append(f"  capture → {name:32s} p50 {s['p50']:6.2f} ms   p99 {s['p99']:6.2f} ms")
     return "\n".join(lines)
-
-
-

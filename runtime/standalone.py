@@ -9,7 +9,7 @@ from sharkswarm.comms.bus import Bus
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import open_source
 
-from .agents import EvaderAgent, PursuerAgent, load_pursuer_policy
+from .agents import EvaderAgent, PursuerAgent, PursuerBatch, load_pursuer_policy
 from .config import ConfigError, RuntimeConfig
 from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
@@ -29,7 +29,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None
         if robot not in team.ids:
             raise ConfigError(f"--robot: give one of the configured robot ids {list(team.ids)}")
         agent = (EvaderAgent(team, config.policy.evader, policy.card.dt) if robot == team.evader_id
-                 else PursuerAgent(team, robot, policy))
+                 else PursuerAgent(team, robot, PursuerBatch(team, policy)))
         node = AgentNode.open(bus_config, agent)
     elif kind == "radio":
         if config.radio.port == "mock":
