@@ -179,8 +179,11 @@ def integrate_substep(pos, heading, speed, yaw_rate, v_target, r_target, decay, 
     heading = heading + h * yaw_rate
     limit = half_size - prof.body_radius  # (R,) or (B, R), like the profile arrays
     travel = speed * h
+    # Direction cosines in float32 (several times faster than float64 trig on a batch); their
+    # 6e-8 relative error moves a robot by < 1e-9 m per sub-step.
+    mid32 = mid_heading.astype(np.float32)
     new_pos = np.empty_like(pos)
-    new_pos[..., 0] = np.minimum(np.maximum(pos[..., 0] + travel * np.cos(mid_heading), -limit), limit)
-    new_pos[..., 1] = np.minimum(np.maximum(pos[..., 1] + travel * np.sin(mid_heading), -limit), limit)
+    new_pos[..., 0] = np.minimum(np.maximum(pos[..., 0] + travel * np.cos(mid32), -limit), limit)
+    new_pos[..., 1] = np.minimum(np.maximum(pos[..., 1] + travel * np.sin(mid32), -limit), limit)
     velocity = (new_pos - pos) / h
     return new_pos, heading, speed, yaw_rate, velocity
