@@ -54,6 +54,15 @@ def load_pursuer_policy(config: RuntimeConfig) -> OnnxPolicy:
         raise ConfigError(f"policy.pursuer: {err}") from None
 
 
+def load_checked_policy(config: RuntimeConfig) -> OnnxPolicy:
+    """load_pursuer_policy, and ConfigError if its model card does not fit the config."""
+    policy = load_pursuer_policy(config)
+    differences = model_differences(policy, config)
+    if differences:
+        raise ConfigError(f"the model card of {policy.path} does not fit the config: " + "; ".join(differences))
+    return policy
+
+
 def model_differences(policy: OnnxPolicy, config: RuntimeConfig) -> list[str]:
     """What in the config does not fit the model card (empty: it fits)."""
     card = policy.card

@@ -11,7 +11,8 @@
 
 Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
 printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
-runtime/episodes.py, replay.py, plots.py and bench.py; docs/runtime.md is the guide.
+runtime/episodes.py (mock), live.py, status.py, replay.py, plots.py and bench.py; docs/runtime.md
+is the guide.
 """
 
 from __future__ import annotations
@@ -79,31 +80,50 @@ def _run(args) -> None:
     from pathlib import Path
 
     from .episodes import MockRun
+    from .live import LiveRun
+    from .status import EstopKeys, StatusBoard, StatusDisplay
 
     config = _config(args)
-    if not config.is_mock:
-        raise SystemExit("shark-runtime: error: live runs start the nodes with `shark-runtime node …` "
-                         "on the pool computers (see docs/runtime.md)")
     realtime = args.realtime or config.run.realtime
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, realtime=realtime))
     out = Path(args.out) if args.out else None
-    run = MockRun(config, out)
-    episodes = args.episodes or config.run.episodes
-    print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
-          f"{config.camera.fps:g} fps {config.camera.width}x{config.camera.height}, "
-          + ("paced to the wall clock" if realtime else "simulated clock, as fast as this machine allows"))
+    display: StatusDisplay | None = None
 
-    def estop(signum, frame):
-        run.session.supervisor.supervisor.estop("Ctrl-C")
-        run.stop_requested = "E-stop (Ctrl-C)"
-    previous = signal.signal(signal.SIGINT, estop)
+    def say(text: str) -> None:
+        (display.print if display is not None else print)(text)
+
+    run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
+    session, supervisor = run.session, run.session.supervisor.supervisor
+    if config.is_mock:
+        print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
+              f"{config.camera.fps:g} fps {config.camera.width}x{config.camera.height}, "
+              + ("paced to the wall clock" if realtime else "simulated clock, as fast as this machine allows"))
+    else:
+        print(f"pool {config.pool.name!r}: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader; "
+              f"camera {config.camera.source}, radio {config.radio.port}; bus {session.node_config.connect[0]}")
+    board = StatusBoard({i: "evader" if i == run.team.evader_id else "pursuer" for i in run.team.ids})
+    session.tracker.on_tracks = board.tracked
+    session.radio.bridge.on_written = board.written
+    display = StatusDisplay(lambda: board.snapshot(session.radio.bridge, supervisor)).start()
+
+    def estop(why: str) -> None:
+        supervisor.estop(why)
+        run.stop_requested = f"E-stop ({why})"
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: estop("Ctrl-C"))
     try:
-        run.run(episodes)
+        with EstopKeys(estop):
+            if config.is_mock:
+                run.run(args.episodes or config.run.episodes)
+            else:
+                run.run()
     finally:
         signal.signal(signal.SIGINT, previous)
+        display.stop()
+        display = None
         summary = run.close()
-    print(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
-          f"({100 * summary['success_rate']:.0f} %); in the simulator: {summary['captured_in_simulator']}")
+    if config.is_mock:
+        print(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
+              f"({100 * summary['success_rate']:.0f} %); in the simulator: {summary['captured_in_simulator']}")
     print("supervisor interventions: " + (", ".join(f"{k}: {v}" for k, v in
                                                      summary["supervisor"]["interventions"].items()) or "none"))
     if out is not None:
@@ -111,14 +131,14 @@ def _run(args) -> None:
 
 
 def _check(args) -> None:
-    from .agents import load_pursuer_policy, model_differences
+    from .agents import load_checked_policy
     from .config import ConfigError, load_config
 
     config = load_config(args.config)
-    policy = load_pursuer_policy(config)
-    differences = model_differences(policy, config)
-    if differences:
-        raise ConfigError(f"{args.config}: the model card of {policy.path} does not fit: " + "; ".join(differences))
+    try:
+        policy = load_checked_policy(config)
+    except ConfigError as err:
+        raise ConfigError(f"{args.config}: {err}") from None
     print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
           f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
 
@@ -193,11 +213,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--annotated-out")
     p.set_defaults(func=_track)
 
-    p = commands.add_parser("run", help="run the swarm: episodes in the mock pool (--mock)")
+    p = commands.add_parser("run", help="run the swarm: a trial in the pool (--config) or mock episodes (--mock)")
     _add_config_args(p)
-    p.add_argument("--episodes", type=int, help="episodes (default: the config's run.episodes, 3)")
+    p.add_argument("--episodes", type=int, help="--mock: episodes (default: the config's run.episodes, 3)")
     p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
-    p.add_argument("--realtime", action="store_true", help="pace the mock pool to the wall clock")
+    p.add_argument("--realtime", action="store_true",
+                   help="pace the mock pool (or a recorded camera video) to the wall clock")
     p.set_defaults(func=_run)
 
     p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")

@@ -134,6 +134,15 @@ class RuntimeConfig:
     def bus_config(self) -> BusConfig:
         return BusConfig.from_dict({"pool": self.pool.name, **self.bus})
 
+    def camera_spec(self) -> str:
+        """camera.source for vision.open_source: an index or URL as is, a file or folder resolved next to the config."""
+        source = self.camera.source
+        return source if source.isdigit() or "://" in source else str(self.path(source))
+
+    def radio_url(self) -> str:
+        """radio.port for the serial link: a pyserial URL as is, a device path resolved next to the config."""
+        return self.radio.port if "://" in self.radio.port else str(self.path(self.radio.port))
+
     def path(self, value: str) -> Path:
         p = Path(value)
         return p if p.is_absolute() or self.base_dir is None else self.base_dir / p

@@ -11,10 +11,8 @@ within R_c of the evader in the tracks) or in the simulator — or at the horizo
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import math
-import subprocess
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,14 +20,14 @@ from typing import Callable
 
 from sharkswarm.comms.serial_link import SerialLink
 
-from .agents import ControlTicks, load_pursuer_policy, model_differences
-from .config import ConfigError, RuntimeConfig
+from .agents import ControlTicks, load_checked_policy
+from .config import RuntimeConfig
 from .mock import MockPool
-from .recording import FrameRecorder
+from .recording import FrameRecorder, write_run_info
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays
 
-RESULTS_CSV, RESULTS_JSON, SUMMARY_JSON, CONFIG_FILE = "episodes.csv", "episodes.json", "summary.json", "config.toml"
+RESULTS_CSV, RESULTS_JSON, SUMMARY_JSON = "episodes.csv", "episodes.json", "summary.json"
 
 
 @dataclass
@@ -58,34 +56,18 @@ class EpisodeResult:
         return f"episode {self.episode} (seed {self.seed}): {what}; {sim}"
 
 
-def code_version() -> str:
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=5)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 class MockRun:
     """A --mock run: builds the mock pool and every node, runs episodes, writes the run folder."""
 
     def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = print,
                  faults=None):
         self.config, self.out, self.print = config, out, print_fn
-        policy = load_pursuer_policy(config)
-        differences = model_differences(policy, config)
-        if differences:
-            raise ConfigError("the model card does not fit the config: " + "; ".join(differences))
+        policy = load_checked_policy(config)
         self.dt = config.pool.dt or policy.card.dt
         self.team = Team.from_config(config, self.dt)
         self.pool = MockPool(config, self.team, **({"faults": faults} if faults is not None else {}))
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            used = dataclasses.replace(config, policy=dataclasses.replace(config.policy,
-                                                                          pursuer=str(policy.path.resolve())))
-            (out / CONFIG_FILE).write_text(used.to_toml())
-            (out / "version.txt").write_text(code_version() + "\n")
+            write_run_info(out, config, policy.path)
             self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
         else:
             self.frames = None
@@ -121,9 +103,9 @@ class MockRun:
                 hook(self)
             if not self.camera_frozen:
                 frame = pool.read()
+                tracks = session.tracker.process(frame, time.perf_counter())
                 if self.frames is not None:
                     self.frames.write(frame, k)
-                tracks = session.tracker.process(frame)
                 if ticks.due(tracks.stamp) and team_arrays(tracks, self.team) is not None:
                     ticks.advance(tracks.stamp)
                     timeouts += not self._wait_for_commands(tracks.stamp)

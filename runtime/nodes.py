@@ -123,7 +123,7 @@ class TrackerBusNode:
         self.bus, self.tracker = bus, tracker
         self.episode: int | None = None
         self.frames = 0
-        self.on_tracks: Callable[[schemas.Tracks], None] | None = None  # status, recording of frames
+        self.on_tracks: Callable[[schemas.Tracks, float], None] | None = None  # (tracks, capture time): status
         self._lock = threading.Lock()
         bus.on_events(self._event)
 
@@ -134,13 +134,15 @@ class TrackerBusNode:
                 self.tracker.reset()
                 self.episode = start[0]
 
-    def process(self, frame) -> schemas.Tracks:
+    def process(self, frame, captured: float | None = None) -> schemas.Tracks:
+        """Track and publish one frame; `captured`: its perf_counter capture time (default: now)."""
+        captured = time.perf_counter() if captured is None else captured
         with self._lock:
             tracks = self.tracker.process(frame)
         self.frames += 1
         self.bus.publish(tracks)
         if self.on_tracks is not None:
-            self.on_tracks(tracks)
+            self.on_tracks(tracks, captured)
         return tracks
 
     def run(self, source: FrameSource, stop: threading.Event,
@@ -148,11 +150,12 @@ class TrackerBusNode:
         """Track every frame of a live source until it ends or `stop` is set."""
         while not stop.is_set():
             frame = source.read()
+            captured = time.perf_counter()
             if frame is None:
                 return
             if on_frame is not None:
                 on_frame(frame)
-            self.process(frame)
+            self.process(frame, captured)
 
     def close(self) -> None:
         self.bus.close()

@@ -10,8 +10,7 @@ import numpy as np
 from sharkswarm.comms import schemas
 
 from .config import load_config
-from .episodes import CONFIG_FILE
-from .recording import BUS_FILE, read_frame_index, read_frames, read_messages
+from .recording import BUS_FILE, CONFIG_FILE, read_frame_index, read_frames, read_messages
 from .tracking import load_calibration
 
 NEAR_M = 0.5  # yellow circle within this distance (red within the capture radius)

@@ -5,6 +5,7 @@
                  process loses at most that much and leaves a file `read_messages` can read.
     camera.mkv   FFV1 gray frames (lossless: replay feeds the tracker the very same pixels)
     frames.csv   frame_index, timestamp_s, episode — one row per recorded frame, flushed each frame
+    config.toml  the config used (policy and calibration paths made absolute); version.txt: the code's
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import queue
+import subprocess
 import threading
 import time
 from enum import IntEnum
@@ -29,10 +32,34 @@ from sharkswarm.comms.bus import Bus
 from sharkswarm.vision import Frame, FrameSourceError
 from sharkswarm.vision.frames import to_gray
 
+from .config import RuntimeConfig
+
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
+CONFIG_FILE, VERSION_FILE = "config.toml", "version.txt"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
 _JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
+
+
+def code_version() -> str:
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
+                             cwd=Path(__file__).parent, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def write_run_info(out: Path, config: RuntimeConfig, policy_path: Path) -> None:
+    """Create the run folder with config.toml (the policy and calibration as absolute paths) and version.txt."""
+    out.mkdir(parents=True, exist_ok=True)
+    camera = config.camera
+    if camera.calibration:
+        camera = dataclasses.replace(camera, calibration=str(config.path(camera.calibration).resolve()))
+    used = dataclasses.replace(config, policy=dataclasses.replace(config.policy, pursuer=str(policy_path.resolve())),
+                               camera=camera)
+    (out / CONFIG_FILE).write_text(used.to_toml())
+    (out / VERSION_FILE).write_text(code_version() + "\n")
 
 
 def _json_schema(cls) -> dict:
@@ -138,9 +165,13 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
 
 
 class FrameRecorder:
-    """Lossless gray video of the camera frames plus their timestamps."""
+    """Lossless gray video of the camera frames plus their timestamps, encoded in a writer thread.
 
-    def __init__(self, folder: str | Path, fps: float, image_size: tuple[int, int]):
+    `write` only queues the frame (the FFV1 encode takes milliseconds, off the control path);
+    `close` writes what is queued. At most `queue_size` frames wait; beyond that `write` blocks.
+    """
+
+    def __init__(self, folder: str | Path, fps: float, image_size: tuple[int, int], queue_size: int = 64):
         folder = Path(folder)
         self._video = cv2.VideoWriter(str(folder / VIDEO_FILE), cv2.VideoWriter_fourcc(*"FFV1"), fps, image_size,
                                       isColor=False)
@@ -150,14 +181,24 @@ class FrameRecorder:
         self._csv = csv.writer(self._csv_file)
         self._csv.writerow(["frame_index", "timestamp_s", "episode"])
         self.count = 0
+        self._queue: queue.Queue[tuple[Frame, int] | None] = queue.Queue(maxsize=queue_size)
+        self._thread = threading.Thread(target=self._run, name="frame-recorder", daemon=True)
+        self._thread.start()
 
     def write(self, frame: Frame, episode: int) -> None:
-        self._video.write(to_gray(frame.image))
-        self._csv.writerow([frame.index, repr(frame.timestamp), episode])
-        self._csv_file.flush()
+        self._queue.put((frame, episode))
         self.count += 1
 
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            frame, episode = item
+            self._video.write(to_gray(frame.image))
+            self._csv.writerow([frame.index, repr(frame.timestamp), episode])
+            self._csv_file.flush()
+
     def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
         self._video.release()
         self._csv_file.close()
 

@@ -15,8 +15,7 @@ from sharkswarm.comms import schemas
 
 from .agents import load_pursuer_policy, make_agents
 from .config import load_config
-from .episodes import CONFIG_FILE
-from .recording import BUS_FILE, read_frames, read_messages
+from .recording import BUS_FILE, CONFIG_FILE, read_frames, read_messages
 from .supervisor import parse_start
 from .team import Team
 from .tracking import TrackerNode, load_calibration, marker_config, on_the_wire

@@ -34,8 +34,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None
     elif kind == "radio":
         if config.radio.port == "mock":
             raise ConfigError("radio.port: a standalone radio node needs a serial port, not the mock radio")
-        link = SerialLink(config.path(config.radio.port) if "://" not in config.radio.port else config.radio.port,
-                          repeat_period=config.radio.repeat_period).start()
+        link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
         bus = Bus(bus_config, "radio")
         node = RadioNode(bus, RadioBridge(link, config, team, bus.publish))
     elif kind == "supervisor":
@@ -45,7 +44,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None
         if config.is_mock:
             raise ConfigError("camera.source: a standalone tracker needs a camera, not the mock camera")
         node = TrackerBusNode(Bus(bus_config, "tracker"), TrackerNode(load_calibration(config), marker_config(config)))
-        source = open_source(config.camera.source)
+        source = open_source(config.camera_spec())
         threading.Thread(target=lambda: (node.run(source, stop), stop.set()), daemon=True).start()
     print(f"node {kind} on pool {bus_config.pool!r}; Ctrl-C to stop")
     stop.wait()
