@@ -51,6 +51,8 @@ class AgentNode:
         self.episode: int | None = None  # the latest episode it reset for
         self.closed = False
         self.on_command: Callable[[schemas.Command, float], None] | None = None  # latency probe
+        self.tracks_stamp: float | None = None  # of the latest Tracks handled
+        self.command_stamp: float | None = None  # of the latest command published
         self._lock = threading.Lock()
         bus.on_events(self._event)
         bus.on_tracks(self._tracks)
@@ -73,6 +75,8 @@ class AgentNode:
             if self.on_command is not None:
                 self.on_command(cmd, time.perf_counter())
             self.bus.publish(cmd)
+            self.command_stamp = cmd.stamp
+        self.tracks_stamp = tracks.stamp
 
     def close(self) -> None:
         """Leave the bus (its liveliness token goes: the supervisor stops the robot)."""
@@ -123,6 +127,7 @@ class TrackerBusNode:
         self.bus, self.tracker = bus, tracker
         self.episode: int | None = None
         self.frames = 0
+        self.last_stamp: float | None = None  # of the latest Tracks published
         self.on_tracks: Callable[[schemas.Tracks, float], None] | None = None  # (tracks, capture time): status
         self._lock = threading.Lock()
         bus.on_events(self._event)
@@ -141,6 +146,7 @@ class TrackerBusNode:
             tracks = self.tracker.process(frame)
         self.frames += 1
         self.bus.publish(tracks)
+        self.last_stamp = tracks.stamp
         if self.on_tracks is not None:
             self.on_tracks(tracks, captured)
         return tracks

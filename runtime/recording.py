@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import queue
 import subprocess
 import threading
 import time
@@ -108,6 +107,8 @@ class BusRecorder:
         self._last_flush = time.monotonic()
         self._closed = False
         self.count = 0
+        self.tracks_stamp: float | None = None  # of the latest Tracks written
+        self.command_stamp: dict[int, float] = {}  # robot → stamp of its latest command written
         keys = bus.keys
         for key, cls in ((keys.tracks, schemas.Tracks), (keys.command(), schemas.Command),
                          (keys.telemetry(), schemas.RobotTelemetry), (keys.events, schemas.Event)):
@@ -128,6 +129,10 @@ class BusRecorder:
                     f"{self.topic_root}/{topic}", "json", self._schemas[name], {"key": topic})
             self._writer.add_message(channel, now, _to_json(msg), int(msg.stamp * 1e9), self.count)
             self.count += 1
+            if name == "Tracks":
+                self.tracks_stamp = msg.stamp
+            elif name == "Command":
+                self.command_stamp[msg.robot_id] = msg.stamp
             if time.monotonic() - self._last_flush > FLUSH_PERIOD:
                 self._writer.flush()
                 self._last_flush = time.monotonic()
@@ -165,13 +170,9 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
 
 
 class FrameRecorder:
-    """Lossless gray video of the camera frames plus their timestamps, encoded in a writer thread.
+    """Lossless gray video of the camera frames plus their timestamps."""
 
-    `write` only queues the frame (the FFV1 encode takes milliseconds, off the control path);
-    `close` writes what is queued. At most `queue_size` frames wait; beyond that `write` blocks.
-    """
-
-    def __init__(self, folder: str | Path, fps: float, image_size: tuple[int, int], queue_size: int = 64):
+    def __init__(self, folder: str | Path, fps: float, image_size: tuple[int, int]):
         folder = Path(folder)
         self._video = cv2.VideoWriter(str(folder / VIDEO_FILE), cv2.VideoWriter_fourcc(*"FFV1"), fps, image_size,
                                       isColor=False)
@@ -181,24 +182,14 @@ class FrameRecorder:
         self._csv = csv.writer(self._csv_file)
         self._csv.writerow(["frame_index", "timestamp_s", "episode"])
         self.count = 0
-        self._queue: queue.Queue[tuple[Frame, int] | None] = queue.Queue(maxsize=queue_size)
-        self._thread = threading.Thread(target=self._run, name="frame-recorder", daemon=True)
-        self._thread.start()
 
     def write(self, frame: Frame, episode: int) -> None:
-        self._queue.put((frame, episode))
+        self._video.write(to_gray(frame.image))
+        self._csv.writerow([frame.index, repr(frame.timestamp), episode])
+        self._csv_file.flush()
         self.count += 1
 
-    def _run(self) -> None:
-        while (item := self._queue.get()) is not None:
-            frame, episode = item
-            self._video.write(to_gray(frame.image))
-            self._csv.writerow([frame.index, repr(frame.timestamp), episode])
-            self._csv_file.flush()
-
     def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join()
         self._video.release()
         self._csv_file.close()
 

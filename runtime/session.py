@@ -76,8 +76,24 @@ class Session:
                 raise TimeoutError(f"nodes {late()} did not start episode {episode} within {timeout} s")
             time.sleep(0.002)
 
+    def drain(self, timeout: float = 2.0) -> bool:
+        """Wait until the live agents have handled the last Tracks and the recorder holds it and their commands."""
+        if self.recorder is None or self.tracker.last_stamp is None:
+            return True
+        last, recorder = self.tracker.last_stamp, self.recorder
+        def pending():
+            return recorder.tracks_stamp != last or any(
+                a.tracks_stamp != last or recorder.command_stamp.get(a.agent.robot_id) != a.command_stamp
+                for a in self.agents if not a.closed)
+        deadline = time.monotonic() + timeout
+        while pending():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
     def close(self) -> None:
-        time.sleep(0.2)  # messages in flight reach the recorder
+        self.drain()
         self.supervisor.supervisor.shutdown()
         for agent in self.agents:
             agent.close()

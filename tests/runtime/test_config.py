@@ -38,6 +38,19 @@ def test_bad_config_names_the_field(data, field):
     assert field in str(err.value)
 
 
+def test_camera_and_radio_resolve_next_to_the_config(tmp_path):
+    (tmp_path / "pool.json").write_text("{}")
+    live = {"robots": ROBOTS, "camera": {"calibration": "pool.json"}}
+    def config(source, port):
+        return RuntimeConfig.from_dict({**live, "camera": {**live["camera"], "source": source},
+                                        "radio": {"port": port}}, base_dir=tmp_path)
+    assert config("0", "loop://").camera_spec() == "0" and config("0", "loop://").radio_url() == "loop://"
+    c = config("videos/trial.mkv", "dev/radio")
+    assert c.camera_spec() == str(tmp_path / "videos/trial.mkv") and c.radio_url() == str(tmp_path / "dev/radio")
+    assert config("rtsp://cam/1", "/dev/ttyUSB0").camera_spec() == "rtsp://cam/1"
+    assert config("rtsp://cam/1", "/dev/ttyUSB0").radio_url() == "/dev/ttyUSB0"
+
+
 def test_check_accepts_a_fitting_config_and_names_card_mismatches(tmp_path, policy_path, capsys):
     good = tmp_path / "pool.toml"
     good.write_text(mock_config(2, policy={"pursuer": str(policy_path)}).to_toml())
@@ -57,6 +70,7 @@ def test_missing_default_policy_names_the_path(tmp_path, monkeypatch, capsys):
 
 def test_runtime_imports_without_torch():
     code = ("import sys, sharkswarm.runtime.cli, sharkswarm.runtime.episodes, sharkswarm.runtime.replay, "
-            "sharkswarm.runtime.plots, sharkswarm.runtime.bench, sharkswarm.runtime.standalone; "
+            "sharkswarm.runtime.plots, sharkswarm.runtime.bench, sharkswarm.runtime.standalone, "
+            "sharkswarm.runtime.live, sharkswarm.runtime.status; "
             "assert 'torch' not in sys.modules, 'torch was imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
