@@ -81,6 +81,11 @@ class MarkerSighting:
     corners: np.ndarray
 
 
+# White border (px) added around an image, or a region touching the image's edge, before
+# detection: a marker whose quiet zone the image edge cuts off (a robot pressed against a
+# wall along it) has no white around it there and ArUco would not find it.
+BORDER_PAD_PX = 8
+
 CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.aruco.CORNER_REFINE_CONTOUR}
 
 
@@ -113,19 +118,37 @@ class MarkerDetector:
         return params
 
     def detect(self, gray: np.ndarray) -> list[MarkerSighting]:
-        """All markers in a grayscale image."""
-        return self._run(self._full, gray, 0, 0)
+        """All markers in a grayscale image (padded: markers at its edges are found too)."""
+        p = BORDER_PAD_PX
+        padded = cv2.copyMakeBorder(gray, p, p, p, p, cv2.BORDER_CONSTANT, value=255)
+        return self._run(self._full, padded, -p, -p)
 
-    def detect_regions(self, gray: np.ndarray, regions: list[tuple[int, int, int, int]]) -> list[MarkerSighting]:
-        """Markers inside regions (x0, y0, x1, y1) of a grayscale image; duplicates (same id) merged."""
+    def detect_regions(self, gray: np.ndarray, regions: list[tuple[int, int, int, int]],
+                       scale: int = 1) -> list[MarkerSighting]:
+        """Markers inside regions (x0, y0, x1, y1) of a grayscale image; duplicates (same id) merged.
+
+        scale > 1: each region is enlarged that many times (bicubic) before detection, for
+        markers whose cells are too few pixels wide to decode reliably (~2.5 px: about 2 %
+        of poses fail at 1×, none of 900 at 2× on the 960x540 mock); corners are mapped back.
+        """
         h, w = gray.shape[:2]
         found: dict[int, MarkerSighting] = {}
         for x0, y0, x1, y1 in regions:
             x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
             if x1 - x0 < 8 or y1 - y0 < 8:
                 continue
-            for s in self._run(self._roi, gray[y0:y1, x0:x1], x0, y0):
-                found.setdefault(s.marker_id, s)
+            crop = gray[y0:y1, x0:x1]
+            # pad the sides where the region meets the image's edge (see BORDER_PAD_PX)
+            top, left = BORDER_PAD_PX * (y0 == 0), BORDER_PAD_PX * (x0 == 0)
+            bottom, right = BORDER_PAD_PX * (y1 == h), BORDER_PAD_PX * (x1 == w)
+            if top or left or bottom or right:
+                crop = cv2.copyMakeBorder(crop, top, bottom, left, right, cv2.BORDER_CONSTANT, value=255)
+            if scale > 1:
+                crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+            for s in self._run(self._roi, crop, 0, 0):
+                # pixel centres: crop pixel i ↔ (i + 0.5) / scale − 0.5 of the padded region
+                corners = (s.corners + 0.5) / scale - 0.5 + [x0 - left, y0 - top]
+                found.setdefault(s.marker_id, MarkerSighting(s.marker_id, corners))
         return list(found.values())
 
     @staticmethod

@@ -47,6 +47,10 @@ class CameraRig:
     tilt_deg: rotation of the camera about its x axis away from straight down;
     roll_deg: about its optical axis. camera_matrix None: the focal length is chosen so
     that the pool plus `margin_m` just fits the image. dist_coeffs: OpenCV's (k1, k2, p1, p2, k3).
+    A robot's centre may be at a wall, so its marker reaches up to 0.085 m past it (turned
+    45°) and its quiet zone 0.113 m: with the default 0.1 m the quiet zone of a robot at
+    the walls along the image's long edges is cut off by the image edge (MarkerDetector
+    pads the image for that); margin_m below 0.09 m cuts off markers.
     """
 
     image_size: tuple[int, int] = (1920, 1080)
@@ -235,11 +239,16 @@ class MockCamera(FrameSource):
         side = self.markers.robot_marker_side
         t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
         body = np.column_stack([self.body_length_m / 2 * np.cos(t), self.body_width_m / 2 * np.sin(t)])
+        poses = list(poses)
+        # Every body first, then the markers: the sim lets robots pass through each other, and
+        # a marker on a robot's back is above any body at the water line (drawn in pose order,
+        # a pursuer's body hid a teammate's marker whenever they overlapped).
         for pose in poses:
             c, s = np.cos(pose.heading), np.sin(pose.heading)
             outline = body @ np.array([[c, s], [-s, c]]) + [pose.x, pose.y]
             px = cv2.perspectiveTransform(outline[None], self._h)[0]
             cv2.fillPoly(img, [np.round(px * 16).astype(np.int32)], 70, cv2.LINE_AA, shift=4)
+        for pose in poses:
             marker_id = self.markers.marker_of_robot(pose.robot_id)
             up = pose.heading - self.markers.yaw_offset.get(pose.robot_id, 0.0)
             corners = square_corners(np.array([pose.x, pose.y]), up, side)

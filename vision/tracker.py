@@ -2,11 +2,14 @@
 
 Per frame: detect the robots' markers (in regions of interest around the predicted
 positions, or the full frame while a robot is lost and every `full_search_period`
-frames to find new robots), map their corners through the calibration into the pool,
+frames to find new robots; the region of a known robot not found is searched again
+enlarged 2×), map their corners through the calibration into the pool,
 and update one filterpy KalmanFilter per robot. State [x, y, θ, vx, vy, ω]: constant
 velocity in position and in heading, the heading wrapped to (−π, π] and its innovation
 taken on the circle. A sighting is rejected when its Mahalanobis distance exceeds the
-gate or it jumps further than `max_speed_mps` allows. A robot not seen coasts on its
+gate or it jumps further than `max_speed_mps` allows. Predictions are held inside the
+pool walls (`pool_half_size_m`): a robot that swims into a wall stops there, and the
+velocity component into the wall is dropped, as the simulator does. A robot not seen coasts on its
 prediction for up to `coast_time_s`, then is lost; a lost robot's next sighting starts a
 fresh filter. Marker ids that are neither robots nor references are ignored and counted.
 """
@@ -45,6 +48,10 @@ class TrackerConfig:
     full_search_period: int = 15  # frames; 1: always search the full frame
     roi_margin_m: float = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
     corner_refinement: str = "subpix"
+    # Robot centres stay within |x|, |y| <= this (m; the pool's half size): predictions are
+    # held inside and their velocity into the wall dropped. None: no walls. Markers riding
+    # h above the reference markers' plane appear scaled by d/(d - h): scale it likewise.
+    pool_half_size_m: float | None = 2.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,7 @@ class TrackerStats:
     full_searches: int = 0
     sightings: int = 0
     rejected: int = 0  # robot sightings that failed the gate or the jump limit
+    upscaled_searches: int = 0  # regions of robots not found searched again at 2×
     unknown_markers: Counter = field(default_factory=Counter)  # marker id → sightings
 
 
@@ -140,8 +148,20 @@ class Tracker:
                 or frame_index % max(1, self.config.full_search_period) == 0)
         if full:
             self.stats.full_searches += 1
-            return self.detector.detect(gray)
-        return self.detector.detect_regions(gray, [self._region(f) for f in active])
+            found = self.detector.detect(gray)
+        else:
+            found = self.detector.detect_regions(gray, [self._region(f) for f in active])
+        # A small marker (cells of ~2.5 px) fails to decode at some poses; a robot held still
+        # at a wall in such a pose stayed unseen for as long as it stayed. Retry the region of
+        # every known robot not found, enlarged 2×.
+        seen = {s.marker_id for s in found}
+        missing = {self.markers.marker_of_robot(robot_id): f for robot_id, f in self._filters.items()
+                   if self.markers.marker_of_robot(robot_id) not in seen}
+        if missing:
+            self.stats.upscaled_searches += len(missing)
+            retry = self.detector.detect_regions(gray, [self._region(f) for f in missing.values()], scale=2)
+            found += [s for s in retry if s.marker_id in missing]
+        return found
 
     def tracks(self, frame_index: int = -1) -> list[Track]:
         out = []
@@ -188,7 +208,23 @@ class Tracker:
             Q[np.ix_([i, i + 3], [i, i + 3])] = q * var
         f.kf.predict(F=F, Q=Q)
         f.kf.x[2, 0] = wrap_angle(f.kf.x[2, 0])
+        if c.pool_half_size_m is not None:
+            self._hold_inside(f.kf.x, c.pool_half_size_m)
         f.time_s = t
+
+    @staticmethod
+    def _hold_inside(x: np.ndarray, half_size: float) -> None:
+        """A predicted state (6, 1) past a wall: back onto the wall, its velocity into it dropped.
+
+        The robot stops at the wall while a constant-velocity prediction would carry on
+        through it; left alone, the next sightings fail the gate and the track coasts away.
+        """
+        for i in (0, 1):
+            if abs(x[i, 0]) > half_size:
+                side = np.sign(x[i, 0])
+                x[i, 0] = side * half_size
+                if x[i + 3, 0] * side > 0:
+                    x[i + 3, 0] = 0.0
 
     def _update(self, robot_id: int, z: np.ndarray, t: float) -> bool:
         """Feed a measurement; False when the gate or the jump limit rejects it."""
