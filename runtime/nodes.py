@@ -145,10 +145,10 @@ class TrackerBusNode:
         with self._lock:
             tracks = self.tracker.process(frame)
         self.frames += 1
+        if self.on_tracks is not None:  # before publishing: the hook sees the tracks before any command
+            self.on_tracks(tracks, captured)
         self.bus.publish(tracks)
         self.last_stamp = tracks.stamp
-        if self.on_tracks is not None:
-            self.on_tracks(tracks, captured)
         return tracks
 
     def run(self, source: FrameSource, stop: threading.Event,

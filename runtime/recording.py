@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Iterator
 
 import cv2
-import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer

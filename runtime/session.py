@@ -23,7 +23,7 @@ from .radio import RadioBridge
 from .recording import BUS_FILE, BusRecorder
 from .supervisor import Supervisor
 from .team import Team
-from .tracking import TrackerNode, load_calibration, marker_config
+from .tracking import TrackerNode
 
 
 def free_endpoint() -> str:
@@ -55,7 +55,7 @@ class Session:
         self.link = link
         self.radio = RadioNode(Bus(self.node_config, "radio"), RadioBridge(link, config, team, self._publisher("radio")))
         self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"),
-                                      TrackerNode(load_calibration(config), marker_config(config)))
+                                      TrackerNode.from_config(config))
         self.agents = [AgentNode.open(self.node_config, agent) for agent in make_agents(config, policy, team)]
 
     def _publisher(self, name: str):

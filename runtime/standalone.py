@@ -15,7 +15,7 @@ from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
 from .supervisor import Supervisor
 from .team import Team
-from .tracking import TrackerNode, load_calibration, marker_config
+from .tracking import TrackerNode
 
 
 def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None:
@@ -43,7 +43,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None
     else:
         if config.is_mock:
             raise ConfigError("camera.source: a standalone tracker needs a camera, not the mock camera")
-        node = TrackerBusNode(Bus(bus_config, "tracker"), TrackerNode(load_calibration(config), marker_config(config)))
+        node = TrackerBusNode(Bus(bus_config, "tracker"), TrackerNode.from_config(config))
         source = open_source(config.camera_spec())
         threading.Thread(target=lambda: (node.run(source, stop), stop.set()), daemon=True).start()
     print(f"node {kind} on pool {bus_config.pool!r}; Ctrl-C to stop")

@@ -39,6 +39,12 @@ class TrackerNode:
         self.calibration, self.markers, self.config = calibration, markers, config or TrackerConfig()
         self.reset()
 
+    @classmethod
+    def from_config(cls, config: RuntimeConfig) -> "TrackerNode":
+        """The configured robots' markers and calibration; predictions held inside the pool's walls."""
+        return cls(load_calibration(config), marker_config(config),
+                   TrackerConfig(pool_half_size_m=config.pool.half_size))
+
     def reset(self) -> None:
         """Forget every track (a new episode: the robots were moved)."""
         self.tracker = Tracker(self.calibration, self.config, self.markers)

@@ -33,12 +33,22 @@ def test_mock_episodes_write_a_run_folder_that_replays_identically(tmp_path, pol
     assert main(["plot", str(out)]) == 0 and (out / "plot.png").stat().st_size > 10_000
 
 
-def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path):
+def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path, monkeypatch):
     run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
                   print_fn=lambda s: None)
     run.run(1)
     run.close()
     assert replay(tmp_path, check=True).identical
+    # A command and a non-tick frame's Tracks dropped on the bus: counted as lost, not as differences.
+    recorded = list(read_messages(tmp_path / BUS_FILE))
+    dropped = [m for _, m in recorded if type(m).__name__ == "Command" and m.robot_id == 0][2]
+    tick = next(m for _, m in recorded if type(m).__name__ == "Tracks" and m.stamp == dropped.stamp)
+    skipped = next(m for _, m in recorded if type(m).__name__ == "Tracks" and m.frame == tick.frame + 1)
+    lossy = [(t, m) for t, m in recorded if m is not dropped and m is not skipped]
+    monkeypatch.setattr("sharkswarm.runtime.replay.read_messages", lambda path: iter(lossy))
+    report = replay(tmp_path, check=True)
+    assert report.identical and (report.lost, report.undelivered) == (1, 1), report.text()
+    monkeypatch.undo()
     frames = (tmp_path / "frames.csv").read_text().splitlines()
     index, stamp, episode = frames[3].split(",")
     frames[3] = f"{index},{float(stamp) + 0.013},{episode}"  # one frame's timestamp altered
