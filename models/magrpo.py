@@ -12,6 +12,15 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
   5. K epochs of PPO-clip (Eq. 6) against the frozen old policy, Adam, gradient-norm clipping;
      no value network, no GAE, every step of an agent's trajectory shares its advantage.
 
+Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
+tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
+(sim/pursuers.py), DAgger-style. Round 0 rolls out the teacher with Gaussian action noise
+(state coverage); later rounds roll out the policy's own μ with that noise; every visited
+state is labelled with the teacher's action a*, the rounds' data are pooled, and μ is fitted
+by MSE(μ, a*) through the parallel pass while σ is fitted by the Gaussian log-likelihood of
+a* around the (detached) μ, so that σ starts at the imitation error instead of its random
+initial value. MAGRPO then fine-tunes from the cloned policy.
+
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
 
@@ -28,13 +37,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..sim.evaders import FleeEvader, RandomEvader
+from ..sim.evaders import EVADERS, make_evader
 from ..sim.world import PoolWorld, WorldConfig
-from .evaluate import episode_seeds
+from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_policy
 
-EVADERS = {"heuristic": FleeEvader, "random": RandomEvader}
 CHECKPOINT = "checkpoint.pt"
+BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
 LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
               "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s", "eval_heuristic",
               "eval_random"]
@@ -48,6 +57,7 @@ class TrainConfig:
     groups: int = 2  # groups per update (the paper: 1)
     updates: int = 100  # E: episodes of Algorithm 1
     horizon: int = 40  # T: steps per training episode
+    capture_credit: str = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
     epochs: int = 4  # K
     lr: float = 1e-3
     clip: float = 0.2  # ε
@@ -62,23 +72,37 @@ class TrainConfig:
     eval_episodes: int = 100
     eval_horizon: int = 60
     checkpoint_every: int = 50
+    # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
+    bc_rounds: int = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
+    bc_teacher: str = "intercept"  # a heuristic pursuer of sim/pursuers.py
+    bc_envs: int = 256  # environments per round (half against each evader)
+    bc_noise: float = 0.3  # action noise of the rollouts (state coverage)
+    bc_updates: int = 150  # Adam steps per round on the pooled data
+    bc_batch: int = 64  # trajectories per step
+    bc_lr: float = 1e-3
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.policy, dict):
             self.policy = PolicyConfig(**self.policy)
-        WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon)  # validates both
+        WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon, capture_credit=self.capture_credit)
         if self.evader not in (*EVADERS, "mixed"):
             raise ValueError(f"evader must be one of {sorted(EVADERS) + ['mixed']}, got {self.evader!r}")
+        if self.bc_teacher not in HEURISTIC_PURSUERS:
+            raise ValueError(f"bc_teacher must be one of {sorted(HEURISTIC_PURSUERS)}, got {self.bc_teacher!r}")
+        if not isinstance(self.bc_rounds, int) or self.bc_rounds < 0:
+            raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
-        for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon"):
+        for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
+                     "bc_updates", "bc_batch"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
         if self.group_size < 2 and self.advantage == "env":
             raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
-        if not (self.lr > 0 and 0 < self.clip < 1 and self.tau > 0 and self.noise_start >= 0 <= self.noise_end):
-            raise ValueError("lr, tau must be > 0, clip in (0, 1), noise_start/noise_end >= 0")
+        if not (self.lr > 0 and self.bc_lr > 0 and 0 < self.clip < 1 and self.tau > 0
+                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0):
+            raise ValueError("lr, bc_lr, tau must be > 0, clip in (0, 1), noise_start/noise_end/bc_noise >= 0")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -88,11 +112,14 @@ PRESETS = {
     # The paper's Algorithm and Implementation Details: G = 10, E = 600, T = 25, ε = 0.2, lr 1e-3
     # (it gives no K for MAGRPO; K = 4 keeps the run within 10 minutes on 2 cores).
     "paper": dict(group_size=10, groups=1, updates=600, horizon=25, epochs=4),
-    # Tuned (docs/results.md): longer episodes, two groups (initial states) per update.
-    "default": dict(group_size=10, groups=2, updates=100, horizon=40, epochs=4, eval_every=20),
+    # Tuned (docs/results.md): a behaviour-cloning warm start from the intercept heuristic (not in the
+    # paper), then MAGRPO with the evaluation's 60-step horizon, four groups (initial states) per
+    # update, a lower learning rate and less exploration noise, as befits fine-tuning.
+    "default": dict(group_size=10, groups=4, updates=100, horizon=60, epochs=4, lr=3e-4, noise_start=0.3,
+                    eval_every=10, bc_rounds=3, bc_updates=100, bc_batch=16, bc_envs=256),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
-                 eval_horizon=8, checkpoint_every=2, policy=dict(window=4)),
+                 eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
 }
 
 
@@ -161,6 +188,88 @@ def evader_for(cfg: TrainConfig, update: int) -> str:
     return cfg.evader if cfg.evader != "mixed" else ("heuristic", "random")[update % 2]
 
 
+def world_config(cfg: TrainConfig) -> WorldConfig:
+    return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit)
+
+
+# ---- warm start: behaviour cloning of a heuristic (not in the paper) -----------------------
+@torch.no_grad()
+def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
+    """One DAgger round: bc_envs episodes (half per evader) labelled with the teacher's actions a*."""
+    wcfg = world_config(cfg)
+    teacher = make_pursuer(cfg.bc_teacher, wcfg)
+    evaders = ["heuristic", "random"] if cfg.evader == "mixed" else [cfg.evader]
+    sizes = np.diff(np.linspace(0, cfg.bc_envs, len(evaders) + 1).astype(int))
+    rng = torch.Generator().manual_seed(cfg.seed * 1_000 + round_)
+    parts = []
+    for k, (evader, b) in enumerate(zip(evaders, sizes)):
+        world = PoolWorld(wcfg, int(b), make_evader(evader))
+        obs = world.reset(np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(b, dtype=np.uint64))
+        state = team.init_state(int(b), cfg.n_pursuers)
+        all_obs, targets, active = [], [], []
+        for _ in range(cfg.horizon):
+            obs_t = torch.as_tensor(obs, dtype=torch.float32)
+            target = torch.as_tensor(teacher.act(obs), dtype=torch.float32)
+            if round_ == 0:  # round 0: the teacher drives; later rounds: the policy (DAgger)
+                behave = target
+            else:
+                behave, _, state = team.step(obs_t, state)
+            all_obs.append(obs_t)
+            targets.append(target)
+            active.append(torch.as_tensor(~world.done))
+            obs = world.step((behave + cfg.bc_noise * torch.randn(behave.shape, generator=rng)).double().numpy()).obs
+        parts.append(dict(obs=torch.stack(all_obs, 2), target=torch.stack(targets, 2),
+                          mask=torch.stack(active, 1)[:, None, :].expand(int(b), cfg.n_pursuers, cfg.horizon).float()))
+    return {key: torch.cat([p[key] for p in parts]) for key in parts[0]}
+
+
+def bc_fit(team: TeamPolicy, optimizer, data: dict, cfg: TrainConfig, generator: torch.Generator) -> dict:
+    """bc_updates Adam steps on minibatches of environments: MSE(μ, a*) + Gaussian NLL of a* for σ."""
+    b = data["obs"].shape[0]
+    for _ in range(cfg.bc_updates):
+        idx = torch.randint(b, (min(cfg.bc_batch, b),), generator=generator)
+        obs, target, mask = data["obs"][idx], data["target"][idx], data["mask"][idx]
+        mu, sigma = team(obs)
+        count = mask.sum()
+        mse = ((mu - target).square().sum(-1) * mask).sum() / count
+        nll = -(torch.distributions.Normal(mu.detach(), sigma).log_prob(target).sum(-1) * mask).sum() / count
+        optimizer.zero_grad()
+        (mse + 0.1 * nll).backward()  # the NLL only shapes σ (μ detached); 0.1 keeps its scale below the MSE's
+        torch.nn.utils.clip_grad_norm_(team.parameters(), 1.0)
+        optimizer.step()
+    with torch.no_grad():  # the fit on (a sample of) the pooled data after this round
+        idx = torch.arange(0, b, max(1, b // 256))
+        mu, sigma = team(data["obs"][idx])
+        mask = data["mask"][idx]
+        mse = ((mu - data["target"][idx]).square().sum(-1) * mask).sum() / mask.sum()
+        sig = (sigma.mean(-1) * mask).sum() / mask.sum()
+    return dict(imitation_mse=mse.item(), sigma=sig.item())
+
+
+def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
+    """The warm start: bc_rounds DAgger rounds, logged to out/bc_log.csv; the result is saved as out/bc.pt."""
+    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.bc_lr)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    t0, pooled = time.perf_counter(), None
+    with (out / "bc_log.csv").open("w", newline="") as f:
+        log = csv.writer(f)
+        log.writerow(BC_LOG_FIELDS)
+        for round_ in range(cfg.bc_rounds):
+            team.eval()
+            data = bc_collect(team, cfg, round_)
+            pooled = data if pooled is None else {k: torch.cat([pooled[k], data[k]]) for k in data}
+            team.train()
+            stats = bc_fit(team, optimizer, pooled, cfg, generator)
+            team.eval()
+            evals = {name: evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
+                                           seed=20_000 + round_) for name in EVADERS}
+            log.writerow([round_ + 1, int(pooled["mask"].sum().item()), stats["imitation_mse"], stats["sigma"],
+                          evals["heuristic"][0] / evals["heuristic"][1], evals["random"][0] / evals["random"][1],
+                          time.perf_counter() - t0])
+            f.flush()
+    save_policy(team, out / "bc.pt", bc_rounds=cfg.bc_rounds, code_version=code_version())
+
+
 def group_advantages(returns: np.ndarray, cfg: TrainConfig) -> tuple[np.ndarray, float]:
     """Eq. 5 on returns (groups, G, N) → advantages of the same shape, fraction of zero-std groups."""
     axis = 1 if cfg.advantage == "env" else 2  # over the G environments per agent, or over the N agents
@@ -174,35 +283,35 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps."""
     evader = evader_for(cfg, update)
     n, g, b = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups
-    world = PoolWorld(WorldConfig(n_pursuers=n, horizon=cfg.horizon), b, EVADERS[evader]())
+    world = PoolWorld(world_config(cfg), b, make_evader(evader))
     seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
     starts = world.sample_initial_state(seeds[b:])  # one initial state per group
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
     state = team.init_state(b, n)
-    all_obs, actions, active = [], [], []
+    all_obs, actions, logps, active = [], [], [], []
     rewards = np.zeros((b, n))
     for _ in range(cfg.horizon):
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         mu, sigma, state = team.step(obs_t, state)
-        action = gaussian(mu, sigma, noise_std).sample()
+        dist = gaussian(mu, sigma, noise_std)
+        action = dist.sample()
         all_obs.append(obs_t)
         actions.append(action)
+        logps.append(dist.log_prob(action).sum(-1))  # log π_θold(a | o, h): the step path equals the parallel pass
         active.append(torch.as_tensor(~world.done))
         result = world.step(action.double().numpy())
         rewards += result.reward
         obs = result.obs
     returns = rewards / cfg.horizon  # R̄_g^i = R_g^i / T
-    batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2),
+    batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2), old_logp=torch.stack(logps, 2),
                  mask=torch.stack(active, 1)[:, None, :].expand(b, n, cfg.horizon).float())
     return batch, returns.reshape(cfg.groups, g, n), float(world.captured.mean()), evader
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
     """Algorithm 1, lines 13–19: K epochs of PPO-clip against the frozen old policy (Eq. 6)."""
-    obs, actions, mask = batch["obs"], batch["actions"], batch["mask"]
+    obs, actions, old_logp, mask = batch["obs"], batch["actions"], batch["old_logp"], batch["mask"]
     adv = advantages[..., None]  # one advantage per agent trajectory, shared by its steps
-    with torch.no_grad():  # π_θold: the policy as it was before this update
-        old_logp = gaussian(*team(obs), noise_std).log_prob(actions).sum(-1)
     count = mask.sum()
     stats = {}
     for _ in range(cfg.epochs):
@@ -227,7 +336,7 @@ def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfi
 def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: int, horizon: int,
                     seed: int = 0) -> tuple[int, int]:
     """Deterministic (μ) trials on seeds disjoint from training's → (successes, episodes)."""
-    world = PoolWorld(WorldConfig(n_pursuers=n_pursuers, horizon=horizon), episodes, EVADERS[evader]())
+    world = PoolWorld(WorldConfig(n_pursuers=n_pursuers, horizon=horizon), episodes, make_evader(evader))
     pursuer = LearnedPursuer(team)
     obs = world.reset(episode_seeds(seed, episodes))
     pursuer.reset(episodes)
@@ -269,7 +378,8 @@ def plot_log(csv_path: Path, png_path: Path) -> None:
 
 def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool = True,
           stop_after: int | None = None) -> dict:
-    """Train into `out` (config.json, log.csv, curves.png, checkpoint.pt, policy.pt, best.pt).
+    """Train into `out` (config.json, log.csv, curves.png, checkpoint.pt, policy.pt, best.pt; with the
+    warm start also bc_log.csv and bc.pt).
 
     Resumes from out/checkpoint.pt when there is one (same config required); `stop_after`
     ends this call after that many updates (checkpointed), as an interruption would.
@@ -283,7 +393,13 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr)
     start, best = 0, -1.0
     ckpt_path, log_path = out / CHECKPOINT, out / "log.csv"
-    if resume and ckpt_path.exists():
+
+    def checkpoint(update: int) -> None:
+        torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
+                        torch_rng=torch.get_rng_state(), update=update, best=best), ckpt_path)
+
+    resumed = resume and ckpt_path.exists()
+    if resumed:
         try:
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         except Exception as err:  # truncated or not a torch file
@@ -300,6 +416,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
     (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "code_version": code_version()},
                                                 indent=2) + "\n")
+    if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)
+        behaviour_cloning(team, cfg, out)
+        checkpoint(0)
     if start == 0 or not log_path.exists():
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
@@ -307,8 +426,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     bar = tqdm(range(start, cfg.updates), initial=start, total=cfg.updates, disable=not progress, desc="MAGRPO")
     for update in bar:
         if stop_after is not None and update - start >= stop_after:
-            torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
-                            torch_rng=torch.get_rng_state(), update=update, best=best), ckpt_path)
+            checkpoint(update)
             return dict(updates=update, wall_s=time.perf_counter() - t0)
         tick = time.perf_counter()
         frac = update / max(cfg.updates - 1, 1)
@@ -340,8 +458,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
         bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{success:.2f}", kl=f"{stats['approx_kl']:.4f}")
         if (update + 1) % cfg.checkpoint_every == 0 or last:
-            torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
-                            torch_rng=torch.get_rng_state(), update=update + 1, best=best), ckpt_path)
+            checkpoint(update + 1)
     save_policy(team, out / "policy.pt", updates=cfg.updates, code_version=code_version())
     plot_log(log_path, out / "curves.png")
     return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)

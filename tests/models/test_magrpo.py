@@ -74,3 +74,30 @@ def test_resume_continues_where_it_stopped(tmp_path):
     assert train(cfg, tmp_path / "part", progress=False, stop_after=3)["updates"] == 3  # interrupted
     train(cfg, tmp_path / "part", progress=False)  # resumed
     assert [r["mean_return"] for r in csv.DictReader((tmp_path / "part" / "log.csv").open())] == full
+
+
+def test_behaviour_cloning_reduces_the_imitation_loss(tmp_path):
+    from sharkswarm.models.magrpo import bc_collect, bc_fit
+    from sharkswarm.models.policy import TeamPolicy
+
+    cfg = make_config("tiny", overrides=["bc_rounds=1", "bc_updates=25", "bc_envs=8", "bc_batch=8"])
+    torch.manual_seed(0)
+    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+    data = bc_collect(team, cfg, 0)
+    assert data["obs"].shape[:3] == data["target"].shape[:3] == (8, 2, cfg.horizon)
+    gen = torch.Generator().manual_seed(0)
+    before = bc_fit(team, torch.optim.Adam(team.parameters(), lr=0.0), data, cfg, gen)["imitation_mse"]
+    after = bc_fit(team, torch.optim.Adam(team.parameters(), lr=3e-3), data, cfg, gen)
+    assert math.isfinite(after["imitation_mse"]) and math.isfinite(after["sigma"])
+    assert after["imitation_mse"] < 0.7 * before
+
+
+def test_train_with_the_warm_start(tmp_path):
+    cfg = make_config("tiny", overrides=["bc_rounds=2", "updates=2"])
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "bc_log.csv").open()))
+    assert len(rows) == 2 and all(math.isfinite(float(r["imitation_mse"])) for r in rows)
+    assert (tmp_path / "bc.pt").is_file() and (tmp_path / "policy.pt").is_file()
+    assert all(torch.isfinite(v).all() for v in load_policy(tmp_path / "policy.pt").state_dict().values())
+    train(cfg, tmp_path, progress=False)  # resumes from the finished checkpoint without cloning again
+    assert len(list(csv.DictReader((tmp_path / "bc_log.csv").open()))) == 2
