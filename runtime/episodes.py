@@ -38,7 +38,7 @@ class EpisodeResult:
     capture_time_s: float | None
     capturer: int | None
     captured_in_simulator: bool
-    simulator_capture_time_s: float | None
+    simulator_capture_time_s: float | None  # from the episode start, to the end of its frame period
     closest_m: float  # smallest tracked pursuer–evader distance
     duration_s: float
     frames: int
@@ -96,7 +96,7 @@ class MockRun:
         session.wait_for_episode(k)
         ticks = ControlTicks(self.dt)
         t0, wall0 = pool.time, time.monotonic()
-        closest, capture, timeouts = math.inf, None, 0
+        closest, capture, timeouts, sim_time = math.inf, None, 0, None
         world = pool.world
         while not self.stop_requested:
             for hook in self.frame_hooks:
@@ -119,13 +119,14 @@ class MockRun:
             if cfg.run.realtime:
                 time.sleep(max(0.0, wall0 + (pool.time - t0) - time.monotonic()))
             pool.step()
+            if sim_time is None and world.captured[0]:
+                sim_time = pool.time - t0  # the end of the frame period it happened in
         if capture is None:
             session.supervisor.supervisor.end_episode("captured in the simulator" if world.captured[0]
                                                       else "horizon")
-        sim_time = float(world.capture_time[0])
         return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
                              None if capture is None else capture[0], bool(world.captured[0]),
-                             None if math.isnan(sim_time) else sim_time, closest, pool.time - t0,
+                             sim_time, closest, pool.time - t0,
                              round((pool.time - t0) / pool.frame_period) + 1, timeouts)
 
     def _wait_for_commands(self, stamp: float) -> bool:

@@ -1,0 +1,51 @@
+"""Pursuer agents share one batched step: the same commands alone or together, reset per episode."""
+
+import numpy as np
+
+from sharkswarm.comms import schemas
+from sharkswarm.models.onnx_policy import OnnxPolicy
+from sharkswarm.runtime.agents import PursuerAgent, PursuerBatch, make_agents
+from sharkswarm.runtime.config import mock_config
+from sharkswarm.runtime.team import Team
+
+
+def _tracks(n_frames: int, n_robots: int, t0: float = 0.0, seed: int = 0) -> list[schemas.Tracks]:
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.5, 1.5, (n_robots, 2))
+    out = []
+    for k in range(n_frames):
+        poses = tuple(schemas.RobotPose(i, *(start[i] + 0.01 * k), 0.1 * i + 0.02 * k, 0.1, 0.05, True)
+                      for i in range(n_robots))
+        out.append(schemas.Tracks(t0 + 0.05 * k, k, poses))
+    return out
+
+
+def _commands(agents, stream):
+    return [(c.robot_id, c.stamp, c.omega, c.offset) for t in stream for a in agents
+            if (c := a.on_tracks(t)) is not None]
+
+
+def test_agent_alone_gives_the_commands_of_the_team_run(policy_path):
+    config = mock_config(3, policy={"pursuer": str(policy_path)})
+    policy = OnnxPolicy(policy_path)
+    team = Team.from_config(config, policy.card.dt)
+    stream = _tracks(40, 4)
+    together = _commands(make_agents(config, policy, team), stream)
+    alone = _commands([PursuerAgent(team, 1, PursuerBatch(team, policy))], stream)
+    assert len(alone) == 4 and alone == [c for c in together if c[0] == 1]  # ticks every dt = 0.5 s
+    assert len({c[2] for c in together if c[0] != 3}) > 3  # the pursuers' commands differ
+
+
+def test_batch_restarts_the_recurrent_state_each_episode_and_refuses_old_ticks(policy_path):
+    config = mock_config(2, policy={"pursuer": str(policy_path)})
+    policy = OnnxPolicy(policy_path)
+    team = Team.from_config(config, policy.card.dt)
+    agents = make_agents(config, policy, team)
+    first = _commands(agents, _tracks(30, 3))
+    for a in agents:
+        a.reset(1)
+    again = _commands(agents, _tracks(30, 3, t0=10.0))  # same poses, later stamps: a new episode
+    assert [c[2:] for c in again] == [c[2:] for c in first]
+    batch = agents[0].batch
+    pos, vel, heading = np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 3))
+    assert batch.step(5.0, False, pos, vel, heading) is None  # older than the kept ticks
