@@ -59,7 +59,8 @@ def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path, monkey
 
 def _fault_run(policy_path, fault, at_s=1.5, horizon_s=4.0, **sections):
     """A realtime mock episode; `fault(run)` once at `at_s`; returns (run, wall time of the fault)."""
-    config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": horizon_s},
+    # capture radius 1 cm: no capture ends the episode before the fault shows, whatever the policy
+    config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": horizon_s, "capture_radius": 0.01},
                          run={"realtime": True, "seed": 4}, **sections)
     run = MockRun(config, None, print_fn=lambda s: None)
     state = {}
