@@ -4,7 +4,8 @@ It is the last hop before the robots, so it enforces what the supervisor decides
 robot stopped by a STOP/CAPTURE event (or everyone, robot −1; E-stop latches) gets RF
 STOP and no further commands until a START event. It also applies the command limits:
 ω and b are clamped to the robot's range and commands faster than the rate limit (in
-camera time) are dropped; the first intervention of each kind per robot is a SAFETY event.
+camera time, restarted by each episode START) are dropped; the first intervention of each
+kind per robot is a SAFETY event.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 
 from .config import RuntimeConfig
+from .supervisor import parse_start
 from .team import Team
 
 ALL = -1
@@ -77,6 +79,8 @@ class RadioBridge:
     def on_event(self, event: schemas.Event) -> None:
         with self._lock:
             if event.kind == EventKind.START:
+                if parse_start(event) is not None:
+                    self.last_stamp.clear()  # a new episode's first command is not "too fast"
                 if event.robot_id == ALL:
                     self.stopped.clear()
                 else:
