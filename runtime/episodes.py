@@ -23,11 +23,11 @@ from sharkswarm.comms.serial_link import SerialLink
 from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
 from .mock import MockPool
-from .recording import FrameRecorder, write_run_info
+from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays
 
-RESULTS_CSV, RESULTS_JSON, SUMMARY_JSON = "episodes.csv", "episodes.json", "summary.json"
+RESULTS_CSV, RESULTS_JSON = "episodes.csv", "episodes.json"
 
 
 @dataclass
@@ -170,5 +170,5 @@ class MockRun:
         self.pool.close()
         summary = self.summary()
         if self.out is not None:
-            (self.out / SUMMARY_JSON).write_text(json.dumps(summary, indent=1))
+            (self.out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
         return summary

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -21,12 +21,9 @@ from sharkswarm.vision import open_source
 
 from .agents import load_checked_policy
 from .config import ConfigError, RuntimeConfig
-from .recording import FrameRecorder, write_run_info
+from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
 from .team import Team, nearest_pursuer
-
-SUMMARY_JSON = "summary.json"
-
 
 @dataclass
 class TrialResult:
@@ -106,7 +103,7 @@ class LiveRun:
 
     def summary(self) -> dict:
         r = self.result
-        return {"trial": None if r is None else r.__dict__,
+        return {"trial": None if r is None else asdict(r),
                 "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
                          "evader_policy": self.config.policy.evader},
                 "supervisor": self.session.supervisor.supervisor.summary(),
@@ -120,5 +117,5 @@ class LiveRun:
             self.frames.close()
         summary = self.summary()
         if self.out is not None:
-            (self.out / SUMMARY_JSON).write_text(json.dumps(summary, indent=1))
+            (self.out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
         return summary

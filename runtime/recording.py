@@ -34,7 +34,7 @@ from .config import RuntimeConfig
 
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
-CONFIG_FILE, VERSION_FILE = "config.toml", "version.txt"
+CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
 _JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
 
