@@ -416,13 +416,13 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
     (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "code_version": code_version()},
                                                 indent=2) + "\n")
+    t0 = time.perf_counter()  # wall times below include the warm start
     if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)
         behaviour_cloning(team, cfg, out)
         checkpoint(0)
     if start == 0 or not log_path.exists():
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
-    t0 = time.perf_counter()
     bar = tqdm(range(start, cfg.updates), initial=start, total=cfg.updates, disable=not progress, desc="MAGRPO")
     for update in bar:
         if stop_after is not None and update - start >= stop_after:
