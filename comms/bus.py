@@ -128,15 +128,21 @@ class Bus:
             key = self.keys.events
         else:
             raise TypeError(f"not a bus message: {msg!r}")
-        self.put(key, schemas.encode(msg))
+        # Commands and events must not be lost (a stall would drop them from the recording);
+        # tracks and telemetry are superseded by the next one, so they may be dropped under load.
+        self.put(key, schemas.encode(msg), lossless=isinstance(msg, (schemas.Command, schemas.Event)))
 
-    def put(self, key: str, payload: bytes) -> None:
-        """Publish raw bytes on `key` (declared publishers are reused)."""
+    def put(self, key: str, payload: bytes, lossless: bool = False) -> None:
+        """Publish raw bytes on `key` (declared publishers are reused).
+
+        lossless: block when the transmit queue is full instead of dropping the message.
+        """
         with self._lock:
             pub = self._publishers.get(key)
             if pub is None:
+                congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
                 pub = self._publishers[key] = self.session.declare_publisher(
-                    key, congestion_control=zenoh.CongestionControl.DROP, express=True)
+                    key, congestion_control=congestion, express=True)
         pub.put(payload)
 
     # ---- subscribing ----------------------------------------------------------------
