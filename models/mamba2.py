@@ -59,9 +59,13 @@ def segsum(x: Tensor) -> Tensor:
     return x.masked_fill(~lower, -math.inf)
 
 
-def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: Tensor) -> tuple[Tensor, Tensor]:
+def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int,
+        initial_state: Tensor | None) -> tuple[Tensor, Tensor | None]:
     """Chunked SSD scan. x (B, L, H, P) already scaled by Δ, a = Δ·A (B, L, H), b, c (B, L, H, N),
     initial_state (B, H, P, N) → y (B, L, H, P) without the D skip, final state (B, H, P, N).
+
+    initial_state None: start from zeros and skip the final state. A sequence that is then one
+    chunk needs only step 1 (nothing enters it from outside), the relational branch's case.
 
     A sequence shorter than `chunk` is one chunk; otherwise L is zero-padded up to a multiple
     of `chunk`: a padded step has a = 0 (no decay) and b = x = 0 (no input), so it leaves the
@@ -81,18 +85,21 @@ def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int, initial_state: T
     # 1. within each chunk: y = (C Bᵀ ∘ L) x with the decay matrix L = exp(segsum(a)).
     decay = torch.exp(segsum(a))
     y_diag = torch.einsum("bclhn,bcshn,bhcls,bcshp->bclhp", c, b, decay, x)
+    if initial_state is None and total == chunk:
+        return y_diag.flatten(1, 2)[:, :length], None
     # 2. each chunk's contribution to the state at its end.
     decay_to_end = torch.exp(a_cum[..., -1:] - a_cum)
     states = torch.einsum("bclhn,bhcl,bclhp->bchpn", b, decay_to_end, x)
     # 3. recurrence over chunk boundaries, starting from the initial state.
-    states = torch.cat([initial_state[:, None], states], dim=1)
+    start = states[:, :1] * 0 if initial_state is None else initial_state[:, None]  # "* 0": a dynamic batch in ONNX
+    states = torch.cat([start, states], dim=1)
     chunk_decay = torch.exp(segsum(F.pad(a_cum[..., -1], (1, 0))))  # (B, H, chunks+1, chunks+1)
     states = torch.einsum("bhzc,bchpn->bzhpn", chunk_decay, states)
     states, final = states[:, :-1], states[:, -1]
     # 4. the state entering each chunk, read out at every step of the chunk.
     y_off = torch.einsum("bclhn,bchpn,bhcl->bclhp", c, states, torch.exp(a_cum))
     y = (y_diag + y_off).flatten(1, 2)[:, :length]
-    return y, final
+    return y, (None if initial_state is None else final)
 
 
 class Mamba2(nn.Module):
@@ -149,9 +156,13 @@ class Mamba2(nn.Module):
         a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
         return x, b, c, dt, a
 
-    def forward(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
-        """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state."""
+    def forward(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None,
+                return_state: bool = True) -> tuple[Tensor, tuple[Tensor, Tensor] | None]:
+        """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state
+        (None with return_state=False, which lets a one-chunk sequence skip the state passing)."""
         conv_state, ssm_state = state if state is not None else self.zero_state_like(u)
+        if state is None and not return_state:
+            ssm_state = None  # zeros, and no final state wanted
         z, xbc, dt = self._split(self.in_proj(u))
         # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state.
         xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)  # (B, conv_dim, d_conv − 1 + L)
@@ -160,7 +171,7 @@ class Mamba2(nn.Module):
         x, b, c, dt, a = self._ssm_inputs(xbc, dt)
         y, new_ssm_state = ssd(x * dt[..., None], (dt * a).to(x.dtype), b, c, self.chunk_size, ssm_state)
         y = (y + x * self.D[:, None]).flatten(-2)
-        return self.out_proj(self.norm(y, z)), (new_conv_state, new_ssm_state)
+        return self.out_proj(self.norm(y, z)), ((new_conv_state, new_ssm_state) if return_state else None)
 
     def step(self, u: Tensor, conv_state: Tensor, ssm_state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """One time step u (B, d_model) → y (B, d_model), new conv_state, new ssm_state."""

@@ -153,8 +153,8 @@ class MambaPolicy(nn.Module):
         # The reversed pass reads the real tokens backwards; padded slots stay where they are.
         slot = torch.arange(tokens.shape[1], device=tokens.device, dtype=tokens.dtype)[None, :, None]
         reverse = torch.where(slot < count, count - 1 - slot, slot).long().expand_as(tokens)
-        forward = self.relational(tokens)[0]
-        backward = self.relational_reversed(tokens.gather(1, reverse))[0].gather(1, reverse)
+        forward = self.relational(tokens, return_state=False)[0]
+        backward = self.relational_reversed(tokens.gather(1, reverse), return_state=False)[0].gather(1, reverse)
         return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
 
     def _fuse_and_head(self, obs: Tensor, current: Tensor | None, window: Tensor | None,

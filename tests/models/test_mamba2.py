@@ -80,3 +80,13 @@ def test_mamba_ssm_parameter_layout():
     assert ((a <= -1.0) & (a >= -16.0)).all()
     dt = torch.nn.functional.softplus(layer.dt_bias)
     assert ((dt >= 1e-3 - 1e-6) & (dt <= 0.1 + 1e-6)).all()
+
+
+@pytest.mark.parametrize("length", [3, 4, 7, 20])  # one chunk of 4, and several
+def test_output_without_the_final_state_is_the_same(length):
+    layer = make(torch.float64)
+    u = torch.randn(3, length, layer.d_model, dtype=torch.float64)
+    y, state = layer(u)
+    y_only, none = layer(u, return_state=False)
+    assert none is None and state is not None
+    torch.testing.assert_close(y_only, y, rtol=0, atol=1e-12)
