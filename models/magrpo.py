@@ -29,7 +29,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ import torch
 
 from ..sim.evaders import EVADERS, make_evader
 from ..sim.world import PoolWorld, WorldConfig
+from ..version import code_version
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_policy
 
@@ -176,14 +176,6 @@ def make_config(preset: str = "default", file: str | Path | None = None, overrid
         raise ValueError(f"bad config: {err}")
 
 
-def code_version() -> str:
-    try:
-        return subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def evader_for(cfg: TrainConfig, update: int) -> str:
     return cfg.evader if cfg.evader != "mixed" else ("heuristic", "random")[update % 2]
 
@@ -246,6 +238,11 @@ def bc_fit(team: TeamPolicy, optimizer, data: dict, cfg: TrainConfig, generator:
     return dict(imitation_mse=mse.item(), sigma=sig.item())
 
 
+def provenance(cfg: TrainConfig) -> dict:
+    """What a run writes next to its results and into every policy file: its config and code version."""
+    return {"config": cfg.to_dict(), "code_version": code_version()}
+
+
 def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
     """The warm start: bc_rounds DAgger rounds, logged to out/bc_log.csv; the result is saved as out/bc.pt."""
     optimizer = torch.optim.Adam(team.parameters(), lr=cfg.bc_lr)
@@ -267,7 +264,7 @@ def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
                           evals["heuristic"][0] / evals["heuristic"][1], evals["random"][0] / evals["random"][1],
                           time.perf_counter() - t0])
             f.flush()
-    save_policy(team, out / "bc.pt", bc_rounds=cfg.bc_rounds, code_version=code_version())
+    save_policy(team, out / "bc.pt", bc_rounds=cfg.bc_rounds, **provenance(cfg))
 
 
 def group_advantages(returns: np.ndarray, cfg: TrainConfig) -> tuple[np.ndarray, float]:
@@ -414,8 +411,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             start, best = ckpt["update"], ckpt["best"]
         except (KeyError, TypeError, RuntimeError) as err:
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
-    (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "code_version": code_version()},
-                                                indent=2) + "\n")
+    (out / "config.json").write_text(json.dumps(provenance(cfg), indent=2) + "\n")
     t0 = time.perf_counter()  # wall times below include the warm start
     if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)
         behaviour_cloning(team, cfg, out)
@@ -450,7 +446,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             if score > best:
                 best = score
                 save_policy(team, out / "best.pt", update=update + 1, eval_heuristic=row["eval_heuristic"],
-                            eval_random=row["eval_random"])
+                            eval_random=row["eval_random"], **provenance(cfg))
         elapsed = time.perf_counter() - tick
         row.update(wall_s=time.perf_counter() - t0,
                    steps_per_s=cfg.group_size * cfg.groups * cfg.horizon / elapsed)
@@ -459,6 +455,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{success:.2f}", kl=f"{stats['approx_kl']:.4f}")
         if (update + 1) % cfg.checkpoint_every == 0 or last:
             checkpoint(update + 1)
-    save_policy(team, out / "policy.pt", updates=cfg.updates, code_version=code_version())
+    save_policy(team, out / "policy.pt", updates=cfg.updates, **provenance(cfg))
     plot_log(log_path, out / "curves.png")
     return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)
