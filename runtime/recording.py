@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import subprocess
 import threading
 import time
 from enum import IntEnum
@@ -28,6 +27,7 @@ from mcap.writer import CompressionType, Writer
 from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus
 from sharkswarm.vision import Frame, FrameSourceError
+from sharkswarm.version import code_version
 from sharkswarm.vision.frames import to_gray
 
 from .config import RuntimeConfig
@@ -37,15 +37,6 @@ BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
 _JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
-
-
-def code_version() -> str:
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=5)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def write_run_info(out: Path, config: RuntimeConfig, policy_path: Path) -> None:

@@ -1,5 +1,7 @@
 """`run --config` with a real camera source and serial radio: a recorded video and the mock radio's pty."""
 
+import time
+
 import tomli_w
 
 from sharkswarm.comms.mock_firmware import SimulatedPool
@@ -35,6 +37,9 @@ def test_live_run_on_a_recorded_video_and_a_serial_radio(tmp_path, policy_path, 
     out = tmp_path / "live"
     try:
         assert main(["run", "--config", str(config), "--out", str(out)]) == 0
+        deadline = time.monotonic() + 2.0  # the shutdown STOP crosses the pty to the firmware
+        while not all(fw.state.name == "STOPPED" for fw in firmware.robots) and time.monotonic() < deadline:
+            time.sleep(0.01)
     finally:
         firmware.stop()
         radio.close()
