@@ -77,7 +77,8 @@ class Calibration:
             raise CalibrationError(f"frame is {size[0]}x{size[1]} px but the calibration was made for "
                                    f"{self.image_size[0]}x{self.image_size[1]} px images")
 
-    def _require_pool(self) -> PoolMapping:
+    def require_pool_mapping(self) -> PoolMapping:
+        """The image → pool mapping; CalibrationError if this calibration has none."""
         if self.pool is None:
             raise CalibrationError("the calibration has no pool mapping (run `shark-runtime calibrate pool`)")
         return self.pool
@@ -88,12 +89,12 @@ class Calibration:
 
     def image_to_pool(self, points: np.ndarray) -> np.ndarray:
         """Pool points (N, 2) in m of image pixels (N, 2)."""
-        h = self._require_pool().homography
+        h = self.require_pool_mapping().homography
         return cv2.perspectiveTransform(self.undistort(points)[None], h)[0]
 
     def pool_to_image(self, points: np.ndarray) -> np.ndarray:
         """Image pixels (N, 2) of pool points (N, 2) in m."""
-        h = np.linalg.inv(self._require_pool().homography)
+        h = np.linalg.inv(self.require_pool_mapping().homography)
         p = cv2.perspectiveTransform(np.asarray(points, dtype=np.float64).reshape(1, -1, 2), h)[0]
         return p if self.intrinsics is None else self.intrinsics.distort(p)
 

@@ -73,3 +73,26 @@ def test_wheel_ships_the_firmware_codec_and_policies(tmp_path):
     shipped = sorted((ROOT / "models" / "policies").glob("*.onnx"))
     for graph in shipped:
         assert f"sharkswarm/models/policies/{graph.name}" in names
+
+
+def test_no_import_cycles_between_packages():
+    """Data flows one way: no cycle among the packages' module-level imports (TYPE_CHECKING ones aside)."""
+    import re
+
+    setup = _pyproject()["tool"]["setuptools"]
+    folders = {name.split(".")[-1]: ROOT / path for name, path in setup["package-dir"].items() if "." in name}
+    pattern = re.compile(r"^(?:from|import) (?:sharkswarm\.|\.\.)(\w+)", re.M)
+    uses = {pkg: {m for f in folder.rglob("*.py") for m in pattern.findall(f.read_text())} & set(folders) - {pkg}
+            for pkg, folder in folders.items()}
+    seen = set()
+
+    def visit(pkg, path):
+        assert pkg not in path, f"import cycle: {' -> '.join(path + [pkg])}"
+        if pkg not in seen:
+            for dep in sorted(uses[pkg]):
+                visit(dep, path + [pkg])
+            seen.add(pkg)
+
+    for pkg in sorted(folders):
+        visit(pkg, [])
+    assert not uses["sim"], "sim/ is the foundation and imports no other package"

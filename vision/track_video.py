@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-
-from sharkswarm.calibration import Calibration
 
 from .frames import FrameSource, FrameSourceError
 from .markers import MarkerConfig
 from .track_log import TrackCsvWriter
 from .tracker import TRACKING, Track, Tracker, TrackerConfig
+
+if TYPE_CHECKING:  # calibration builds on vision's frames and detectors; vision needs only its interface
+    from sharkswarm.calibration import Calibration
 
 STATUS_COLOURS = {"tracking": (0, 200, 0), "coasting": (0, 200, 255), "lost": (0, 0, 255)}  # BGR
 

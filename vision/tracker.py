@@ -18,15 +18,18 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from sharkswarm.calibration import Calibration, CalibrationError
 from sharkswarm.sim.motion import wrap_angle
 
 from .frames import Frame, to_gray
 from .markers import MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
+
+if TYPE_CHECKING:  # calibration builds on vision's frames and detectors; vision needs only its interface
+    from sharkswarm.calibration import Calibration
 
 TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 
@@ -97,8 +100,7 @@ class Tracker:
 
     def __init__(self, calibration: Calibration, config: TrackerConfig | None = None,
                  markers: MarkerConfig | None = None):
-        if calibration.pool is None:
-            raise CalibrationError("the calibration has no pool mapping; the tracker cannot place robots")
+        calibration.require_pool_mapping()  # a tracker without the image → pool mapping cannot place robots
         self.calibration = calibration
         self.config = config or TrackerConfig()
         self.markers = markers or MarkerConfig()
