@@ -136,7 +136,8 @@ class PoolWorld:
                                             batch_size)
         self.rng = BatchRng(np.arange(batch_size, dtype=np.uint64))
         self.state: WorldState | None = None
-        self.t = np.zeros(batch_size, dtype=np.int64)
+        self.t = np.zeros(batch_size, dtype=np.int64)  # control steps played
+        self.elapsed = np.zeros(batch_size)  # s of simulated time since the episode start
         self.done = np.ones(batch_size, dtype=bool)
         self.captured = np.zeros(batch_size, dtype=bool)
         self.capture_time = np.full(batch_size, np.nan)  # s from the episode start
@@ -194,6 +195,7 @@ class PoolWorld:
         self.state = state.copy()
         self.rng = BatchRng(seeds ^ np.uint64(0xA5A5A5A5A5A5A5A5))
         self.t[:] = 0
+        self.elapsed[:] = 0.0
         self.done[:] = False
         self.captured[:] = False
         self.capture_time[:] = np.nan
@@ -246,7 +248,7 @@ class PoolWorld:
         decay = lag_decay(self.profiles, h)
         r2 = cfg.capture_radius**2
         credit = np.zeros((self.batch_size, cfg.n_pursuers), dtype=bool)
-        for k in range(substeps):
+        for _ in range(substeps):
             moving = ~self.done & ~self.captured
             if not moving.any():
                 break
@@ -263,13 +265,14 @@ class PoolWorld:
                 s.speed = np.where(m, new[2], s.speed)
                 s.yaw_rate = np.where(m, new[3], s.yaw_rate)
                 s.vel = np.where(m[..., None], new[4], s.vel)
+            self.elapsed += h * moving
             gap = s.pos[:, : cfg.n_pursuers] - s.pos[:, -1:]
             within = gap[..., 0] ** 2 + gap[..., 1] ** 2 < r2
             caught = moving & within.any(axis=1)
             if caught.any():
                 credit |= within & caught[:, None]
                 self.captured |= caught
-                self.capture_time = np.where(caught, self.t * cfg.dt + (k + 1) * h, self.capture_time)
+                self.capture_time = np.where(caught, self.elapsed, self.capture_time)
         s.heading = wrap_angle(s.heading)
         return credit
 

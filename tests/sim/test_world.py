@@ -200,3 +200,16 @@ def test_config_round_trip():
     assert WorldConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="horizn"):
         WorldConfig.from_dict({"horizn": 3})
+
+
+def test_capture_time_counts_from_the_episode_start_when_driven_by_commands():
+    """The mock radio drives the world by advance() alone; the capture time must still be episode time."""
+    world = PoolWorld(WorldConfig(), evader=StillEvader())
+    world.reset(seeds=[0], state=state_of([[1.0, 0.0], [-1.5, -1.5], [0.0, 0.0]], [math.pi, 0.0, 0.0]))
+    swim = np.array([[[2.0, 0.0], [0.0, 0.0], [0.0, 0.0]]])  # pursuer 0 at full beat, the others still
+    for _ in range(200):
+        world.advance(swim, 1 / 20)
+        if world.captured[0]:
+            break
+    # 0.7 m from rest at 0.2 m/s with τ_v = 0.5 s: 0.2 (t − 0.5 (1 − e^(−t/0.5))) = 0.7 → t ≈ 4.0 s
+    assert world.capture_time[0] == pytest.approx(4.0, abs=0.1)
