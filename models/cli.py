@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
+from ..sim.evaders import EVADERS
 from ..sim.world import WorldConfig
 from . import evaluate as ev
+from .onnx_policy import SHIPPED_PURSUER
 
 
 def _world_config(args) -> WorldConfig:
@@ -30,8 +33,9 @@ def cmd_demo(args) -> int:
     result, trials = ev.evaluate(args.pursuer, args.evader, config, episodes=1, seed=args.seed)
     outcome = (f"captured after {result.mean_seconds_to_capture:.1f} s" if result.successes
                else f"escaped for the whole {config.horizon * config.dt:.0f} s")
-    print(f"{args.pursuer} ×{config.n_pursuers} vs {args.evader} evader (seed {args.seed}): {outcome}")
-    ev.plot_trajectories(trials, config, args.out, max_episodes=1, title=f"{args.pursuer} vs {args.evader}")
+    name = Path(args.pursuer).name
+    print(f"{name} ×{config.n_pursuers} vs {args.evader} evader (seed {args.seed}): {outcome}")
+    ev.plot_trajectories(trials, config, args.out, max_episodes=1, title=f"{name} vs {args.evader}")
     print(f"trajectory written to {args.out}")
     return 0
 
@@ -71,7 +75,7 @@ def cmd_export(args) -> int:
 
 
 def _add_world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--evader", default="heuristic", choices=sorted(ev.EVADERS), help="evader policy")
+    p.add_argument("--evader", default="heuristic", choices=sorted(EVADERS), help="evader policy")
     p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
     p.add_argument("--horizon", type=int, default=WorldConfig.horizon, help="control steps per episode")
     p.add_argument("--seed", type=int, default=0)
@@ -88,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_world_args(p)
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("demo", help="one simulated pursuit, printed and drawn")
-    p.add_argument("--pursuer", default="intercept", help="pursuer policy (default: the best available)")
+    p.add_argument("--pursuer", default=str(SHIPPED_PURSUER) if SHIPPED_PURSUER.is_file() else "intercept",
+                   help="pursuer policy (default: the best available, the shipped models/policies/pursuer.onnx)")
     p.add_argument("--out", default="demo.png", help="trajectory PNG")
     _add_world_args(p)
     p.set_defaults(func=cmd_demo)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.evaders import EVADERS, make_evader
+from ..sim.evaders import make_evader
 from ..sim.pursuers import Intercept, PurePursuit
 from ..sim.world import PoolWorld, WorldConfig
 

@@ -24,6 +24,7 @@ import numpy as np
 from ..sim.observation import EVADER_SLICE, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START
 from .model_card import CARD_KEY, ModelCard
 
+SHIPPED_PURSUER = Path(__file__).parent / "policies" / "pursuer.onnx"  # the shipped policy, exported
 OBS_INPUTS = ("self_obs", "evader_obs", "teammates", "teammate_mask")
 STATE_NAMES = ("conv_state", "ssm_state", "window", "valid")
 OUTPUTS = ("mu", "sigma") + tuple(f"next_{name}" for name in STATE_NAMES)

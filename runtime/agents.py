@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-import sharkswarm.models
 from sharkswarm.comms import schemas
-from sharkswarm.models.onnx_policy import OnnxPolicy
+from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
 from sharkswarm.sim.evaders import make_evader
 from sharkswarm.sim.motion import action_to_command
 from sharkswarm.sim.observation import pursuer_observations
@@ -38,7 +37,7 @@ TICK_TOLERANCE = 1e-6  # s: a stamp this close below a tick counts as reaching i
 
 def default_policy_path() -> Path:
     """The shipped pursuer graph inside the installed package."""
-    return Path(sharkswarm.models.__file__).parent / "policies" / "pursuer.onnx"
+    return SHIPPED_PURSUER
 
 
 def load_pursuer_policy(config: RuntimeConfig) -> OnnxPolicy:
