@@ -34,27 +34,35 @@ def plot(run_dir: str | Path, out: str | Path | None = None) -> Path:
     for frame, _, episode in read_frame_index(run_dir):
         if frame in tracks:
             episodes.setdefault(episode, []).append(tracks[frame])
-    fig, axes = plt.subplots(len(episodes), 2, figsize=(11, 4.5 * len(episodes)), squeeze=False)
+    # Per episode: the tracked paths, x(t) and y(t) (the paper's Fig. 8) and the pursuer–evader
+    # distances against the capture radius (Fig. 9).
+    fig, axes = plt.subplots(len(episodes), 4, figsize=(20, 4.5 * len(episodes)), squeeze=False)
     h = config.pool.half_size
     for row, (episode, series) in zip(axes, sorted(episodes.items())):
         t0 = series[0].stamp
         ids = sorted({p.robot_id for t in series for p in t.robots})
         for i in ids:
-            pts = np.array([[p.x, p.y] for t in series for p in t.robots if p.robot_id == i])
-            row[0].plot(pts[:, 0], pts[:, 1], "r-" if i == evader else "-", label=f"{'evader' if i == evader else 'pursuer'} {i}")
-            row[0].plot(*pts[0], "o", color=row[0].lines[-1].get_color())
+            pts = np.array([[t.stamp - t0, p.x, p.y] for t in series for p in t.robots if p.robot_id == i])
+            label = f"{'evader' if i == evader else 'pursuer'} {i}"
+            style = "r-" if i == evader else "-"
+            row[0].plot(pts[:, 1], pts[:, 2], style, label=label)
+            row[0].plot(*pts[0, 1:], "o", color=row[0].lines[-1].get_color())
+            row[1].plot(pts[:, 0], pts[:, 1], style, label=label)
+            row[2].plot(pts[:, 0], pts[:, 2], style, label=label)
             if i == evader:
                 continue
             d = [(t.stamp - t0, np.hypot(a.x - b.x, a.y - b.y)) for t in series
                  for a in t.robots if a.robot_id == i for b in t.robots if b.robot_id == evader]
             if d:
-                row[1].plot(*np.array(d).T, label=f"pursuer {i}")
+                row[3].plot(*np.array(d).T, label=f"pursuer {i}")
         row[0].set(xlim=(-h, h), ylim=(-h, h), aspect="equal", title=f"episode {episode}: tracked positions",
                    xlabel="x (m)", ylabel="y (m)")
-        row[0].legend(fontsize=8)
-        row[1].axhline(config.pool.capture_radius, color="k", ls="--", label=f"capture {config.pool.capture_radius} m")
-        row[1].set(title="pursuer–evader distance", xlabel="t (s)", ylabel="distance (m)")
-        row[1].legend(fontsize=8)
+        row[1].set(ylim=(-h - 0.1, h + 0.1), title="x over time", xlabel="t (s)", ylabel="x (m)")
+        row[2].set(ylim=(-h - 0.1, h + 0.1), title="y over time", xlabel="t (s)", ylabel="y (m)")
+        row[3].axhline(config.pool.capture_radius, color="k", ls="--", label=f"capture {config.pool.capture_radius} m")
+        row[3].set(title="pursuer–evader distance", xlabel="t (s)", ylabel="distance (m)")
+        for ax in row:
+            ax.legend(fontsize=8)
     out = Path(out) if out else run_dir / "plot.png"
     fig.tight_layout()
     fig.savefig(out, dpi=90)
