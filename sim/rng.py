@@ -32,11 +32,6 @@ class BatchRng:
     def batch_size(self) -> int:
         return self.state.size
 
-    def reseed(self, index: np.ndarray, seeds: np.ndarray) -> None:
-        """Restart the streams of the environments at `index` from `seeds`."""
-        sub = BatchRng(np.asarray(seeds, dtype=np.uint64))
-        self.state[index] = sub.state
-
     def _next(self) -> np.ndarray:
         with np.errstate(over="ignore"):
             self.state += _GOLDEN
