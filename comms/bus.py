@@ -41,6 +41,10 @@ class BusConfig:
     multicast_scouting: bool = False
     lease: float = 0.5  # s: a silent link is declared dead after this
     keep_alive: int = 4  # keep-alive messages per lease
+    # Zenoh's low-latency unicast transport: no batching pipeline and no QoS priorities,
+    # messages up to one batch (64 KB). Negotiated per link (a mixed pair still talks); the
+    # loopback p99 is about halved when both ends use it (docs/benchmarks.md, "Comms").
+    low_latency: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -67,6 +71,8 @@ class BusConfig:
         c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         c.insert_json5("transport/link/tx/lease", json.dumps(round(self.lease * 1000)))
         c.insert_json5("transport/link/tx/keep_alive", json.dumps(self.keep_alive))
+        c.insert_json5("transport/unicast/lowlatency", json.dumps(self.low_latency))
+        c.insert_json5("transport/unicast/qos/enabled", json.dumps(not self.low_latency))
         return c
 
 

@@ -1,6 +1,6 @@
 """Comms benchmarks: bus track latency, frame codec cost, pty serial round trip, 1 % BER count.
 
-    taskset -c 0 python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000]
+    python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000] [--bus-only]
 
 Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
 """
@@ -42,17 +42,18 @@ def _percentiles(samples_s: list[float]) -> dict:
             "max_ms": float(a.max())}
 
 
-def bench_bus(seconds: float, rate: float = 30.0, robots: int = 6) -> dict:
+def bench_bus(seconds: float, low_latency: bool, rate: float = 30.0, robots: int = 6) -> dict:
     """Tracks of `robots` robots at `rate` Hz from this process to a subscriber process over
-    loopback TCP: latency from publish() to the subscriber's callback (perf_counter is system-wide)."""
+    loopback TCP: latency from publish() to the subscriber's callback (perf_counter is system-wide).
+    low_latency: BusConfig.low_latency of both nodes (Zenoh's low-latency transport or its batching one)."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    sub = subprocess.Popen([sys.executable, __file__, "--bus-subscriber", endpoint], stdin=subprocess.PIPE,
-                           stdout=subprocess.PIPE, text=True)
+    sub = subprocess.Popen([sys.executable, __file__, "--bus-subscriber", endpoint, *(["--batched"] * (not low_latency))],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     poses = tuple(schemas.RobotPose(i, 0.1 * i, -0.1 * i, 0.5, 0.05, 0.0) for i in range(robots))
     n = int(seconds * rate)
     try:
         assert sub.stdout.readline().strip() == "up"
-        with Bus(BusConfig(pool="bench", connect=(endpoint,)), "publisher") as pub:
+        with Bus(BusConfig(pool="bench", connect=(endpoint,), low_latency=low_latency), "publisher") as pub:
             time.sleep(1.0)  # routes up
             start = time.perf_counter()
             for k in range(n):
@@ -65,15 +66,15 @@ def bench_bus(seconds: float, rate: float = 30.0, robots: int = 6) -> dict:
         sub.wait()
     latencies = json.loads(out.strip().splitlines()[-1])
     result = _percentiles(latencies)
-    result.update(sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate,
+    result.update(low_latency=low_latency, sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate,
                   robots=robots)
     return result
 
 
-def bus_subscriber(endpoint: str) -> None:
+def bus_subscriber(endpoint: str, low_latency: bool) -> None:
     """The subscriber process of bench_bus: records latencies until a line arrives on stdin."""
     latencies = []
-    with Bus(BusConfig(pool="bench", listen=(endpoint,)), "subscriber") as bus:
+    with Bus(BusConfig(pool="bench", listen=(endpoint,), low_latency=low_latency), "subscriber") as bus:
         bus.on_tracks(lambda msg: latencies.append(time.perf_counter() - msg.stamp))
         print("up", flush=True)
         sys.stdin.readline()
@@ -175,15 +176,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bus-seconds", type=float, default=20.0)
     ap.add_argument("--ber-frames", type=int, default=100_000)
+    ap.add_argument("--bus-only", action="store_true", help="only the bus latency (both transports)")
     ap.add_argument("--bus-subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    ap.add_argument("--batched", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.bus_subscriber:
-        return bus_subscriber(args.bus_subscriber)
+        return bus_subscriber(args.bus_subscriber, low_latency=not args.batched)
     result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
               f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
+    # The shipped low-latency transport and Zenoh's default batching one, in the same run.
+    result["bus_tracks"] = bench_bus(args.bus_seconds, low_latency=True)
+    result["bus_tracks_batched"] = bench_bus(args.bus_seconds, low_latency=False)
+    if args.bus_only:
+        return print(json.dumps(result, indent=1))
     result["codec"] = bench_codec()
     result["serial_round_trip"] = bench_serial_round_trip()
-    result["bus_tracks"] = bench_bus(args.bus_seconds)
     result["liveliness_kill"] = bench_liveliness("kill")
     result["liveliness_freeze"] = bench_liveliness("freeze")
     result["ber"] = bench_ber(args.ber_frames)

@@ -30,10 +30,11 @@ def endpoint():
     return f"tcp/127.0.0.1:{free_port()}"
 
 
-@pytest.fixture
-def pair(endpoint):
-    a = Bus(BusConfig(pool="t", listen=(endpoint,)), "a")
-    b = Bus(BusConfig(pool="t", connect=(endpoint,)), "b")
+@pytest.fixture(params=[True, False], ids=["low-latency", "batched"])
+def pair(endpoint, request):
+    """Two connected nodes, on the low-latency transport (the default) and on Zenoh's batching one."""
+    a = Bus(BusConfig(pool="t", listen=(endpoint,), low_latency=request.param), "a")
+    b = Bus(BusConfig(pool="t", connect=(endpoint,), low_latency=request.param), "b")
     yield a, b
     b.close()
     a.close()
@@ -46,6 +47,26 @@ def test_keys_under_the_prefix():
     assert keys.telemetry() == "sharkswarm/lab/robots/*/telemetry"
     assert keys.events == "sharkswarm/lab/events"
     assert keys.node("tracker") == "sharkswarm/lab/nodes/tracker"
+
+
+def test_low_latency_transport_is_the_default_and_can_be_switched_off():
+    assert BusConfig().zenoh_config().get_json("transport/unicast/lowlatency") == "true"
+    assert BusConfig().zenoh_config().get_json("transport/unicast/qos/enabled") == "false"
+    batched = BusConfig.from_dict({"low_latency": False}).zenoh_config()
+    assert batched.get_json("transport/unicast/lowlatency") == "false"
+    assert batched.get_json("transport/unicast/qos/enabled") == "true"
+
+
+def test_low_latency_and_batched_nodes_still_talk(endpoint):
+    a = Bus(BusConfig(listen=(endpoint,), low_latency=True), "a")
+    b = Bus(BusConfig(connect=(endpoint,), low_latency=False), "b")
+    got = []
+    try:
+        a.on_tracks(got.append)
+        assert wait_for(lambda: (b.publish(s.Tracks(0.0, 1, ())), got)[1], timeout=5.0)
+    finally:
+        b.close()
+        a.close()
 
 
 @pytest.mark.parametrize("bad", [{"mode": "mesh"}, {"pool": "a/*"}, {"lease_ms": 3}])
