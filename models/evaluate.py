@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.evaders import make_evader
+from ..sim.planner import LookaheadPlanner
 from ..sim.pursuers import Intercept, PurePursuit
 from ..sim.world import PoolWorld, WorldConfig
 
@@ -37,15 +38,18 @@ def episode_seeds(seed: int, episodes: int) -> np.ndarray:
     return np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint64)
 
 
-def make_pursuer(spec: str, config: WorldConfig):
-    """A pursuer policy from a heuristic name or a policy file."""
+def make_pursuer(spec: str, config: WorldConfig, evader: str = "heuristic"):
+    """A pursuer policy from a heuristic name, "planner" (privileged: it models `evader`,
+    sim/planner.py) or a policy file."""
+    if spec == LookaheadPlanner.name:
+        return LookaheadPlanner(config, evader)
     if spec in HEURISTIC_PURSUERS:
         cls = HEURISTIC_PURSUERS[spec]
         return cls(pursuer_speed=config.pursuer_profile.max_speed) if cls is Intercept else cls()
     path = Path(spec)
     if not path.exists():
-        raise FileNotFoundError(f"pursuer {spec!r} is neither a heuristic ({', '.join(HEURISTIC_PURSUERS)}) "
-                                f"nor an existing policy file")
+        raise FileNotFoundError(f"pursuer {spec!r} is neither a heuristic ({', '.join(HEURISTIC_PURSUERS)}), "
+                                f"{LookaheadPlanner.name!r} nor an existing policy file")
     if path.suffix == ".pt":  # a trained policy or training checkpoint; torch only on this path
         try:
             from .policy import LearnedPursuer, load_policy
@@ -91,6 +95,11 @@ class EvalResult:
                 f"mean time to capture {steps}")
 
 
+def pursuer_actions(pursuer, obs: np.ndarray, world: PoolWorld) -> np.ndarray:
+    """Actions (B, N, 2): pursuers act on their observations, the privileged planner on the world."""
+    return pursuer.plan(world) if isinstance(pursuer, LookaheadPlanner) else pursuer.act(obs)
+
+
 def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:
     """Run one episode per seed to the end; returns positions (T+1, B, R, 2)."""
     obs = world.reset(seeds)
@@ -98,7 +107,7 @@ def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:
         pursuer.reset(world.batch_size)
     track = [world.state.pos.copy()]
     while not world.done.all():
-        obs = world.step(pursuer.act(obs)).obs
+        obs = world.step(pursuer_actions(pursuer, obs, world)).obs
         track.append(world.state.pos.copy())
     return np.stack(track)
 
@@ -117,7 +126,7 @@ def evaluate(pursuer_spec: str, evader_name: str, config: WorldConfig, episodes:
     """Evaluate a pursuer against an evader over seeded trials."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    pursuer = make_pursuer(pursuer_spec, config)
+    pursuer = make_pursuer(pursuer_spec, config, evader_name)
     world = PoolWorld(config, batch_size=episodes, evader=make_evader(evader_name))
     positions = rollout(pursuer, world, episode_seeds(seed, episodes))
     captured = world.captured.copy()

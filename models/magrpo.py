@@ -14,12 +14,13 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
 
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
-(sim/pursuers.py), DAgger-style. Round 0 rolls out the teacher with Gaussian action noise
-(state coverage); later rounds roll out the policy's own μ with that noise; every visited
-state is labelled with the teacher's action a*, the rounds' data are pooled, and μ is fitted
-by MSE(μ, a*) through the parallel pass while σ is fitted by the Gaussian log-likelihood of
-a* around the (detached) μ, so that σ starts at the imitation error instead of its random
-initial value. MAGRPO then fine-tunes from the cloned policy.
+(sim/pursuers.py) or of the privileged look-ahead planner (sim/planner.py), DAgger-style.
+Round 0 rolls out the teacher with Gaussian action noise (state coverage); later rounds
+roll out the policy's own μ with that noise; every visited state is labelled with the
+teacher's action a*, the rounds' data are pooled, and μ is fitted by MSE(μ, a*) through the
+parallel pass while σ is fitted by the Gaussian log-likelihood of a* around the (detached)
+μ, so that σ starts at the imitation error instead of its random initial value. MAGRPO then
+fine-tunes from the cloned policy.
 
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
@@ -39,7 +40,8 @@ import torch
 from ..sim.evaders import EVADERS, make_evader
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
-from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer
+from ..sim.planner import LookaheadPlanner
+from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_policy
 
 CHECKPOINT = "checkpoint.pt"
@@ -74,7 +76,7 @@ class TrainConfig:
     checkpoint_every: int = 50
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: int = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
-    bc_teacher: str = "intercept"  # a heuristic pursuer of sim/pursuers.py
+    bc_teacher: str = "intercept"  # a heuristic pursuer of sim/pursuers.py, or "planner" (sim/planner.py)
     bc_envs: int = 256  # environments per round (half against each evader)
     bc_noise: float = 0.3  # action noise of the rollouts (state coverage)
     bc_updates: int = 150  # Adam steps per round on the pooled data
@@ -88,8 +90,9 @@ class TrainConfig:
         WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon, capture_credit=self.capture_credit)
         if self.evader not in (*EVADERS, "mixed"):
             raise ValueError(f"evader must be one of {sorted(EVADERS) + ['mixed']}, got {self.evader!r}")
-        if self.bc_teacher not in HEURISTIC_PURSUERS:
-            raise ValueError(f"bc_teacher must be one of {sorted(HEURISTIC_PURSUERS)}, got {self.bc_teacher!r}")
+        teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name])
+        if self.bc_teacher not in teachers:
+            raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
         if not isinstance(self.bc_rounds, int) or self.bc_rounds < 0:
             raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
         if self.advantage not in ("env", "agent"):
@@ -184,24 +187,24 @@ def world_config(cfg: TrainConfig) -> WorldConfig:
     return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit)
 
 
-# ---- warm start: behaviour cloning of a heuristic (not in the paper) -----------------------
+# ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------
 @torch.no_grad()
 def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
     """One DAgger round: bc_envs episodes (half per evader) labelled with the teacher's actions a*."""
     wcfg = world_config(cfg)
-    teacher = make_pursuer(cfg.bc_teacher, wcfg)
     evaders = ["heuristic", "random"] if cfg.evader == "mixed" else [cfg.evader]
     sizes = np.diff(np.linspace(0, cfg.bc_envs, len(evaders) + 1).astype(int))
     rng = torch.Generator().manual_seed(cfg.seed * 1_000 + round_)
     parts = []
     for k, (evader, b) in enumerate(zip(evaders, sizes)):
         world = PoolWorld(wcfg, int(b), make_evader(evader))
+        teacher = make_pursuer(cfg.bc_teacher, wcfg, evader)
         obs = world.reset(np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(b, dtype=np.uint64))
         state = team.init_state(int(b), cfg.n_pursuers)
         all_obs, targets, active = [], [], []
         for _ in range(cfg.horizon):
             obs_t = torch.as_tensor(obs, dtype=torch.float32)
-            target = torch.as_tensor(teacher.act(obs), dtype=torch.float32)
+            target = torch.as_tensor(pursuer_actions(teacher, obs, world), dtype=torch.float32)
             if round_ == 0:  # round 0: the teacher drives; later rounds: the policy (DAgger)
                 behave = target
             else:

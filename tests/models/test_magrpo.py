@@ -101,3 +101,20 @@ def test_train_with_the_warm_start(tmp_path):
     assert all(torch.isfinite(v).all() for v in load_policy(tmp_path / "policy.pt").state_dict().values())
     train(cfg, tmp_path, progress=False)  # resumes from the finished checkpoint without cloning again
     assert len(list(csv.DictReader((tmp_path / "bc_log.csv").open()))) == 2
+
+
+def test_planner_teacher_labels_the_states_it_plans_from():
+    from sharkswarm.models.magrpo import bc_collect, world_config
+    from sharkswarm.models.policy import TeamPolicy
+    from sharkswarm.sim.evaders import make_evader
+    from sharkswarm.sim.planner import LookaheadPlanner
+    from sharkswarm.sim.world import PoolWorld
+
+    cfg = make_config("tiny", overrides=["bc_teacher=planner", "bc_envs=4", "horizon=3"])
+    data = bc_collect(TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers), cfg, 0)
+    world = PoolWorld(world_config(cfg), 2, make_evader("heuristic"))  # the first half: the flee evader
+    world.reset(np.random.SeedSequence([cfg.seed, 77_777, 0, 0]).generate_state(2, dtype=np.uint64))
+    first = LookaheadPlanner(world.config, "heuristic").plan(world)
+    np.testing.assert_allclose(data["target"][:2, :, 0].numpy(), first, atol=1e-6)
+    with pytest.raises(ValueError, match="bc_teacher"):
+        make_config("tiny", overrides=["bc_teacher=oracle"])
