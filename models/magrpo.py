@@ -24,9 +24,9 @@ fine-tunes from the cloned policy.
 
 Optional hard starts (`screen_starts` > 0, also an addition): before each update the current
 deterministic policy plays `screen_starts` random initial states; up to half of the update's
-groups then start from states it failed, the rest from random ones. GRPO only learns from a
-group whose environments differ in outcome, and once the policy catches the evader in ~90 %
-of random starts most groups are all captures.
+groups then start from states it failed, the rest from random ones. Once the policy catches
+the evader from ~90 % of random starts, most groups are all captures, whose advantages rank
+capture times and distances rather than a capture against an escape.
 
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
