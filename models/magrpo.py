@@ -22,12 +22,6 @@ parallel pass while σ is fitted by the Gaussian log-likelihood of a* around the
 μ, so that σ starts at the imitation error instead of its random initial value. MAGRPO then
 fine-tunes from the cloned policy.
 
-Optional hard starts (`screen_starts` > 0, also an addition): before each update the current
-deterministic policy plays `screen_starts` random initial states; up to half of the update's
-groups then start from states it failed, the rest from random ones. Once the policy catches
-the evader from ~90 % of random starts, most groups are all captures, whose advantages rank
-capture times and distances rather than a capture against an escape.
-
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
 
@@ -52,7 +46,7 @@ from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_pol
 
 CHECKPOINT = "checkpoint.pt"
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
-LOG_FIELDS = ["update", "evader", "hard_starts", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
+LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
               "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s", "eval_heuristic",
               "eval_random"]
 
@@ -74,9 +68,6 @@ class TrainConfig:
     advantage: str = "env"  # "env" or "agent" (see the module docstring)
     noise_start: float = 0.5
     noise_end: float = 0.0
-    # Hard starts (not in the paper; 0 = off): screen this many random initial states with the
-    # current deterministic policy each update; up to half the groups start from those it fails.
-    screen_starts: int = 0
     shared: bool = True  # one network for all pursuers (False: one per pursuer)
     seed: int = 1
     eval_every: int = 20  # updates between evaluations (0: only at the end)
@@ -106,8 +97,6 @@ class TrainConfig:
             raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
-        if not isinstance(self.screen_starts, int) or self.screen_starts < 0:
-            raise ValueError(f"screen_starts must be an integer >= 0, got {self.screen_starts!r}")
         for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
                      "bc_updates", "bc_batch"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
@@ -290,33 +279,13 @@ def group_advantages(returns: np.ndarray, cfg: TrainConfig) -> tuple[np.ndarray,
 
 
 @torch.no_grad()
-def play_deterministic(team: TeamPolicy, world: PoolWorld, obs: np.ndarray) -> np.ndarray:
-    """Play the reset `world` to the end with actions μ; returns which environments captured."""
-    pursuer = LearnedPursuer(team)
-    pursuer.reset(world.batch_size)
-    while not world.done.all():
-        obs = world.step(pursuer.act(obs)).obs
-    return world.captured.copy()
-
-
-def hard_starts(team: TeamPolicy, cfg: TrainConfig, evader: str, seeds: np.ndarray) -> np.ndarray:
-    """The seeds, among `seeds`, of initial states the current deterministic policy fails."""
-    world = PoolWorld(world_config(cfg), seeds.size, make_evader(evader))
-    return seeds[~play_deterministic(team, world, world.reset(seeds))]
-
-
-@torch.no_grad()
 def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps."""
     evader = evader_for(cfg, update)
     n, g, b = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups
     world = PoolWorld(world_config(cfg), b, make_evader(evader))
-    seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups + cfg.screen_starts,
-                                                                      dtype=np.uint64)
-    start_seeds = seeds[b:b + cfg.groups]  # one initial state per group
-    hard = hard_starts(team, cfg, evader, seeds[b + cfg.groups:])[: cfg.groups // 2] if cfg.screen_starts else []
-    start_seeds[: len(hard)] = hard
-    starts = world.sample_initial_state(start_seeds)
+    seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
+    starts = world.sample_initial_state(seeds[b:])  # one initial state per group
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
     state = team.init_state(b, n)
     all_obs, actions, logps, active = [], [], [], []
@@ -336,7 +305,7 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     returns = rewards / cfg.horizon  # R̄_g^i = R_g^i / T
     batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2), old_logp=torch.stack(logps, 2),
                  mask=torch.stack(active, 1)[:, None, :].expand(b, n, cfg.horizon).float())
-    return batch, returns.reshape(cfg.groups, g, n), float(world.captured.mean()), evader, len(hard)
+    return batch, returns.reshape(cfg.groups, g, n), float(world.captured.mean()), evader
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
@@ -368,7 +337,12 @@ def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: in
                     seed: int = 0) -> tuple[int, int]:
     """Deterministic (μ) trials on seeds disjoint from training's → (successes, episodes)."""
     world = PoolWorld(WorldConfig(n_pursuers=n_pursuers, horizon=horizon), episodes, make_evader(evader))
-    return int(play_deterministic(team, world, world.reset(episode_seeds(seed, episodes))).sum()), episodes
+    pursuer = LearnedPursuer(team)
+    obs = world.reset(episode_seeds(seed, episodes))
+    pursuer.reset(episodes)
+    while not world.done.all():
+        obs = world.step(pursuer.act(obs)).obs
+    return int(world.captured.sum()), episodes
 
 
 def plot_log(csv_path: Path, png_path: Path) -> None:
@@ -457,12 +431,12 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         frac = update / max(cfg.updates - 1, 1)
         noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing 0.5 → 0
         team.eval()
-        batch, returns, success, evader, n_hard = collect(team, cfg, update, noise_std)
+        batch, returns, success, evader = collect(team, cfg, update, noise_std)
         advantages, zero_std = group_advantages(returns, cfg)
         adv = torch.as_tensor(advantages.reshape(-1, cfg.n_pursuers), dtype=torch.float32)
         team.train()
         stats = ppo_update(team, optimizer, batch, adv, cfg, noise_std)
-        row = dict(update=update + 1, evader=evader, hard_starts=n_hard, mean_return=float(returns.mean()), success_rate=success,
+        row = dict(update=update + 1, evader=evader, mean_return=float(returns.mean()), success_rate=success,
                    zero_std_fraction=zero_std, noise_std=noise_std, **stats, eval_heuristic="", eval_random="")
         last = update + 1 == cfg.updates
         if last or (cfg.eval_every and (update + 1) % cfg.eval_every == 0):

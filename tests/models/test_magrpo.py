@@ -118,25 +118,3 @@ def test_planner_teacher_labels_the_states_it_plans_from():
     np.testing.assert_allclose(data["target"][:2, :, 0].numpy(), first, atol=1e-6)
     with pytest.raises(ValueError, match="bc_teacher"):
         make_config("tiny", overrides=["bc_teacher=oracle"])
-
-
-def test_hard_starts_put_failed_initial_states_into_half_the_groups():
-    from sharkswarm.models.magrpo import collect, evader_for, hard_starts, world_config
-    from sharkswarm.models.policy import TeamPolicy
-    from sharkswarm.sim.evaders import make_evader
-    from sharkswarm.sim.world import PoolWorld
-
-    cfg = make_config("tiny", overrides=["screen_starts=6", "groups=4", "group_size=2"])
-    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers).eval()
-    b = cfg.groups * cfg.group_size
-    screened = np.random.SeedSequence([cfg.seed, 0]).generate_state(b + cfg.groups + 6, dtype=np.uint64)[-6:]
-    failed = hard_starts(team, cfg, evader_for(cfg, 0), screened)
-    assert failed.size == 6  # 8 steps are too short for any capture from ≥ 1 m
-    batch, _, _, _, n_hard = collect(team, cfg, 0, noise_std=0.0)
-    assert n_hard == cfg.groups // 2
-    world = PoolWorld(world_config(cfg), 1, make_evader(evader_for(cfg, 0)))
-    for group in range(n_hard):
-        obs0 = world.reset([0], state=world.sample_initial_state(failed[group:group + 1]))
-        np.testing.assert_allclose(batch["obs"][group * cfg.group_size, :, 0].numpy(), obs0[0], atol=1e-6)
-    with pytest.raises(ValueError, match="screen_starts"):
-        make_config("tiny", overrides=["screen_starts=-1"])
