@@ -115,11 +115,13 @@ PRESETS = {
     # The paper's Algorithm and Implementation Details: G = 10, E = 600, T = 25, ε = 0.2, lr 1e-3
     # (it gives no K for MAGRPO; K = 4 keeps the run within 10 minutes on 2 cores).
     "paper": dict(group_size=10, groups=1, updates=600, horizon=25, epochs=4),
-    # Tuned (docs/results.md): a behaviour-cloning warm start from the intercept heuristic (not in the
-    # paper), then MAGRPO with the evaluation's 60-step horizon, four groups (initial states) per
-    # update, a lower learning rate and less exploration noise, as befits fine-tuning.
+    # Tuned (docs/results.md): a behaviour-cloning warm start from the privileged look-ahead planner
+    # (not in the paper), then MAGRPO with the evaluation's 60-step horizon, four groups (initial
+    # states) per update, a lower learning rate and less exploration noise, as befits fine-tuning,
+    # and the capture reward credited to the whole team (the blocker's part in a pincer counts).
     "default": dict(group_size=10, groups=4, updates=100, horizon=60, epochs=4, lr=3e-4, noise_start=0.3,
-                    eval_every=10, bc_rounds=3, bc_updates=100, bc_batch=16, bc_envs=256),
+                    capture_credit="team", eval_every=10, bc_rounds=6, bc_teacher="planner", bc_updates=200,
+                    bc_batch=16, bc_envs=384),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
