@@ -42,7 +42,7 @@ from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
 from ..sim.planner import LookaheadPlanner
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions
-from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, save_policy
+from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
@@ -82,6 +82,9 @@ class TrainConfig:
     bc_updates: int = 150  # Adam steps per round on the pooled data
     bc_batch: int = 64  # trajectories per step
     bc_lr: float = 1e-3
+    # Fine-tuning: start MAGRPO from this policy file's weights (same architecture) instead of
+    # from scratch or a warm start; "" = off.
+    init_policy: str = ""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
@@ -95,6 +98,8 @@ class TrainConfig:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
         if not isinstance(self.bc_rounds, int) or self.bc_rounds < 0:
             raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
+        if self.init_policy and self.bc_rounds:
+            raise ValueError("init_policy and bc_rounds > 0 both choose the starting weights; set bc_rounds=0")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
         for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
@@ -418,6 +423,14 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
     (out / "config.json").write_text(json.dumps(provenance(cfg), indent=2) + "\n")
     t0 = time.perf_counter()  # wall times below include the warm start
+    if cfg.init_policy and not resumed:
+        start_from = load_policy(cfg.init_policy)
+        try:
+            if dataclasses.asdict(start_from.config) != dataclasses.asdict(cfg.policy):
+                raise RuntimeError(f"its policy config is {dataclasses.asdict(start_from.config)}")
+            team.load_state_dict(start_from.state_dict())
+        except RuntimeError as err:
+            raise ValueError(f"init_policy {cfg.init_policy!r} does not fit this config's policy: {err}")
     if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)
         behaviour_cloning(team, cfg, out)
         checkpoint(0)

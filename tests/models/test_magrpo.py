@@ -118,3 +118,19 @@ def test_planner_teacher_labels_the_states_it_plans_from():
     np.testing.assert_allclose(data["target"][:2, :, 0].numpy(), first, atol=1e-6)
     with pytest.raises(ValueError, match="bc_teacher"):
         make_config("tiny", overrides=["bc_teacher=oracle"])
+
+
+def test_fine_tuning_starts_from_the_given_policy(tmp_path):
+    train(make_config("tiny", overrides=["updates=1"]), tmp_path / "a", progress=False)
+    start = tmp_path / "a" / "policy.pt"
+    cfg = make_config("tiny", overrides=["updates=1", "lr=1e-12", f"init_policy={start}"])  # the weights stay
+    train(cfg, tmp_path / "b", progress=False)
+    before, after = load_policy(start).state_dict(), load_policy(tmp_path / "b" / "policy.pt").state_dict()
+    assert all(torch.allclose(before[k], after[k], atol=1e-6) for k in before)
+    with pytest.raises(ValueError, match="bc_rounds"):
+        make_config("tiny", overrides=[f"init_policy={start}", "bc_rounds=1"])
+    other = make_config("tiny", overrides=[f"init_policy={start}", "policy.window=5"])
+    with pytest.raises(ValueError, match="does not fit"):
+        train(other, tmp_path / "c", progress=False)
+    with pytest.raises(FileNotFoundError):
+        train(make_config("tiny", overrides=[f"init_policy={tmp_path / 'none.pt'}"]), tmp_path / "d", progress=False)
