@@ -22,6 +22,8 @@ parallel pass while σ is fitted by the Gaussian log-likelihood of a* around the
 μ, so that σ starts at the imitation error instead of its random initial value. MAGRPO then
 fine-tunes from the cloned policy.
 
+`init_policy` starts MAGRPO from a policy file instead (fine-tuning, e.g. the shipped policy).
+
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
 
@@ -38,9 +40,9 @@ import numpy as np
 import torch
 
 from ..sim.evaders import EVADERS, make_evader
+from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
-from ..sim.planner import LookaheadPlanner
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 

@@ -64,9 +64,6 @@ class LookaheadPlanner:
         self.deviations = (options < n_headings).sum(axis=1)  # (C,) pursuers on a fixed heading
         self.intercept = Intercept(pursuer_speed=config.pursuer_profile.max_speed)
 
-    def reset(self, batch_size: int) -> None:
-        pass
-
     def plan(self, world: PoolWorld) -> np.ndarray:
         """Actions (B, N, 2) for every environment of `world` (zeros for those already finished)."""
         n, c = self.config.n_pursuers, len(self.options)
