@@ -142,14 +142,20 @@ class Bus:
         """Publish raw bytes on `key` (declared publishers are reused).
 
         lossless: block when the transmit queue is full instead of dropping the message.
+        A closed bus drops it: callbacks on Zenoh's threads may still publish while a node closes.
+        The put holds the lock so that close() never undeclares a publisher in use (zenoh-python
+        refuses that with "Already borrowed").
         """
         with self._lock:
+            if self._closed:
+                log.debug("bus of %s is closed: not publishing on %s", self.node, key)
+                return
             pub = self._publishers.get(key)
             if pub is None:
                 congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
                 pub = self._publishers[key] = self.session.declare_publisher(
                     key, congestion_control=congestion, express=True)
-        pub.put(payload)
+            pub.put(payload)
 
     # ---- subscribing ----------------------------------------------------------------
     def subscribe(self, key: str, expected: type, callback: Callable[[schemas.Message], None]) -> schemas.Receiver:
@@ -185,9 +191,10 @@ class Bus:
     # ---- lifecycle ------------------------------------------------------------------
     def close(self) -> None:
         """Undeclare the token, publishers and subscribers and close the session (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+        with self._lock:  # waits for a put in progress; later puts see _closed
+            if self._closed:
+                return
+            self._closed = True
         for entity in [self._token, *self._publishers.values(), *self._subscribers]:
             try:
                 entity.undeclare()

@@ -149,3 +149,31 @@ def test_dead_node_is_noticed_within_a_second(endpoint, death):
         proc.kill()
         proc.wait()
         a.close()
+
+
+def test_close_while_other_threads_publish(endpoint):
+    """Callbacks may still publish while a node closes: no error, and nothing after the close."""
+    import threading
+
+    bus = Bus(BusConfig(listen=(endpoint,)), "busy")
+    errors, stop = [], threading.Event()
+
+    def publish_loop(robot):
+        k = 0
+        while not stop.is_set():
+            try:
+                bus.publish(s.Command(0.0, robot, k, 1.0, 0.1))
+            except Exception as err:  # noqa: BLE001 - the test collects every failure
+                errors.append(err)
+            k += 1
+
+    threads = [threading.Thread(target=publish_loop, args=(r,)) for r in range(4)]
+    for t in threads:
+        t.start()
+    time.sleep(0.2)
+    bus.close()
+    stop.set()
+    for t in threads:
+        t.join(5.0)
+    assert errors == []
+    bus.publish(s.Command(0.0, 0, 1, 1.0, 0.1))  # dropped, no error
