@@ -42,8 +42,8 @@ class BusConfig:
     lease: float = 0.5  # s: a silent link is declared dead after this
     keep_alive: int = 4  # keep-alive messages per lease
     # Zenoh's low-latency unicast transport: no batching pipeline and no QoS priorities,
-    # messages up to one batch (64 KB). Negotiated per link (a mixed pair still talks); the
-    # loopback p99 is about halved when both ends use it (docs/benchmarks.md, "Comms").
+    # messages up to one batch (64 KB). Negotiated per link (a mixed pair still talks); it
+    # lowers the loopback p99 when both ends use it (docs/benchmarks.md, "Comms").
     low_latency: bool = True
 
     def __post_init__(self) -> None:
