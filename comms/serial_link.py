@@ -61,6 +61,8 @@ class SerialLink:
         msg = rf.SetCpg(omega, offset)
         rf.encode(rf.Frame(robot_id, self.host_id, 0, msg))  # validate before storing
         with self._lock:
+            if not self._targets:  # the repetition schedule starts with the first command
+                self._next_repeat = time.monotonic() + self.repeat_period
             self._targets[robot_id] = msg
             self.send(robot_id, msg)
 

@@ -34,10 +34,19 @@ def drain(link, pool, steps=2):
     return frames
 
 
+def drain_until(link, pool, done, timeout=5.0):
+    """Step and poll until done(): a pty hands bytes over asynchronously, so on a loaded
+    machine a reply can miss a fixed number of steps."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < deadline, "the mock radio did not deliver in time"
+        drain(link, pool, 1)
+
+
 def test_command_reaches_the_robot_and_telemetry_comes_back(rig):
     pool, radio, link = rig
     link.set_command(1, 1.5, -0.2)
-    drain(link, pool)
+    drain_until(link, pool, lambda: 1 in link.telemetry)
     assert pool.robots[1].command == (1.5, -0.2)
     assert pool.robots[0].command == (0.0, 0.0)
     t = link.telemetry[1].telemetry
@@ -57,11 +66,12 @@ def test_broadcast_stop_stops_every_robot_without_replies(rig):
     pool, radio, link = rig
     for i in range(len(pool.robots)):
         link.set_command(i, 1.0, 0.1)
-    drain(link, pool)
+    drain_until(link, pool, lambda: len(link.telemetry) == len(pool.robots))  # every reply is in
     link.telemetry.clear()
     link.stop()
-    drain(link, pool)
-    assert all(fw.command == (0.0, 0.0) and fw.state == rf.Failsafe.STOPPED for fw in pool.robots)
+    drain_until(link, pool, lambda: all(fw.state == rf.Failsafe.STOPPED for fw in pool.robots))
+    drain(link, pool, 4)  # time for any (wrong) reply to come back
+    assert all(fw.command == (0.0, 0.0) for fw in pool.robots)
     assert link.telemetry == {}
 
 
