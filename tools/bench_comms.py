@@ -1,6 +1,7 @@
 """Comms benchmarks: bus track latency, frame codec cost, pty serial round trip, 1 % BER count.
 
     python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000] [--bus-only]
+    python tools/bench_comms.py --bus-trace ROUNDS [--bus-seconds 30] [--bus-rate 30]
 
 Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
 """
@@ -13,6 +14,7 @@ import json
 import platform
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -20,10 +22,11 @@ import time
 import timeit
 
 import numpy as np
+import zenoh
 
 from sharkswarm.comms import frame as rf
 from sharkswarm.comms import schemas
-from sharkswarm.comms.bus import Bus, BusConfig
+from sharkswarm.comms.bus import Bus, BusConfig, Keys
 from sharkswarm.comms.mock_firmware import SimulatedPool
 from sharkswarm.comms.mock_radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
@@ -42,49 +45,117 @@ def _percentiles(samples_s: list[float]) -> dict:
             "max_ms": float(a.max())}
 
 
-def bench_bus(seconds: float, low_latency: bool, rate: float = 30.0, robots: int = 6) -> dict:
+# Layers of the bus trace (--bus-trace), each adding one part of the bus to raw zenoh-python:
+#   raw      zenoh.open(BusConfig.zenoh_config()), a declared publisher (DROP, express) and a
+#            plain subscriber callback; the payload is the encoded Tracks, its stamp read with struct;
+#   session  the same bytes through a Bus: its liveliness token, Bus.put (lock, publisher lookup)
+#            and a plain callback on the bus's session;
+#   bus      Bus.publish(Tracks) → encode, Bus.on_tracks → validated decode → the callback;
+#   stages   the bus, stamped between its steps: encode | Bus.put | Zenoh, from put() to the
+#            subscriber's callback | Bus.subscribe's handler (payload copy, decode, Receiver).
+LAYERS = ("raw", "session", "bus", "stages")
+STAGES = ("encode", "put", "zenoh", "handler")
+
+
+def bench_bus(seconds: float, low_latency: bool, rate: float = 30.0, robots: int = 6, layer: str = "bus") -> dict:
     """Tracks of `robots` robots at `rate` Hz from this process to a subscriber process over
-    loopback TCP: latency from publish() to the subscriber's callback (perf_counter is system-wide).
+    loopback TCP: latency from the stamp (taken just before publishing) to the subscriber's
+    callback (perf_counter is system-wide), and how long the publishing call took.
     low_latency: BusConfig.low_latency of both nodes (Zenoh's low-latency transport or its batching one)."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    sub = subprocess.Popen([sys.executable, __file__, "--bus-subscriber", endpoint, *(["--batched"] * (not low_latency))],
+    sub = subprocess.Popen([sys.executable, __file__, "--bus-subscriber", endpoint, "--layer", layer,
+                            *(["--batched"] * (not low_latency))],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    config = BusConfig(pool="bench", connect=(endpoint,), low_latency=low_latency)
     poses = tuple(schemas.RobotPose(i, 0.1 * i, -0.1 * i, 0.5, 0.05, 0.0) for i in range(robots))
     n = int(seconds * rate)
+    put_s, stages = [], []
     try:
         assert sub.stdout.readline().strip() == "up"
-        with Bus(BusConfig(pool="bench", connect=(endpoint,), low_latency=low_latency), "publisher") as pub:
+        with Bus(config, "publisher") as bus:
+            if layer == "raw":
+                session = zenoh.open(config.zenoh_config())
+                pub = session.declare_publisher(bus.keys.tracks, congestion_control=zenoh.CongestionControl.DROP,
+                                                express=True)
             time.sleep(1.0)  # routes up
             start = time.perf_counter()
             for k in range(n):
                 time.sleep(max(0.0, start + k / rate - time.perf_counter()))
-                pub.publish(schemas.Tracks(time.perf_counter(), k, poses))
+                stamp = time.perf_counter()
+                if layer == "bus":
+                    bus.publish(schemas.Tracks(stamp, k, poses))
+                else:
+                    payload = schemas.encode(schemas.Tracks(stamp, k, poses))
+                    encoded = time.perf_counter()
+                    pub.put(payload) if layer == "raw" else bus.put(bus.keys.tracks, payload)
+                    stages.append((encoded - stamp, time.perf_counter() - encoded))
+                put_s.append(time.perf_counter() - stamp)
             time.sleep(0.3)
+            if layer == "raw":
+                pub.undeclare()
+                session.close()
             out, _ = sub.communicate("\n", timeout=30)
     finally:
         sub.kill()
         sub.wait()
     latencies = json.loads(out.strip().splitlines()[-1])
+    if layer == "stages":  # the subscriber sent (frame, stamp → callback, callback → handler done)
+        sub_side = np.asarray(latencies)
+        pub_side = np.asarray(stages)[sub_side[:, 0].astype(int)]
+        latencies = list(sub_side[:, 1:].sum(axis=1))
+        segments = [pub_side[:, 0], pub_side[:, 1], sub_side[:, 1] - pub_side.sum(axis=1), sub_side[:, 2]]
     result = _percentiles(latencies)
-    result.update(low_latency=low_latency, sent=n, payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate,
-                  robots=robots)
+    if layer == "stages":
+        result["stage_p50_ms"] = {name: float(np.median(x) * 1e3) for name, x in zip(STAGES, segments)}
+    result.update(layer=layer, low_latency=low_latency, sent=n, publish_call_p50_ms=float(np.median(put_s) * 1e3),
+                  payload_bytes=len(schemas.encode(schemas.Tracks(0.0, 0, poses))), rate_hz=rate, robots=robots)
     return result
 
 
-def bus_subscriber(endpoint: str, low_latency: bool) -> None:
+def bus_subscriber(endpoint: str, low_latency: bool, layer: str) -> None:
     """The subscriber process of bench_bus: records latencies until a line arrives on stdin."""
     latencies = []
-    with Bus(BusConfig(pool="bench", listen=(endpoint,), low_latency=low_latency), "subscriber") as bus:
-        bus.on_tracks(lambda msg: latencies.append(time.perf_counter() - msg.stamp))
+    config = BusConfig(pool="bench", listen=(endpoint,), low_latency=low_latency)
+
+    def on_sample(sample: zenoh.Sample) -> None:  # a Tracks payload: the header, then the stamp
+        stamp = struct.unpack_from("<d", sample.payload.to_bytes(), schemas.HEADER.size)[0]
+        latencies.append(time.perf_counter() - stamp)
+    if layer == "raw":
+        session = zenoh.open(config.zenoh_config())
+        session.declare_subscriber(Keys.of(config).tracks, on_sample)
         print("up", flush=True)
         sys.stdin.readline()
+        session.close()
+    else:
+        with Bus(config, "subscriber") as bus:
+            if layer == "session":
+                bus.session.declare_subscriber(bus.keys.tracks, on_sample)
+            elif layer == "stages":  # Bus.subscribe's handler, stamped on entry
+                entered = []
+                receiver = schemas.Receiver(schemas.Tracks, lambda msg: latencies.append(
+                    (msg.frame, entered[-1] - msg.stamp, time.perf_counter() - entered[-1])))
+
+                def handler(sample: zenoh.Sample) -> None:
+                    entered.append(time.perf_counter())
+                    receiver(sample.payload.to_bytes(), str(sample.key_expr))
+                bus.session.declare_subscriber(bus.keys.tracks, handler)
+            else:
+                bus.on_tracks(lambda msg: latencies.append(time.perf_counter() - msg.stamp))
+            print("up", flush=True)
+            sys.stdin.readline()
     print(json.dumps(latencies))
+
+
+def bench_bus_trace(seconds: float, rounds: int, rate: float) -> dict:
+    """The layers of LAYERS in alternation, `rounds` times each, low-latency transport."""
+    runs = [bench_bus(seconds, True, rate=rate, layer=layer) for _ in range(rounds) for layer in LAYERS]
+    return {layer: [r for r in runs if r["layer"] == layer] for layer in LAYERS}
 
 
 def bench_liveliness(how: str, trials: int = 5) -> dict:
     """Time from a node's death to on_leave: "kill" (SIGKILL: its sockets close) or "freeze"
     (SIGSTOP: a hung node or a pulled cable, found by the link lease)."""
-    code = ("import sys,time\nfrom sharkswarm.comms.bus import Bus, BusConfig\n"
+    code = ("import sys,time\nfrom sharkswarm.comms.bus import Bus, BusConfig, Keys\n"
             "bus = Bus(BusConfig(connect=(sys.argv[1],)), 'doomed'); print('up', flush=True); time.sleep(60)\n")
     delays = []
     for _ in range(trials):
@@ -177,13 +248,20 @@ def main() -> None:
     ap.add_argument("--bus-seconds", type=float, default=20.0)
     ap.add_argument("--ber-frames", type=int, default=100_000)
     ap.add_argument("--bus-only", action="store_true", help="only the bus latency (both transports)")
+    ap.add_argument("--bus-trace", type=int, metavar="ROUNDS",
+                    help="only the bus trace: raw zenoh-python → bus session → full bus, alternated ROUNDS times")
+    ap.add_argument("--bus-rate", type=float, default=30.0, help="Tracks per second of the bus trace")
     ap.add_argument("--bus-subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    ap.add_argument("--layer", choices=LAYERS, default="bus", help=argparse.SUPPRESS)
     ap.add_argument("--batched", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.bus_subscriber:
-        return bus_subscriber(args.bus_subscriber, low_latency=not args.batched)
+        return bus_subscriber(args.bus_subscriber, low_latency=not args.batched, layer=args.layer)
     result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
               f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
+    if args.bus_trace:
+        result["bus_trace"] = bench_bus_trace(args.bus_seconds, args.bus_trace, args.bus_rate)
+        return print(json.dumps(result, indent=1))
     # The shipped low-latency transport and Zenoh's default batching one, in the same run.
     result["bus_tracks"] = bench_bus(args.bus_seconds, low_latency=True)
     result["bus_tracks_batched"] = bench_bus(args.bus_seconds, low_latency=False)
