@@ -1,6 +1,7 @@
 """The host's serial link: pyserial URLs, command repetition, reconnect with back-off."""
 
 import logging
+import time
 
 from sharkswarm.comms import frame as rf
 from sharkswarm.comms.mock_firmware import SimulatedPool
@@ -34,12 +35,6 @@ def test_unopenable_port_is_retried_not_raised(tmp_path):
         assert link.poll() == [] and not link.connected and link.unsent == 1
 
 
-def drain(link, pool, steps=2):
-    for _ in range(steps):
-        pool.step(0.05)
-        link.poll()
-
-
 def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
     pool = SimulatedPool()
     radio = MockRadio(pool, link_path=tmp_path / "radio")
@@ -61,7 +56,10 @@ def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
                     break
             assert link.connected and link.reconnects == 1
             link.set_command(0, 1.2, 0.0)
-            drain(link, pool)
+            deadline = time.monotonic() + 5.0  # the pty hands bytes over asynchronously
+            while pool.robots[0].command != (1.2, 0.0) and time.monotonic() < deadline:
+                pool.step(0.05)
+                link.poll()
         assert pool.robots[0].command == (1.2, 0.0)
         assert "port lost" in caplog.text and "reconnected" in caplog.text
     finally:
