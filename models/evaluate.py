@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.evaders import make_evader
-from ..sim.planner import LookaheadPlanner
+from ..sim.planner import LookaheadPlanner, RolloutPlanner
 from ..sim.pursuers import Intercept, PurePursuit
 from ..sim.world import PoolWorld, WorldConfig
 
@@ -40,9 +40,14 @@ def episode_seeds(seed: int, episodes: int) -> np.ndarray:
 
 def make_pursuer(spec: str, config: WorldConfig, evader: str = "heuristic"):
     """A pursuer policy from a heuristic name, "planner" (privileged: it models `evader`,
-    sim/planner.py) or a policy file."""
+    sim/planner.py), "planner:FILE" (the planner continuing with that policy) or a policy file."""
     if spec == LookaheadPlanner.name:
         return LookaheadPlanner(config, evader)
+    if spec.startswith(LookaheadPlanner.name + ":"):
+        policy = make_pursuer(spec.partition(":")[2], config, evader)
+        if not hasattr(policy, "fork"):
+            raise ValueError(f"pursuer {spec!r}: the planner can only continue with a .pt policy file")
+        return RolloutPlanner(LookaheadPlanner(config, evader), policy)
     if spec in HEURISTIC_PURSUERS:
         cls = HEURISTIC_PURSUERS[spec]
         return cls(pursuer_speed=config.pursuer_profile.max_speed) if cls is Intercept else cls()
@@ -96,8 +101,12 @@ class EvalResult:
 
 
 def pursuer_actions(pursuer, obs: np.ndarray, world: PoolWorld) -> np.ndarray:
-    """Actions (B, N, 2): pursuers act on their observations, the privileged planner on the world."""
-    return pursuer.plan(world) if isinstance(pursuer, LookaheadPlanner) else pursuer.act(obs)
+    """Actions (B, N, 2): pursuers act on their observations, the privileged planners on the world."""
+    if isinstance(pursuer, LookaheadPlanner):
+        return pursuer.plan(world)
+    if isinstance(pursuer, RolloutPlanner):
+        return pursuer.plan(world, obs)
+    return pursuer.act(obs)
 
 
 def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:

@@ -47,6 +47,7 @@ from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_a
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
+ROLLOUT_TEACHER = "rollout"
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
 LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
               "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s", "eval_heuristic",
@@ -78,7 +79,9 @@ class TrainConfig:
     checkpoint_every: int = 50
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: int = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
-    bc_teacher: str = "intercept"  # a heuristic pursuer of sim/pursuers.py, or "planner" (sim/planner.py)
+    # a heuristic pursuer of sim/pursuers.py, "planner" (sim/planner.py) or "rollout" (the planner
+    # continuing with the policy being trained: policy improvement by rollout; start it from init_policy)
+    bc_teacher: str = "intercept"
     bc_envs: int = 256  # environments per round (half against each evader)
     bc_noise: float = 0.3  # action noise of the rollouts (state coverage)
     bc_updates: int = 150  # Adam steps per round on the pooled data
@@ -95,13 +98,11 @@ class TrainConfig:
         WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon, capture_credit=self.capture_credit)
         if self.evader not in (*EVADERS, "mixed"):
             raise ValueError(f"evader must be one of {sorted(EVADERS) + ['mixed']}, got {self.evader!r}")
-        teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name])
+        teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
         if self.bc_teacher not in teachers:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
         if not isinstance(self.bc_rounds, int) or self.bc_rounds < 0:
             raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
-        if self.init_policy and self.bc_rounds:
-            raise ValueError("init_policy and bc_rounds > 0 both choose the starting weights; set bc_rounds=0")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
         for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
@@ -207,17 +208,19 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
     parts = []
     for k, (evader, b) in enumerate(zip(evaders, sizes)):
         world = PoolWorld(wcfg, int(b), make_evader(evader))
-        teacher = make_pursuer(cfg.bc_teacher, wcfg, evader)
+        rollout = cfg.bc_teacher == ROLLOUT_TEACHER
+        teacher = LookaheadPlanner(wcfg, evader) if rollout else make_pursuer(cfg.bc_teacher, wcfg, evader)
+        student = LearnedPursuer(team)  # the policy being trained (μ), followed on the real observations
         obs = world.reset(np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(b, dtype=np.uint64))
-        state = team.init_state(int(b), cfg.n_pursuers)
+        student.reset(int(b))
         all_obs, targets, active = [], [], []
         for _ in range(cfg.horizon):
             obs_t = torch.as_tensor(obs, dtype=torch.float32)
-            target = torch.as_tensor(pursuer_actions(teacher, obs, world), dtype=torch.float32)
-            if round_ == 0:  # round 0: the teacher drives; later rounds: the policy (DAgger)
-                behave = target
-            else:
-                behave, _, state = team.step(obs_t, state)
+            # the rollout teacher continues with the student, in its state before this observation
+            target = torch.as_tensor(teacher.plan(world, continuation=student) if rollout
+                                     else pursuer_actions(teacher, obs, world), dtype=torch.float32)
+            mu = torch.as_tensor(student.act(obs), dtype=torch.float32)
+            behave = target if round_ == 0 else mu  # round 0: the teacher drives; then the policy (DAgger)
             all_obs.append(obs_t)
             targets.append(target)
             active.append(torch.as_tensor(~world.done))

@@ -247,6 +247,13 @@ class TeamPolicy(nn.Module):
         self._check(n)
         return [net.init_state(batch * n if self.shared else batch) for net in self.nets]
 
+    def take_state(self, state: list[tuple[Tensor, ...]], envs: Tensor, n: int) -> list[tuple[Tensor, ...]]:
+        """The step state of environments `envs` (indices into the B of `state`, repeats allowed), N = n."""
+        if not self.shared:
+            return [tuple(t[envs] for t in s) for s in state]
+        rows = (envs[:, None] * n + torch.arange(n)).reshape(-1)  # env-major rows of the B·N pursuers
+        return [tuple(t[rows] for t in state[0])]
+
     def step(self, obs: Tensor, state: list[tuple[Tensor, ...]]) -> tuple[Tensor, Tensor, list]:
         """obs (B, N, D) → μ, σ (B, N, 2) and the new state."""
         b, n, d = obs.shape
@@ -294,7 +301,7 @@ class LearnedPursuer:
     """A TeamPolicy behind the pursuer interface of sim/pursuers.py: deterministic actions μ."""
 
     def __init__(self, team: TeamPolicy, name: str = "m2grpo"):
-        self.team, self.name, self.state = team, name, None
+        self.team, self.name, self.state, self.n = team, name, None, None
 
     def reset(self, batch_size: int) -> None:
         self.state = None  # built at the first act(), when N is known
@@ -303,6 +310,16 @@ class LearnedPursuer:
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         if self.state is None:
-            self.state = self.team.init_state(obs_t.shape[0], obs_t.shape[1])
+            self.n = obs_t.shape[1]
+            self.state = self.team.init_state(obs_t.shape[0], self.n)
         mu, _, self.state = self.team.step(obs_t, self.state)
         return mu.double().numpy()
+
+    def fork(self, envs: np.ndarray) -> "LearnedPursuer":
+        """A pursuer whose state is this one's for environments `envs` (repeats allowed), e.g. for
+        the planner's copies of the world; this one is unchanged."""
+        other = LearnedPursuer(self.team, self.name)
+        other.n = self.n
+        if self.state is not None:
+            other.state = self.team.take_state(self.state, torch.as_tensor(envs), self.n)
+        return other

@@ -10,6 +10,9 @@ and plans by simulation. Every control step, for each environment:
   2. copy the environment once per option and simulate `lookahead` steps with the world's
      own dynamics and a model of the evader (the same evader policy): the option for the
      first `hold` steps, then everybody on `Intercept`;
+     with a `continuation` policy (a learned pursuer), that policy takes Intercept's place,
+     both as the "keep going" option and after `hold`: the plan is then one step of policy
+     improvement by rollout over that policy (Bertsekas' rollout algorithm);
   3. score each copy: a capture scores 100 − its capture time in s (earlier is better);
      otherwise −(nearest pursuer's gap + ¼ × the sum of the gaps) in m at the end; minus
      `deviation_cost` for every pursuer on a fixed heading, so the plan stays on Intercept
@@ -54,7 +57,7 @@ class LookaheadPlanner:
         make_evader(evader)  # fail now on an unknown name
         self.hold, self.lookahead, self.deviation_cost = hold, lookahead, deviation_cost
         self.headings = np.linspace(-np.pi, np.pi, n_headings, endpoint=False)
-        n_options, n = n_headings + 1, config.n_pursuers  # option n_headings = follow Intercept
+        n_options, n = n_headings + 1, config.n_pursuers  # option n_headings = follow the continuation
         if n_options**n <= max_candidates:
             options = np.array(list(itertools.product(range(n_options), repeat=n)))
         else:
@@ -64,8 +67,13 @@ class LookaheadPlanner:
         self.deviations = (options < n_headings).sum(axis=1)  # (C,) pursuers on a fixed heading
         self.intercept = Intercept(pursuer_speed=config.pursuer_profile.max_speed)
 
-    def plan(self, world: PoolWorld) -> np.ndarray:
-        """Actions (B, N, 2) for every environment of `world` (zeros for those already finished)."""
+    def plan(self, world: PoolWorld, continuation=None) -> np.ndarray:
+        """Actions (B, N, 2) for every environment of `world` (zeros for those already finished).
+
+        continuation: None (Intercept) or a team policy with `act(obs)` and `fork(envs)` (a copy
+        of its state for the environments `envs`, repeats allowed), in its state before this
+        step's observation; the planner forks it and leaves it as it was.
+        """
         n, c = self.config.n_pursuers, len(self.options)
         actions = np.zeros((world.batch_size, n, 2))
         active = np.flatnonzero(~world.done)
@@ -73,10 +81,11 @@ class LookaheadPlanner:
             return actions
         copies = PoolWorld(self.model_config, active.size * c, make_evader(self.evader))
         obs = copies.reset(np.arange(active.size * c), state=world.state.take(np.repeat(active, c)))
+        follow = self.intercept if continuation is None else continuation.fork(np.repeat(active, c))
         option = np.tile(self.options, (active.size, 1))  # (A·C, N)
         first = None
         for t in range(self.lookahead):
-            a = self.intercept.act(obs)
+            a = follow.act(obs)
             if t < self.hold:
                 fixed = option < len(self.headings)
                 heading = copies.state.heading[:, :n]
@@ -94,4 +103,26 @@ class LookaheadPlanner:
         score -= self.deviation_cost * np.tile(self.deviations, active.size)
         best = score.reshape(active.size, c).argmax(axis=1)
         actions[active] = first.reshape(active.size, c, n, 2)[np.arange(active.size), best]
+        return actions
+
+
+class RolloutPlanner:
+    """The planner with a pursuer policy as its continuation (`planner:FILE` in shark-policy eval).
+
+    The policy's state follows the real episode (it sees every observation, as if it were
+    driving); each step the planner forks it into the copies of the world. What this reaches
+    is what one step of policy improvement over that policy can reach; privileged like the
+    planner, so a reference and a teacher (`bc_teacher = "rollout"`), not a pool controller.
+    """
+
+    def __init__(self, planner: LookaheadPlanner, policy):
+        self.planner, self.policy = planner, policy
+        self.name = f"{planner.name}:{getattr(policy, 'name', 'policy')}"
+
+    def reset(self, batch_size: int) -> None:
+        self.policy.reset(batch_size)
+
+    def plan(self, world: PoolWorld, obs: np.ndarray) -> np.ndarray:
+        actions = self.planner.plan(world, continuation=self.policy)
+        self.policy.act(obs)  # advance its state on the observation the real pursuers got
         return actions

@@ -120,6 +120,25 @@ def test_planner_teacher_labels_the_states_it_plans_from():
         make_config("tiny", overrides=["bc_teacher=oracle"])
 
 
+def test_rollout_teacher_plans_with_the_student_as_continuation():
+    from sharkswarm.models.magrpo import bc_collect, world_config
+    from sharkswarm.models.policy import LearnedPursuer, TeamPolicy
+    from sharkswarm.sim.evaders import make_evader
+    from sharkswarm.sim.planner import LookaheadPlanner
+    from sharkswarm.sim.world import PoolWorld
+
+    cfg = make_config("tiny", overrides=["bc_teacher=rollout", "bc_envs=4", "horizon=3"])
+    torch.manual_seed(0)
+    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers).eval()
+    data = bc_collect(team, cfg, 1)  # a DAgger round: the student drives
+    world = PoolWorld(world_config(cfg), 2, make_evader("heuristic"))
+    world.reset(np.random.SeedSequence([cfg.seed, 77_777, 1, 0]).generate_state(2, dtype=np.uint64))
+    planner, student = LookaheadPlanner(world.config, "heuristic"), LearnedPursuer(team)
+    first = planner.plan(world, continuation=student)
+    np.testing.assert_allclose(data["target"][:2, :, 0].numpy(), first, atol=1e-6)
+    assert not np.allclose(first, LookaheadPlanner(world.config, "heuristic").plan(world))  # not Intercept's plan
+
+
 def test_fine_tuning_starts_from_the_given_policy(tmp_path):
     train(make_config("tiny", overrides=["updates=1"]), tmp_path / "a", progress=False)
     start = tmp_path / "a" / "policy.pt"
@@ -127,8 +146,6 @@ def test_fine_tuning_starts_from_the_given_policy(tmp_path):
     train(cfg, tmp_path / "b", progress=False)
     before, after = load_policy(start).state_dict(), load_policy(tmp_path / "b" / "policy.pt").state_dict()
     assert all(torch.allclose(before[k], after[k], atol=1e-6) for k in before)
-    with pytest.raises(ValueError, match="bc_rounds"):
-        make_config("tiny", overrides=[f"init_policy={start}", "bc_rounds=1"])
     other = make_config("tiny", overrides=[f"init_policy={start}", "policy.window=5"])
     with pytest.raises(ValueError, match="does not fit"):
         train(other, tmp_path / "c", progress=False)

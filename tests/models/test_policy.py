@@ -136,3 +136,18 @@ def test_step_exports_to_onnx(tmp_path):
             ref = net.step(obs[:, t], *torch_state)
         assert np.abs(out[0] - ref[0].numpy()).max() < 1e-5
         onnx_state, torch_state = out[2:], list(ref[2:])
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_a_fork_continues_the_chosen_environments(shared):
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4), shared=shared, n_pursuers=2).eval()
+    obs = rollout_obs(2, 6).float().numpy()  # (2, 2, 6, D)
+    pursuer = LearnedPursuer(team)
+    for k in range(4):
+        pursuer.act(obs[:, :, k])
+    envs = np.array([1, 0, 1])
+    fork = pursuer.fork(envs)
+    for k in range(4, 6):  # the fork and the original go on independently and agree row for row
+        np.testing.assert_allclose(fork.act(obs[envs, :, k]), pursuer.act(obs[:, :, k])[envs], atol=1e-6)
+    assert LearnedPursuer(team).fork(envs).state is None  # before the first step: a fresh episode
