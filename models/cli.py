@@ -85,8 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shark-policy", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("eval", help="seeded trials: success rate (95 %% Wilson CI) and time to capture")
-    p.add_argument("--pursuer", required=True, help=f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference) "
-                   "or a policy file")
+    p.add_argument("--pursuer", required=True, help=f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference), "
+                   "planner:FILE.pt (the planner continuing with that policy) or a policy file")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--json", help="write the figures as JSON here")
     p.add_argument("--plot", help="draw a few trials' trajectories to this PNG")

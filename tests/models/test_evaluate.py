@@ -53,3 +53,17 @@ def test_unknown_pursuer_and_evader_are_clear_errors(capsys):
         main(["eval", "--pursuer", "intercept", "--evader", "ddpg"])
     assert main(["eval", "--pursuer", "intercept", "--pursuers", "9", "--episodes", "2"]) == 2
     assert "n_pursuers" in capsys.readouterr().err
+
+
+def test_planner_continuing_with_a_policy_file(tmp_path, capsys):
+    from sharkswarm.models.policy import PolicyConfig, TeamPolicy, save_policy
+
+    path = tmp_path / "p.pt"
+    save_policy(TeamPolicy(PolicyConfig(window=4), True, 2), path)
+    config = WorldConfig(n_pursuers=2, horizon=4)
+    result, _ = evaluate(f"planner:{path}", "heuristic", config, episodes=2, seed=0)
+    assert result.pursuer == f"planner:{path}" and result.episodes == 2
+    assert main(["eval", "--pursuer", "planner:intercept", "--episodes", "2"]) == 2  # nothing to fork
+    assert "only continue with a .pt policy" in capsys.readouterr().err
+    assert main(["eval", "--pursuer", "planner:none.pt", "--episodes", "2"]) == 2
+    assert "none.pt" in capsys.readouterr().err
