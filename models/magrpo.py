@@ -15,6 +15,9 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
 (sim/pursuers.py) or of the privileged look-ahead planner (sim/planner.py), DAgger-style.
+With `bc_teacher = "rollout"` the planner continues with the policy being trained, so each
+label is one step of policy improvement over the current policy and the DAgger rounds become
+approximate policy iteration (start it from a trained policy, `init_policy`).
 Round 0 rolls out the teacher with Gaussian action noise (state coverage); later rounds
 roll out the policy's own μ with that noise; every visited state is labelled with the
 teacher's action a*, the rounds' data are pooled, and μ is fitted by MSE(μ, a*) through the
@@ -22,7 +25,8 @@ parallel pass while σ is fitted by the Gaussian log-likelihood of a* around the
 μ, so that σ starts at the imitation error instead of its random initial value. MAGRPO then
 fine-tunes from the cloned policy.
 
-`init_policy` starts MAGRPO from a policy file instead (fine-tuning, e.g. the shipped policy).
+`init_policy` starts from a policy file's weights (fine-tuning, e.g. the shipped policy), before
+the warm start if there is one.
 
 Logs one CSV row per update, plots the curves at the end, checkpoints for resuming.
 """
@@ -87,8 +91,8 @@ class TrainConfig:
     bc_updates: int = 150  # Adam steps per round on the pooled data
     bc_batch: int = 64  # trajectories per step
     bc_lr: float = 1e-3
-    # Fine-tuning: start MAGRPO from this policy file's weights (same architecture) instead of
-    # from scratch or a warm start; "" = off.
+    # Fine-tuning: start from this policy file's weights (same architecture) instead of from
+    # scratch; a warm start, if any, then continues from them; "" = off.
     init_policy: str = ""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
