@@ -209,10 +209,10 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
     evaders = ["heuristic", "random"] if cfg.evader == "mixed" else [cfg.evader]
     sizes = np.diff(np.linspace(0, cfg.bc_envs, len(evaders) + 1).astype(int))
     rng = torch.Generator().manual_seed(cfg.seed * 1_000 + round_)
+    rollout = cfg.bc_teacher == ROLLOUT_TEACHER
     parts = []
     for k, (evader, b) in enumerate(zip(evaders, sizes)):
         world = PoolWorld(wcfg, int(b), make_evader(evader))
-        rollout = cfg.bc_teacher == ROLLOUT_TEACHER
         teacher = LookaheadPlanner(wcfg, evader) if rollout else make_pursuer(cfg.bc_teacher, wcfg, evader)
         student = LearnedPursuer(team)  # the policy being trained (μ), followed on the real observations
         obs = world.reset(np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(b, dtype=np.uint64))

@@ -47,7 +47,8 @@ def _percentiles(samples_s: list[float]) -> dict:
 
 # Layers of the bus trace (--bus-trace), each adding one part of the bus to raw zenoh-python:
 #   raw      zenoh.open(BusConfig.zenoh_config()), a declared publisher (DROP, express) and a
-#            plain subscriber callback; the payload is the encoded Tracks, its stamp read with struct;
+#            plain subscriber callback; the payload is the encoded Tracks, its stamp read with struct
+#            (the publisher process also holds an idle Bus, connected to the same subscriber);
 #   session  the same bytes through a Bus: its liveliness token, Bus.put (lock, publisher lookup)
 #            and a plain callback on the bus's session;
 #   bus      Bus.publish(Tracks) → encode, Bus.on_tracks → validated decode → the callback;
@@ -155,7 +156,7 @@ def bench_bus_trace(seconds: float, rounds: int, rate: float) -> dict:
 def bench_liveliness(how: str, trials: int = 5) -> dict:
     """Time from a node's death to on_leave: "kill" (SIGKILL: its sockets close) or "freeze"
     (SIGSTOP: a hung node or a pulled cable, found by the link lease)."""
-    code = ("import sys,time\nfrom sharkswarm.comms.bus import Bus, BusConfig, Keys\n"
+    code = ("import sys,time\nfrom sharkswarm.comms.bus import Bus, BusConfig\n"
             "bus = Bus(BusConfig(connect=(sys.argv[1],)), 'doomed'); print('up', flush=True); time.sleep(60)\n")
     delays = []
     for _ in range(trials):
