@@ -18,6 +18,8 @@ tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursue
 With `bc_teacher = "rollout"` the planner continues with the policy being trained, so each
 label is one step of policy improvement over the current policy and the DAgger rounds become
 approximate policy iteration (start it from a trained policy, `init_policy`).
+With `bc_screen` > 0 each round first runs the current μ from that many candidate starts and
+begins its episodes from those it fails from (the labels go where the policy is wrong).
 Round 0 rolls out the teacher with Gaussian action noise (state coverage); later rounds
 roll out the policy's own μ with that noise; every visited state is labelled with the
 teacher's action a*, the rounds' data are pooled, and μ is fitted by MSE(μ, a*) through the
@@ -91,6 +93,9 @@ class TrainConfig:
     bc_updates: int = 150  # Adam steps per round on the pooled data
     bc_batch: int = 64  # trajectories per step
     bc_lr: float = 1e-3
+    # Hard-state focus: screen this many candidate initial states with the current policy each
+    # round and start the round's environments from those it fails from first; 0 = uniform starts.
+    bc_screen: int = 0
     # Fine-tuning: start from this policy file's weights (same architecture) instead of from
     # scratch; a warm start, if any, then continues from them; "" = off.
     init_policy: str = ""
@@ -105,8 +110,9 @@ class TrainConfig:
         teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
         if self.bc_teacher not in teachers:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
-        if not isinstance(self.bc_rounds, int) or self.bc_rounds < 0:
-            raise ValueError(f"bc_rounds must be an integer >= 0, got {self.bc_rounds!r}")
+        for name in ("bc_rounds", "bc_screen"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
         for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
@@ -215,7 +221,11 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
         world = PoolWorld(wcfg, int(b), make_evader(evader))
         teacher = LookaheadPlanner(wcfg, evader) if rollout else make_pursuer(cfg.bc_teacher, wcfg, evader)
         student = LearnedPursuer(team)  # the policy being trained (μ), followed on the real observations
-        obs = world.reset(np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(b, dtype=np.uint64))
+        seeds = np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(max(b, cfg.bc_screen),
+                                                                                     dtype=np.uint64)
+        if cfg.bc_screen:  # the starts the policy fails from first, then the others, each in seed order
+            seeds = seeds[np.argsort(policy_captures(team, evader, wcfg, seeds), kind="stable")]
+        obs = world.reset(seeds[:b])
         student.reset(int(b))
         all_obs, targets, active = [], [], []
         for _ in range(cfg.horizon):
@@ -349,16 +359,23 @@ def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfi
     return stats
 
 
+@torch.no_grad()
+def policy_captures(team: TeamPolicy, evader: str, wcfg: WorldConfig, seeds: np.ndarray) -> np.ndarray:
+    """Whether the policy's μ captures `evader` in the episode of each seed → (B,) bool."""
+    world = PoolWorld(wcfg, len(seeds), make_evader(evader))
+    pursuer = LearnedPursuer(team)
+    obs = world.reset(seeds)
+    pursuer.reset(len(seeds))
+    while not world.done.all():
+        obs = world.step(pursuer.act(obs)).obs
+    return world.captured.copy()
+
+
 def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: int, horizon: int,
                     seed: int = 0) -> tuple[int, int]:
     """Deterministic (μ) trials on seeds disjoint from training's → (successes, episodes)."""
-    world = PoolWorld(WorldConfig(n_pursuers=n_pursuers, horizon=horizon), episodes, make_evader(evader))
-    pursuer = LearnedPursuer(team)
-    obs = world.reset(episode_seeds(seed, episodes))
-    pursuer.reset(episodes)
-    while not world.done.all():
-        obs = world.step(pursuer.act(obs)).obs
-    return int(world.captured.sum()), episodes
+    wcfg = WorldConfig(n_pursuers=n_pursuers, horizon=horizon)
+    return int(policy_captures(team, evader, wcfg, episode_seeds(seed, episodes)).sum()), episodes
 
 
 def plot_log(csv_path: Path, png_path: Path) -> None:

@@ -139,6 +139,41 @@ def test_rollout_teacher_plans_with_the_student_as_continuation():
     assert not np.allclose(first, LookaheadPlanner(world.config, "heuristic").plan(world))  # not Intercept's plan
 
 
+def test_screening_starts_the_round_from_the_states_the_policy_fails_from(monkeypatch):
+    from sharkswarm.models import magrpo
+    from sharkswarm.models.policy import TeamPolicy
+    from sharkswarm.sim.evaders import make_evader
+    from sharkswarm.sim.world import PoolWorld
+
+    cfg = make_config("tiny", overrides=["bc_envs=3", "bc_screen=8", "horizon=3", "evader=heuristic"])
+    candidates = np.random.SeedSequence([cfg.seed, 77_777, 0, 0]).generate_state(8, dtype=np.uint64)
+    captured = np.array([True, False, True, True, False, True, True, True])
+    screened = []
+    monkeypatch.setattr(magrpo, "policy_captures", lambda team, evader, wcfg, seeds: screened.append(seeds)
+                        or captured)
+    data = magrpo.bc_collect(TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers).eval(), cfg, 0)
+    np.testing.assert_array_equal(screened[0], candidates)  # every candidate is screened
+    world = PoolWorld(magrpo.world_config(cfg), 3, make_evader("heuristic"))
+    expected = world.reset(candidates[[1, 4, 0]])  # the two failures, then the first capture
+    np.testing.assert_allclose(data["obs"][:, :, 0].numpy(), expected, atol=1e-6)
+    with pytest.raises(ValueError, match="bc_screen"):
+        make_config("tiny", overrides=["bc_screen=-1"])
+
+
+def test_policy_captures_agrees_with_shark_policy_eval(tmp_path):
+    from sharkswarm.models import magrpo
+    from sharkswarm.models.evaluate import episode_seeds, evaluate
+    from sharkswarm.models.policy import TeamPolicy, save_policy
+    from sharkswarm.sim.world import WorldConfig
+
+    torch.manual_seed(0)
+    team = TeamPolicy(make_config("tiny").policy).eval()
+    save_policy(team, tmp_path / "team.pt")
+    wcfg = WorldConfig(horizon=40)
+    captured = magrpo.policy_captures(team, "random", wcfg, episode_seeds(3, 16))
+    np.testing.assert_array_equal(captured, evaluate(str(tmp_path / "team.pt"), "random", wcfg, 16, 3)[1].captured)
+
+
 def test_fine_tuning_starts_from_the_given_policy(tmp_path):
     train(make_config("tiny", overrides=["updates=1"]), tmp_path / "a", progress=False)
     start = tmp_path / "a" / "policy.pt"
