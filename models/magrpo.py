@@ -93,8 +93,9 @@ class TrainConfig:
     bc_updates: int = 150  # Adam steps per round on the pooled data
     bc_batch: int = 64  # trajectories per step
     bc_lr: float = 1e-3
-    # Hard-state focus: screen this many candidate initial states with the current policy each
-    # round and start the round's environments from those it fails from first; 0 = uniform starts.
+    # Hard-state focus: each round, screen this many candidate initial states (per evader, at
+    # least its environments) with the current policy and start the round's environments from
+    # those it fails from first; 0 = uniform starts.
     bc_screen: int = 0
     # Fine-tuning: start from this policy file's weights (same architecture) instead of from
     # scratch; a warm start, if any, then continues from them; "" = off.
