@@ -49,7 +49,7 @@ from ..sim.evaders import EVADERS, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
-from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions
+from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions, rollout
 from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
@@ -216,11 +216,11 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
     evaders = ["heuristic", "random"] if cfg.evader == "mixed" else [cfg.evader]
     sizes = np.diff(np.linspace(0, cfg.bc_envs, len(evaders) + 1).astype(int))
     rng = torch.Generator().manual_seed(cfg.seed * 1_000 + round_)
-    rollout = cfg.bc_teacher == ROLLOUT_TEACHER
+    rollout_teacher = cfg.bc_teacher == ROLLOUT_TEACHER
     parts = []
     for k, (evader, b) in enumerate(zip(evaders, sizes)):
         world = PoolWorld(wcfg, int(b), make_evader(evader))
-        teacher = LookaheadPlanner(wcfg, evader) if rollout else make_pursuer(cfg.bc_teacher, wcfg, evader)
+        teacher = LookaheadPlanner(wcfg, evader) if rollout_teacher else make_pursuer(cfg.bc_teacher, wcfg, evader)
         student = LearnedPursuer(team)  # the policy being trained (μ), followed on the real observations
         seeds = np.random.SeedSequence([cfg.seed, 77_777, round_, k]).generate_state(max(b, cfg.bc_screen),
                                                                                      dtype=np.uint64)
@@ -232,7 +232,7 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
         for _ in range(cfg.horizon):
             obs_t = torch.as_tensor(obs, dtype=torch.float32)
             # the rollout teacher continues with the student, in its state before this observation
-            target = torch.as_tensor(teacher.plan(world, continuation=student) if rollout
+            target = torch.as_tensor(teacher.plan(world, continuation=student) if rollout_teacher
                                      else pursuer_actions(teacher, obs, world), dtype=torch.float32)
             mu = torch.as_tensor(student.act(obs), dtype=torch.float32)
             behave = target if round_ == 0 else mu  # round 0: the teacher drives; then the policy (DAgger)
@@ -360,15 +360,10 @@ def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfi
     return stats
 
 
-@torch.no_grad()
 def policy_captures(team: TeamPolicy, evader: str, wcfg: WorldConfig, seeds: np.ndarray) -> np.ndarray:
     """Whether the policy's μ captures `evader` in the episode of each seed → (B,) bool."""
     world = PoolWorld(wcfg, len(seeds), make_evader(evader))
-    pursuer = LearnedPursuer(team)
-    obs = world.reset(seeds)
-    pursuer.reset(len(seeds))
-    while not world.done.all():
-        obs = world.step(pursuer.act(obs)).obs
+    rollout(LearnedPursuer(team), world, seeds)
     return world.captured.copy()
 
 
