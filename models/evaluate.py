@@ -101,12 +101,13 @@ class EvalResult:
 
 
 def pursuer_actions(pursuer, obs: np.ndarray, world: PoolWorld) -> np.ndarray:
-    """Actions (B, N, 2): pursuers act on their observations, the privileged planners on the world."""
+    """Actions (B, N, 2): pursuers act on their observations (in the layout each reads), the privileged
+    planners on the world."""
     if isinstance(pursuer, LookaheadPlanner):
         return pursuer.plan(world)
     if isinstance(pursuer, RolloutPlanner):
-        return pursuer.plan(world, obs)
-    return pursuer.act(obs)
+        return pursuer.plan(world, world.observe_for(pursuer.policy, obs))
+    return pursuer.act(world.observe_for(pursuer, obs))
 
 
 def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:

@@ -19,15 +19,20 @@ import torch
 from torch import nn
 
 from ..sim.motion import ACTION_BOUND
-from ..sim.observation import EVADER_FIELDS, SELF_FIELDS, TEAMMATE_FIELDS
+from ..sim.observation import EVADER_FIELDS, LAYOUT_FIELDS, SELF_FIELDS, TEAMMATE_FIELDS
 from ..sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
 from .model_card import CARD_KEY, ModelCard
 from .onnx_policy import OBS_INPUTS, OUTPUTS, STATE_NAMES
 from .policy import MambaPolicy, TeamPolicy, load_policy
 
 OPSET = 17
-OBSERVATION_LAYOUT = {"self": list(SELF_FIELDS), "evader": list(EVADER_FIELDS), "teammate": list(TEAMMATE_FIELDS),
-                      "units": "SI (m, m/s), pool frame of docs/conventions.md"}
+
+
+def observation_card(layout: str) -> dict:
+    """The card's description of an observation layout (sim/observation.py)."""
+    own, evader, mate = LAYOUT_FIELDS[layout]
+    return {"layout": layout, "self": list(own), "evader": list(evader), "teammate": list(mate),
+            "units": "SI (m, m/s), pool frame of docs/conventions.md"}
 
 
 class StepGraph(nn.Module):
@@ -61,7 +66,7 @@ def build_card(team: TeamPolicy, world: WorldConfig, training: dict, evaluation:
     c = net.config
     sizes = list(range(MIN_PURSUERS, MAX_PURSUERS + 1)) if team.shared else [team.n_pursuers]
     return ModelCard(
-        role="pursuer", variant=policy_variant(net), observation=OBSERVATION_LAYOUT, team_sizes=sizes,
+        role="pursuer", variant=policy_variant(net), observation=observation_card(c.observation), team_sizes=sizes,
         dt=world.dt, alpha=c.alpha, eta=c.eta, history_length=c.window,
         motion_profile=world.pursuer_profile.to_dict(), world=world.to_dict(),
         training={"trained_team_size": team.n_pursuers, "shared": team.shared,
@@ -115,7 +120,7 @@ def export_policy(checkpoint: str | Path, out: str | Path, pursuer_index: int = 
     team = load_policy(checkpoint)
     if not 0 <= pursuer_index < len(team.nets):
         raise ValueError(f"pursuer index {pursuer_index} out of range: the policy has {len(team.nets)} network(s)")
-    world = WorldConfig(n_pursuers=team.n_pursuers)
+    world = WorldConfig(n_pursuers=team.n_pursuers, observation=team.config.observation)
     meta = read_metadata(checkpoint)
     card = build_card(team, world, training=meta, evaluation={})
     export_network(team.nets[pursuer_index], card, out)

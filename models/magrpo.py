@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..sim.evaders import EVADERS, make_evader
+from ..sim.evaders import check_evader, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
@@ -55,20 +55,36 @@ from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_pol
 CHECKPOINT = "checkpoint.pt"
 ROLLOUT_TEACHER = "rollout"
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
+REWARD_TERMS = ("capture", "distance", "safety")  # sim/reward.py
 LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
-              "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s", "eval_heuristic",
-              "eval_random"]
+              "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s",
+              *(f"var_share_{term}" for term in REWARD_TERMS), "mean_speed", "cpu_s"]
+
+
+def log_fields(cfg: "TrainConfig") -> list[str]:
+    """log.csv's columns: LOG_FIELDS, then one eval_<evader> per evaluated evader."""
+    return LOG_FIELDS + [f"eval_{name}" for name in cfg.eval_evaders]
 
 
 @dataclass
 class TrainConfig:
     n_pursuers: int = 2
-    evader: str = "mixed"  # "heuristic" (flee), "random", or "mixed" (alternating per update)
+    # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (one per
+    # update, in turn); "mixed" = "heuristic+random"
+    evader: str = "mixed"
     group_size: int = 10  # G: environments per group, all from one initial state
     groups: int = 2  # groups per update (the paper: 1)
     updates: int = 100  # E: episodes of Algorithm 1
     horizon: int = 40  # T: steps per training episode
     capture_credit: str = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
+    boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
+    # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
+    # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
+    # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
+    returns: str = "episode"
+    # the action whose log-probability enters the ratio ρ: the Gaussian "sampled" one, or the one
+    # the world "applied" (clipped to [−α, α]², which is also what is stored and replayed)
+    action_logp: str = "sampled"
     epochs: int = 4  # K
     lr: float = 1e-3
     clip: float = 0.2  # ε
@@ -82,6 +98,7 @@ class TrainConfig:
     eval_every: int = 20  # updates between evaluations (0: only at the end)
     eval_episodes: int = 100
     eval_horizon: int = 60
+    eval_evaders: list = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
     checkpoint_every: int = 50
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: int = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
@@ -105,9 +122,15 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if isinstance(self.policy, dict):
             self.policy = PolicyConfig(**self.policy)
-        WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon, capture_credit=self.capture_credit)
-        if self.evader not in (*EVADERS, "mixed"):
-            raise ValueError(f"evader must be one of {sorted(EVADERS) + ['mixed']}, got {self.evader!r}")
+        world_config(self)  # checks the world's fields
+        for name in training_evaders(self) + list(self.eval_evaders):
+            check_evader(name)
+        if not self.eval_evaders:
+            raise ValueError("eval_evaders must name at least one evader")
+        if self.returns not in ("episode", "reward_to_go"):
+            raise ValueError(f"returns must be 'episode' or 'reward_to_go', got {self.returns!r}")
+        if self.action_logp not in ("sampled", "applied"):
+            raise ValueError(f"action_logp must be 'sampled' or 'applied', got {self.action_logp!r}")
         teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
         if self.bc_teacher not in teachers:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
@@ -141,6 +164,12 @@ PRESETS = {
     "default": dict(group_size=10, groups=4, updates=100, horizon=60, epochs=4, lr=3e-4, noise_start=0.3,
                     capture_credit="team", eval_every=10, bc_rounds=6, bc_teacher="planner", bc_updates=200,
                     bc_batch=16, bc_envs=384),
+    # From scratch (no imitation, no planner, no critic; docs/results.md "From scratch" measures each
+    # deviation from `paper`): the evaluation's 60-step horizon (captures happen in training), the
+    # boundary term off (its spread swamped pursuit's), captures credited to the team, two groups
+    # per update, and the egocentric observation layout "ego-v2" (sim/observation.py).
+    "scratch": dict(group_size=10, groups=2, updates=2000, horizon=60, epochs=4, capture_credit="team",
+                    boundary_weight=0.0, eval_every=100, eval_episodes=200, policy=dict(observation="ego-v2")),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
@@ -200,12 +229,19 @@ def make_config(preset: str = "default", file: str | Path | None = None, overrid
         raise ValueError(f"bad config: {err}")
 
 
+def training_evaders(cfg: TrainConfig) -> list[str]:
+    """The evaders the training episodes take in turn."""
+    return ["heuristic", "random"] if cfg.evader == "mixed" else cfg.evader.split("+")
+
+
 def evader_for(cfg: TrainConfig, update: int) -> str:
-    return cfg.evader if cfg.evader != "mixed" else ("heuristic", "random")[update % 2]
+    evaders = training_evaders(cfg)
+    return evaders[update % len(evaders)]
 
 
 def world_config(cfg: TrainConfig) -> WorldConfig:
-    return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit)
+    return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
+                       boundary_weight=cfg.boundary_weight, observation=cfg.policy.observation)
 
 
 # ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------
@@ -213,7 +249,7 @@ def world_config(cfg: TrainConfig) -> WorldConfig:
 def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
     """One DAgger round: bc_envs episodes (half per evader) labelled with the teacher's actions a*."""
     wcfg = world_config(cfg)
-    evaders = ["heuristic", "random"] if cfg.evader == "mixed" else [cfg.evader]
+    evaders = training_evaders(cfg)
     sizes = np.diff(np.linspace(0, cfg.bc_envs, len(evaders) + 1).astype(int))
     rng = torch.Generator().manual_seed(cfg.seed * 1_000 + round_)
     rollout_teacher = cfg.bc_teacher == ROLLOUT_TEACHER
@@ -289,7 +325,7 @@ def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
             stats = bc_fit(team, optimizer, pooled, cfg, generator)
             team.eval()
             evals = {name: evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
-                                           seed=20_000 + round_) for name in EVADERS}
+                                           seed=20_000 + round_) for name in ("heuristic", "random")}
             log.writerow([round_ + 1, int(pooled["mask"].sum().item()), stats["imitation_mse"], stats["sigma"],
                           evals["heuristic"][0] / evals["heuristic"][1], evals["random"][0] / evals["random"][1],
                           time.perf_counter() - t0])
@@ -298,47 +334,81 @@ def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
 
 
 def group_advantages(returns: np.ndarray, cfg: TrainConfig) -> tuple[np.ndarray, float]:
-    """Eq. 5 on returns (groups, G, N) → advantages of the same shape, fraction of zero-std groups."""
+    """Eq. 5 on returns (groups, G, N[, T]) → advantages of the same shape, fraction of zero-std groups."""
     axis = 1 if cfg.advantage == "env" else 2  # over the G environments per agent, or over the N agents
     mean = returns.mean(axis=axis, keepdims=True)
     std = returns.std(axis=axis, keepdims=True)
     return (returns - mean) / (std + cfg.tau), float((std < 1e-8).mean())
 
 
+def variance_shares(term_returns: dict[str, np.ndarray], total: np.ndarray) -> dict[str, float]:
+    """Each reward term's share of the within-group variance of the return, summing to one.
+
+    term_returns[k] and total: (groups, G, N), total = Σ_k term_returns[k]. Share_k =
+    Σ Cov_G(R_k, R) / Σ Var_G(R), summed over groups and agents: what part of the spread
+    that GRPO ranks (Eq. 5) each term makes. NaN when the returns do not vary.
+    """
+    centred = total - total.mean(axis=1, keepdims=True)
+    var = float((centred * centred).sum())
+    return {k: float(((r - r.mean(axis=1, keepdims=True)) * centred).sum()) / var if var > 0 else float("nan")
+            for k, r in term_returns.items()}
+
+
 @torch.no_grad()
 def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
-    """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps."""
+    """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps.
+
+    Returns the batch, the returns the advantage is computed from — (groups, G, N) mean episode
+    returns R̄ = Σ_t r_t / T, or (groups, G, N, T) rewards-to-go / T — and the diagnostics.
+    """
     evader = evader_for(cfg, update)
-    n, g, b = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups
+    n, g, b, t_max = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups, cfg.horizon
     world = PoolWorld(world_config(cfg), b, make_evader(evader))
     seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
     starts = world.sample_initial_state(seeds[b:])  # one initial state per group
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
     state = team.init_state(b, n)
+    alpha = cfg.policy.alpha
     all_obs, actions, logps, active = [], [], [], []
-    rewards = np.zeros((b, n))
-    for _ in range(cfg.horizon):
+    rewards = np.zeros((b, n, t_max))
+    term_returns = {k: np.zeros((b, n)) for k in REWARD_TERMS}
+    speed_sum, speed_count = 0.0, 0
+    for t in range(t_max):
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         mu, sigma, state = team.step(obs_t, state)
         dist = gaussian(mu, sigma, noise_std)
         action = dist.sample()
+        if cfg.action_logp == "applied":
+            action = action.clamp(-alpha, alpha)  # what the world applies
         all_obs.append(obs_t)
         actions.append(action)
         logps.append(dist.log_prob(action).sum(-1))  # log π_θold(a | o, h): the step path equals the parallel pass
-        active.append(torch.as_tensor(~world.done))
+        live = ~world.done
+        active.append(torch.as_tensor(live))
         result = world.step(action.double().numpy())
-        rewards += result.reward
+        rewards[..., t] = result.reward
+        for k in REWARD_TERMS:
+            term_returns[k] += result.terms[k]
+        speed_sum += float(world.state.speed[live, :n].sum())
+        speed_count += int(live.sum()) * n
         obs = result.obs
-    returns = rewards / cfg.horizon  # R̄_g^i = R_g^i / T
+    if cfg.returns == "episode":
+        returns = rewards.sum(-1) / t_max  # R̄_g^i = R_g^i / T
+    else:
+        returns = np.flip(np.cumsum(np.flip(rewards, -1), -1), -1) / t_max  # Σ_{t' ≥ t} r_t' / T
     batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2), old_logp=torch.stack(logps, 2),
-                 mask=torch.stack(active, 1)[:, None, :].expand(b, n, cfg.horizon).float())
-    return batch, returns.reshape(cfg.groups, g, n), float(world.captured.mean()), evader
+                 mask=torch.stack(active, 1)[:, None, :].expand(b, n, t_max).float())
+    shares = variance_shares({k: v.reshape(cfg.groups, g, n) for k, v in term_returns.items()},
+                             rewards.sum(-1).reshape(cfg.groups, g, n))
+    diagnostics = dict(success_rate=float(world.captured.mean()), mean_speed=speed_sum / max(speed_count, 1),
+                       **{f"var_share_{k}": v for k, v in shares.items()})
+    return batch, returns.reshape(cfg.groups, g, *returns.shape[1:]), diagnostics, evader
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
     """Algorithm 1, lines 13–19: K epochs of PPO-clip against the frozen old policy (Eq. 6)."""
     obs, actions, old_logp, mask = batch["obs"], batch["actions"], batch["old_logp"], batch["mask"]
-    adv = advantages[..., None]  # one advantage per agent trajectory, shared by its steps
+    adv = advantages[..., None] if advantages.ndim == 2 else advantages  # (B, N): shared by a trajectory's steps
     count = mask.sum()
     stats = {}
     for _ in range(cfg.epochs):
@@ -369,12 +439,14 @@ def policy_captures(team: TeamPolicy, evader: str, wcfg: WorldConfig, seeds: np.
 
 def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: int, horizon: int,
                     seed: int = 0) -> tuple[int, int]:
-    """Deterministic (μ) trials on seeds disjoint from training's → (successes, episodes)."""
-    wcfg = WorldConfig(n_pursuers=n_pursuers, horizon=horizon)
+    """Deterministic (μ) trials on seeds disjoint from training's, in the default world (the paper's
+    rewards do not matter here, only captures) → (successes, episodes)."""
+    wcfg = WorldConfig(n_pursuers=n_pursuers, horizon=horizon, observation=team.config.observation)
     return int(policy_captures(team, evader, wcfg, episode_seeds(seed, episodes)).sum()), episodes
 
 
 def plot_log(csv_path: Path, png_path: Path) -> None:
+    """The learning curves and the diagnostics of log.csv in one PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -384,20 +456,29 @@ def plot_log(csv_path: Path, png_path: Path) -> None:
     if not rows:
         return
     x = [int(r["update"]) for r in rows]
-    panels = ["mean_return", "success_rate", "approx_kl", "clip_fraction", "zero_std_fraction", "entropy"]
-    fig, axes = plt.subplots(2, 4, figsize=(15, 6))
-    for ax, key in zip(axes.flat, panels):
-        ax.plot(x, [float(r[key]) for r in rows], lw=0.8)
-        ax.set_title(key, fontsize=9)
-    ax = axes.flat[6]
-    for key in ("eval_heuristic", "eval_random"):
+
+    def series(key):
+        return [float(r[key]) if r.get(key) not in ("", None) else float("nan") for r in rows]
+
+    panels = [("mean_return", "mean return R̄"), ("success_rate", "training episodes that capture"),
+              ("mean_speed", "mean pursuer speed (m/s)"), ("approx_kl", "approx KL"),
+              ("clip_fraction", "clip fraction"), ("entropy", "entropy"), ("steps_per_s", "env steps / s")]
+    fig, axes = plt.subplots(3, 3, figsize=(14, 10))
+    for ax, (key, title) in zip(axes.flat, panels):
+        ax.plot(x, series(key), lw=0.8)
+        ax.set_title(title, fontsize=9)
+    ax = axes.flat[7]
+    for term in REWARD_TERMS:
+        ax.plot(x, series(f"var_share_{term}"), lw=0.8, label=term)
+    ax.set_title("share of within-group return variance", fontsize=9)
+    ax.legend(fontsize=7)
+    ax = axes.flat[8]
+    for key in (k for k in rows[0] if k.startswith("eval_")):
         pts = [(int(r["update"]), float(r[key])) for r in rows if r[key] != ""]
         if pts:
-            ax.plot(*zip(*pts), "o-", label=key)
-    ax.set_title("eval success (deterministic)", fontsize=9)
+            ax.plot(*zip(*pts), "o-", ms=3, label=key.removeprefix("eval_"))
+    ax.set_title("eval success (deterministic μ)", fontsize=9)
     ax.legend(fontsize=7)
-    axes.flat[7].plot(x, [float(r["steps_per_s"]) for r in rows], lw=0.8)
-    axes.flat[7].set_title("env steps / s", fontsize=9)
     for ax in axes.flat:
         ax.set_xlabel("update", fontsize=8)
     fig.tight_layout()
@@ -423,9 +504,14 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     start, best = 0, -1.0
     ckpt_path, log_path = out / CHECKPOINT, out / "log.csv"
 
+    cpu_before = 0.0  # CPU seconds of earlier calls (resumed runs)
+
+    def cpu_s() -> float:
+        return cpu_before + time.process_time() - cpu0
+
     def checkpoint(update: int) -> None:
         torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
-                        torch_rng=torch.get_rng_state(), update=update, best=best), ckpt_path)
+                        torch_rng=torch.get_rng_state(), update=update, best=best, cpu_s=cpu_s()), ckpt_path)
 
     resumed = resume and ckpt_path.exists()
     if resumed:
@@ -440,11 +526,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             team.load_state_dict(ckpt["team"])
             optimizer.load_state_dict(ckpt["optimizer"])
             torch.set_rng_state(ckpt["torch_rng"])
-            start, best = ckpt["update"], ckpt["best"]
+            start, best, cpu_before = ckpt["update"], ckpt["best"], ckpt.get("cpu_s", 0.0)
         except (KeyError, TypeError, RuntimeError) as err:
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
     (out / "config.json").write_text(json.dumps(provenance(cfg), indent=2) + "\n")
-    t0 = time.perf_counter()  # wall times below include the warm start
+    t0, cpu0 = time.perf_counter(), time.process_time()  # wall and CPU times below include the warm start
     if cfg.init_policy and not resumed:
         start_from = load_policy(cfg.init_policy)
         try:
@@ -456,9 +542,10 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)
         behaviour_cloning(team, cfg, out)
         checkpoint(0)
+    fields = log_fields(cfg)
     if start == 0 or not log_path.exists():
         with log_path.open("w", newline="") as f:
-            csv.writer(f).writerow(LOG_FIELDS)
+            csv.writer(f).writerow(fields)
     bar = tqdm(range(start, cfg.updates), initial=start, total=cfg.updates, disable=not progress, desc="MAGRPO")
     for update in bar:
         if stop_after is not None and update - start >= stop_after:
@@ -468,31 +555,33 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         frac = update / max(cfg.updates - 1, 1)
         noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing 0.5 → 0
         team.eval()
-        batch, returns, success, evader = collect(team, cfg, update, noise_std)
+        batch, returns, diagnostics, evader = collect(team, cfg, update, noise_std)
         advantages, zero_std = group_advantages(returns, cfg)
-        adv = torch.as_tensor(advantages.reshape(-1, cfg.n_pursuers), dtype=torch.float32)
+        adv = torch.as_tensor(advantages.reshape(-1, *advantages.shape[2:]), dtype=torch.float32)
         team.train()
         stats = ppo_update(team, optimizer, batch, adv, cfg, noise_std)
-        row = dict(update=update + 1, evader=evader, mean_return=float(returns.mean()), success_rate=success,
-                   zero_std_fraction=zero_std, noise_std=noise_std, **stats, eval_heuristic="", eval_random="")
+        mean_return = float(returns.mean() if cfg.returns == "episode" else returns[..., 0].mean())
+        row = dict(update=update + 1, evader=evader, mean_return=mean_return, zero_std_fraction=zero_std,
+                   noise_std=noise_std, **diagnostics, **stats, **{f"eval_{name}": "" for name in cfg.eval_evaders})
         last = update + 1 == cfg.updates
         if last or (cfg.eval_every and (update + 1) % cfg.eval_every == 0):
             team.eval()
-            for name in EVADERS:
+            for name in cfg.eval_evaders:
                 ok, total = evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
                                             seed=10_000 + update)
                 row[f"eval_{name}"] = ok / total
-            score = row["eval_heuristic"] + row["eval_random"]
+            score = sum(row[f"eval_{name}"] for name in cfg.eval_evaders)
             if score > best:
                 best = score
-                save_policy(team, out / "best.pt", update=update + 1, eval_heuristic=row["eval_heuristic"],
-                            eval_random=row["eval_random"], **provenance(cfg))
+                save_policy(team, out / "best.pt", update=update + 1,
+                            **{f"eval_{name}": row[f"eval_{name}"] for name in cfg.eval_evaders}, **provenance(cfg))
         elapsed = time.perf_counter() - tick
-        row.update(wall_s=time.perf_counter() - t0,
+        row.update(wall_s=time.perf_counter() - t0, cpu_s=cpu_s(),
                    steps_per_s=cfg.group_size * cfg.groups * cfg.horizon / elapsed)
         with log_path.open("a", newline="") as f:
-            csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
-        bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{success:.2f}", kl=f"{stats['approx_kl']:.4f}")
+            csv.writer(f).writerow([row[k] for k in fields])
+        bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{diagnostics['success_rate']:.2f}",
+                        kl=f"{stats['approx_kl']:.4f}")
         if (update + 1) % cfg.checkpoint_every == 0 or last:
             checkpoint(update + 1)
     save_policy(team, out / "policy.pt", updates=cfg.updates, **provenance(cfg))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.observation import EVADER_SLICE, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START
+from ..sim.observation import EVADER_SLICE, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START, WORLD_V1, check_layout
 from .model_card import CARD_KEY, ModelCard
 
 SHIPPED_PURSUER = Path(__file__).parent / "policies" / "pursuer.onnx"  # the shipped policy, exported
@@ -68,6 +68,10 @@ class OnnxPolicy:
         if CARD_KEY not in meta:
             raise ValueError(f"{str(path)!r} has no sharkswarm model card (metadata key {CARD_KEY!r})")
         self.card = ModelCard.from_json(meta[CARD_KEY])
+        try:  # cards written before layouts were versioned describe world-v1
+            self.layout = check_layout(self.card.observation.get("layout", WORLD_V1))
+        except ValueError as err:
+            raise ValueError(f"{str(path)!r}: {err}") from None
         inputs = {i.name: i for i in self.session.get_inputs()}
         expected = set(OBS_INPUTS + STATE_NAMES)
         if set(inputs) != expected or {o.name for o in self.session.get_outputs()} != set(OUTPUTS):
@@ -129,6 +133,7 @@ class OnnxPursuer:
     def __init__(self, policy: OnnxPolicy | str | Path, name: str | None = None):
         self.policy = policy if isinstance(policy, OnnxPolicy) else OnnxPolicy(policy)
         self.name = name or self.policy.path.stem
+        self.observation = self.policy.layout  # the layout the world must build for it
         self.state: PolicyState | None = None
 
     def reset(self, batch_size: int) -> None:

@@ -41,7 +41,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..sim.observation import EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START
+from ..sim.observation import (DEFAULT_LAYOUT, EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM,
+                               TEAMMATES_START, check_layout)
 from .mamba2 import Mamba2
 
 SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
@@ -61,8 +62,10 @@ class PolicyConfig:
     backbone: str = "mamba"  # "mamba" or "mlp"
     alpha: float = 2.0  # action amplitude α
     eta: float = 1e-3  # σ floor η
+    observation: str = DEFAULT_LAYOUT  # the observation layout it reads (sim/observation.py)
 
     def __post_init__(self) -> None:
+        check_layout(self.observation)
         if self.backbone not in ("mamba", "mlp"):
             raise ValueError(f"policy backbone must be 'mamba' or 'mlp', got {self.backbone!r}")
         if self.backbone == "mamba" and not (self.use_history or self.use_relation):
@@ -302,6 +305,7 @@ class LearnedPursuer:
 
     def __init__(self, team: TeamPolicy, name: str = "m2grpo"):
         self.team, self.name, self.state, self.n = team, name, None, None
+        self.observation = team.config.observation  # the layout the world must build for it
 
     def reset(self, batch_size: int) -> None:
         self.state = None  # built at the first act(), when N is known

@@ -153,7 +153,7 @@ class PursuerBatch:
                 self.state = self.policy.initial_state(self.team.n_pursuers)
             elif self.actions and stamp < next(reversed(self.actions)):
                 return None
-            obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0]
+            obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers, self.policy.layout)[0]
             mu, _, self.state = self.policy.step(obs, self.state)
             self.actions[stamp] = mu.astype(np.float64)
             while len(self.actions) > self.keep:
@@ -162,7 +162,7 @@ class PursuerBatch:
 
 
 class PursuerAgent(Agent):
-    """A pursuer on the exported graph (observation as in sim/observation.py, action μ): its row of the batch."""
+    """A pursuer on the exported graph (observation in its card's layout, sim/observation.py; action μ): its row of the batch."""
 
     def __init__(self, team: Team, robot_id: int, batch: PursuerBatch):
         super().__init__(team, robot_id, batch.policy.card.dt)

@@ -3,10 +3,14 @@
 An evader policy has `reset(batch_size, seeds, config)` at the start of episodes and
 `act(world) -> actions (B, 2)` in [−α, α]² each control step, reading the robots'
 poses from `world.state` (what the overhead tracker also provides). The learned
-(DDPG) evader of the paper plugs in behind the same interface.
+(DDPG) evader of the paper (models/ddpg_evader.py trains it) runs as an exported ONNX
+graph behind the same interface: `learned` is the shipped one, `learned:PATH` another.
 """
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -104,11 +108,66 @@ class FleeEvader:
         return steer(e_head, best)
 
 
-EVADERS = {RandomEvader.name: RandomEvader, FleeEvader.name: FleeEvader}
+CARD_KEY = "sharkswarm.model_card"  # models/model_card.py
+SHIPPED_EVADER = Path(__file__).resolve().parents[1] / "models" / "policies" / "evader_ddpg.onnx"
+
+
+class LearnedEvader:
+    """A learned evader: an exported actor graph (obs "evader-v1" → action), deterministic.
+
+    The graph's model card must say role = evader and observation layout evader-v1
+    (sim/observation.py `evader_observations`); onnxruntime only, no torch.
+    """
+
+    name = "learned"
+
+    def __init__(self, path: str | Path = SHIPPED_EVADER):
+        import onnxruntime as ort
+
+        from .observation import EVADER_LAYOUT
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"learned evader graph {str(path)!r} does not exist")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(path.read_bytes(), options, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own exception types
+            raise ValueError(f"{str(path)!r} is not a loadable ONNX graph: {err}") from None
+        try:
+            card = json.loads(self.session.get_modelmeta().custom_metadata_map[CARD_KEY])
+            role, layout = card["role"], card["observation"]["layout"]
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"{str(path)!r} has no readable sharkswarm model card") from None
+        if role != "evader" or layout != EVADER_LAYOUT:
+            raise ValueError(f"{str(path)!r} is a {role} policy on observation {layout!r}, not an evader "
+                             f"on {EVADER_LAYOUT!r}")
+        self.path, self.card = path, card
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        pass
+
+    def act(self, world) -> np.ndarray:
+        from .observation import evader_observations
+
+        s = world.state
+        obs = evader_observations(s.pos, s.vel, s.heading, world.config.n_pursuers).astype(np.float32)
+        (action,) = self.session.run(["action"], {"evader_obs": obs})
+        return np.clip(action.astype(np.float64), -ACTION_BOUND, ACTION_BOUND)
+
+
+EVADERS = {RandomEvader.name: RandomEvader, FleeEvader.name: FleeEvader, LearnedEvader.name: LearnedEvader}
+
+
+def check_evader(name: str) -> str:
+    """The name, or ValueError: one of EVADERS, or "learned:PATH" (a learned evader's graph)."""
+    if name not in EVADERS and not name.startswith(LearnedEvader.name + ":"):
+        raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)} or 'learned:PATH'")
+    return name
 
 
 def make_evader(name: str):
-    """An evader policy by name ("random" or "heuristic")."""
-    if name not in EVADERS:
-        raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)}")
-    return EVADERS[name]()
+    """An evader policy by name: "random", "heuristic", "learned" (the shipped graph) or "learned:PATH"."""
+    kind, _, path = check_evader(name).partition(":")
+    return LearnedEvader(path) if path else EVADERS[kind]()

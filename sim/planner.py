@@ -85,7 +85,7 @@ class LookaheadPlanner:
         option = np.tile(self.options, (active.size, 1))  # (A·C, N)
         first = None
         for t in range(self.lookahead):
-            a = follow.act(obs)
+            a = follow.act(copies.observe_for(follow, obs))
             if t < self.hold:
                 fixed = option < len(self.headings)
                 heading = copies.state.heading[:, :n]

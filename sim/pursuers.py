@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .observation import EVADER_SLICE, SELF_SLICE, teammate_block
+from .observation import EVADER_SLICE, SELF_SLICE, WORLD_V1, teammate_block
 from .steering import steer
 
 
@@ -22,6 +22,7 @@ class PurePursuit:
     """Head straight for the evader's current position at full speed."""
 
     name = "pure_pursuit"
+    observation = WORLD_V1
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         _, g, heading = _split(obs)
@@ -40,6 +41,7 @@ class Intercept:
     """
 
     name = "intercept"
+    observation = WORLD_V1
 
     def __init__(self, pursuer_speed: float = 0.2, max_lead: float = 6.0, flank: float = 0.35,
                  max_flank: float = 0.6):

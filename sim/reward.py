@@ -47,14 +47,16 @@ def safety_penalty(d: np.ndarray, half_size: float = 2.0) -> np.ndarray:
 
 
 def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_credit: np.ndarray,
-                    half_size: float = 2.0, metric: str = "chebyshev") -> dict[str, np.ndarray]:
+                    half_size: float = 2.0, metric: str = "chebyshev",
+                    boundary_weight: float = 1.0) -> dict[str, np.ndarray]:
     """Reward terms for pursuers (B, N, 2) chasing evaders (B, 2).
 
-    capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0.
+    capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0;
+    boundary_weight scales r_safe (1: the paper's; 0: off).
     Returns the terms and their sum, each (B, N).
     """
     distance = np.linalg.norm(pursuer_pos - evader_pos[:, None, :], axis=-1)
     r_cap = CAPTURE_REWARD * capture_credit
     r_aux = -DISTANCE_WEIGHT * distance
-    r_safe = -safety_penalty(boundary_distance(pursuer_pos, metric), half_size)
+    r_safe = -boundary_weight * safety_penalty(boundary_distance(pursuer_pos, metric), half_size)
     return {"capture": r_cap, "distance": r_aux, "safety": r_safe, "total": r_cap + r_aux + r_safe}

@@ -25,7 +25,7 @@ import numpy as np
 
 from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
                      action_to_command, command_targets, integrate_substep, lag_decay, wrap_angle)
-from .observation import pursuer_observations
+from .observation import DEFAULT_LAYOUT, check_layout, pursuer_observations
 from .reward import pursuer_rewards
 from .rng import BatchRng
 
@@ -44,15 +44,19 @@ class WorldConfig:
     capture_radius: float = 0.3  # m, R_c
     capture_credit: str = "capturer"  # "capturer": r_cap to the pursuer(s) within R_c; "team": to all
     boundary_metric: str = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
+    boundary_weight: float = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
     min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
     start_margin: float = 0.3  # m: initial positions keep this far from the walls
     pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
     evader_profile: MotionProfile = field(default_factory=lambda: EVADER_PROFILE)
     process_noise: bool = False  # draw the profiles' speed/yaw noise
+    observation: str = DEFAULT_LAYOUT  # the pursuers' observation layout (sim/observation.py)
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
             raise ValueError(f"n_pursuers must be an integer in {MIN_PURSUERS}–{MAX_PURSUERS}, got {self.n_pursuers!r}")
+        if not (np.isfinite(self.boundary_weight) and self.boundary_weight >= 0):
+            raise ValueError(f"boundary_weight must be a finite number >= 0, got {self.boundary_weight!r}")
         for name in ("half_size", "dt", "capture_radius"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be a positive number, got {getattr(self, name)!r}")
@@ -60,6 +64,7 @@ class WorldConfig:
             raise ValueError(f"substeps and horizon must be >= 1, got {self.substeps}, {self.horizon}")
         if self.capture_credit not in ("capturer", "team"):
             raise ValueError(f"capture_credit must be 'capturer' or 'team', got {self.capture_credit!r}")
+        check_layout(self.observation)
         if self.boundary_metric not in ("chebyshev", "euclidean"):
             raise ValueError(f"boundary_metric must be 'chebyshev' or 'euclidean', got {self.boundary_metric!r}")
         room = 2.0 * (self.half_size - self.start_margin)
@@ -202,9 +207,16 @@ class PoolWorld:
         self.evader.reset(self.batch_size, seeds, self.config)
         return self.observe()
 
-    def observe(self) -> np.ndarray:
+    def observe(self, layout: str | None = None) -> np.ndarray:
+        """The pursuers' observations (B, N, D) in `layout` (default: the config's)."""
         s = self._require_state()
-        return pursuer_observations(s.pos, s.vel, s.heading, self.config.n_pursuers)
+        return pursuer_observations(s.pos, s.vel, s.heading, self.config.n_pursuers,
+                                    self.config.observation if layout is None else layout)
+
+    def observe_for(self, pursuer, obs: np.ndarray) -> np.ndarray:
+        """`obs` (this world's layout) in the layout `pursuer.observation` reads, if it differs."""
+        layout = getattr(pursuer, "observation", self.config.observation)
+        return obs if layout == self.config.observation else self.observe(layout)
 
     # ---- dynamics -------------------------------------------------------------------
     def step(self, pursuer_actions: np.ndarray) -> StepResult:
@@ -224,7 +236,7 @@ class PoolWorld:
         if cfg.capture_credit == "team":
             credit = np.repeat(terminated[:, None], cfg.n_pursuers, axis=1)
         terms = pursuer_rewards(s.pos[:, : cfg.n_pursuers], s.pos[:, -1], credit.astype(np.float64),
-                                cfg.half_size, cfg.boundary_metric)
+                                cfg.half_size, cfg.boundary_metric, cfg.boundary_weight)
         terms = {k: v * active[:, None] for k, v in terms.items()}
         return StepResult(self.observe(), terms["total"], terminated, truncated, self.done.copy(), terms)
 
