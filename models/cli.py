@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..sim.evaders import EVADERS
+from ..sim.evaders import EVADERS, check_evader
 from ..sim.world import WorldConfig
 from . import evaluate as ev
 from .onnx_policy import SHIPPED_PURSUER
@@ -74,8 +74,39 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_train_evader(args) -> int:
+    """DDPG training of the learned evader (needs the train extra: torch)."""
+    try:
+        import torch
+
+        from . import ddpg_evader
+    except ImportError as err:
+        raise ValueError(f"training needs torch (pip install 'sharkswarm[train]'): {err}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    config = ddpg_evader.make_evader_config(args.overrides)
+    figures = ddpg_evader.train_evader(config, args.out, resume=not args.fresh, progress=not args.quiet)
+    print(f"trained {figures['steps']} steps in {figures['wall_s']:.0f} s; best mean capture rate "
+          f"{100 * figures['best_capture_rate']:.1f} %; evader: {args.out}/best.pt, log: {args.out}/log.csv")
+    return 0
+
+
+def cmd_export_evader(args) -> int:
+    """The learned evader as an ONNX graph with its model card (needs the train extra)."""
+    try:
+        from .ddpg_evader import export_evader
+    except ImportError as err:
+        raise ValueError(f"export needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
+    card = export_evader(args.evader_file, args.out, eval_episodes=args.eval_episodes, seed=args.seed)
+    print(f"exported the learned evader to {args.out}")
+    for pursuer, rate in card.evaluation.get("capture_rate", {}).items():
+        print(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")
+    return 0
+
+
 def _add_world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--evader", default="heuristic", choices=sorted(EVADERS), help="evader policy")
+    p.add_argument("--evader", default="heuristic", type=check_evader,
+                   help=f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx")
     p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
     p.add_argument("--horizon", type=int, default=WorldConfig.horizon, help="control steps per episode")
     p.add_argument("--seed", type=int, default=0)
@@ -116,6 +147,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="trials per evader measured on the exported graph for the model card (0: none)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_export)
+    p = sub.add_parser("train-evader", help="train the learned evader (DDPG) against frozen pursuers")
+    p.add_argument("--out", required=True, help="run folder: log.csv, checkpoint.pt, evader.pt, best.pt")
+    p.add_argument("--fresh", action="store_true", help="do not resume from OUT/checkpoint.pt")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="config overrides, e.g. pursuers=intercept+runs/x/best.pt steps=4000")
+    p.set_defaults(func=cmd_train_evader)
+    p = sub.add_parser("export-evader", help="export a learned evader as an ONNX graph with a model card")
+    p.add_argument("evader_file", help="evader file (.pt from train-evader)")
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.add_argument("--eval-episodes", type=int, default=200,
+                   help="trials per heuristic pursuer measured on the exported graph for the card (0: none)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_export_evader)
     return parser
 
 

@@ -97,12 +97,13 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
     return out
 
 
-def write_card(path: str | Path, card: ModelCard) -> None:
+def write_card(path: str | Path, card: ModelCard,
+               doc: str = "sharkswarm M2GRPO pursuer policy: one recurrent control step") -> None:
     """Put (or replace) the model card in a graph's metadata_props; onnx.checker must pass."""
     import onnx
 
     model = onnx.load(str(path))
-    model.doc_string = "sharkswarm M2GRPO pursuer policy: one recurrent control step"
+    model.doc_string = doc
     kept = [p for p in model.metadata_props if p.key != CARD_KEY]
     del model.metadata_props[:]
     model.metadata_props.extend(kept)

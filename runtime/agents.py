@@ -175,7 +175,7 @@ class PursuerAgent(Agent):
 
 
 class EvaderAgent(Agent):
-    """The evader robot on a sim evader policy ("heuristic" or "random"), seeded per episode."""
+    """The evader robot on a sim evader policy (heuristic, random or learned), seeded per episode."""
 
     def __init__(self, team: Team, policy_name: str, dt: float):
         super().__init__(team, team.evader_id, dt)
@@ -197,5 +197,8 @@ def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[A
     """One agent per robot in world order: pursuers on one batch of `policy`, the evader on its configured policy."""
     batch = PursuerBatch(team, policy)
     agents: list[Agent] = [PursuerAgent(team, i, batch) for i in team.pursuer_ids]
-    agents.append(EvaderAgent(team, config.policy.evader, policy.card.dt))
+    try:
+        agents.append(EvaderAgent(team, config.evader_policy(), policy.card.dt))
+    except (ValueError, FileNotFoundError) as err:
+        raise ConfigError(f"policy.evader: {err}") from None
     return agents

@@ -182,7 +182,8 @@ def _add_config_args(p, episodes: bool = False) -> None:
     p.add_argument("--mock", action="store_true", help="the embedded mock pool: mock camera, radio and world")
     p.add_argument("--pursuers", type=int, default=2, help="--mock: pursuers (default 2, plus the evader)")
     p.add_argument("--policy", help="--mock: pursuer ONNX graph (default: the shipped one)")
-    p.add_argument("--evader", choices=["heuristic", "random"], help="--mock: the evader's policy")
+    p.add_argument("--evader", help="--mock: the evader's policy: heuristic, random, learned (the shipped "
+                   "DDPG evader) or learned:FILE.onnx")
     p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
 
 

@@ -24,7 +24,7 @@ from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS
 
 MOCK = "mock"
 ROLES = ("pursuer", "evader")
-EVADER_POLICIES = ("heuristic", "random")
+EVADER_POLICIES = ("heuristic", "random", "learned")  # or "learned:FILE.onnx"
 DEFAULT_PROFILES = {"pursuer": PURSUER_PROFILE, "evader": EVADER_PROFILE}
 
 
@@ -73,7 +73,7 @@ class CameraSection:
 @dataclass(frozen=True)
 class PolicySection:
     pursuer: str = ""  # ONNX step graph; "" = the shipped models/policies/pursuer.onnx
-    evader: str = "heuristic"  # heuristic | random (the evader robot's agent)
+    evader: str = "heuristic"  # heuristic | random | learned (the shipped graph) | learned:FILE.onnx
 
 
 @dataclass(frozen=True)
@@ -143,6 +143,11 @@ class RuntimeConfig:
         """radio.port for the serial link: a pyserial URL as is, a device path resolved next to the config."""
         return self.radio.port if "://" in self.radio.port else str(self.path(self.radio.port))
 
+    def evader_policy(self) -> str:
+        """policy.evader with a learned evader's file resolved against the config's folder."""
+        kind, _, evader_file = self.policy.evader.partition(":")
+        return f"{kind}:{self.path(evader_file)}" if evader_file else kind
+
     def path(self, value: str) -> Path:
         p = Path(value)
         return p if p.is_absolute() or self.base_dir is None else self.base_dir / p
@@ -179,8 +184,12 @@ class RuntimeConfig:
                 r.motion_profile(self.base_dir)
             except (ValueError, FileNotFoundError, tomllib.TOMLDecodeError) as err:
                 raise ConfigError(f"robots[{i}].profile: {err}") from None
-        if self.policy.evader not in EVADER_POLICIES:
-            raise ConfigError(f"policy.evader: must be one of {EVADER_POLICIES}, got {self.policy.evader!r}")
+        kind, _, evader_file = self.policy.evader.partition(":")
+        if kind not in EVADER_POLICIES or (evader_file and kind != "learned"):
+            raise ConfigError(f"policy.evader: must be one of {EVADER_POLICIES} or 'learned:FILE.onnx', "
+                              f"got {self.policy.evader!r}")
+        if evader_file and not self.path(evader_file).is_file():
+            raise ConfigError(f"policy.evader: file not found: {self.path(evader_file)}")
         if self.policy.pursuer and not self.path(self.policy.pursuer).is_file():
             raise ConfigError(f"policy.pursuer: file not found: {self.path(self.policy.pursuer)}")
         if self.camera.calibration and not self.path(self.camera.calibration).is_file():

@@ -137,8 +137,8 @@ class LearnedEvader:
             raise ValueError(f"{str(path)!r} is not a loadable ONNX graph: {err}") from None
         try:
             card = json.loads(self.session.get_modelmeta().custom_metadata_map[CARD_KEY])
-            role, layout = card["role"], card["observation"]["layout"]
-        except (KeyError, TypeError, ValueError):
+            role, layout = card["role"], card["observation"].get("layout")
+        except (KeyError, TypeError, ValueError, AttributeError):
             raise ValueError(f"{str(path)!r} has no readable sharkswarm model card") from None
         if role != "evader" or layout != EVADER_LAYOUT:
             raise ValueError(f"{str(path)!r} is a {role} policy on observation {layout!r}, not an evader "

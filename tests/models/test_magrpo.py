@@ -186,3 +186,74 @@ def test_fine_tuning_starts_from_the_given_policy(tmp_path):
         train(other, tmp_path / "c", progress=False)
     with pytest.raises(FileNotFoundError):
         train(make_config("tiny", overrides=[f"init_policy={tmp_path / 'none.pt'}"]), tmp_path / "d", progress=False)
+
+
+def test_variance_shares_sum_to_one_and_name_the_term_that_varies():
+    from sharkswarm.models.magrpo import variance_shares
+
+    rng = np.random.default_rng(0)
+    terms = {"capture": rng.normal(0, 0.1, (3, 10, 2)), "distance": rng.normal(0, 1.0, (3, 10, 2)),
+             "safety": np.zeros((3, 10, 2))}
+    shares = variance_shares(terms, sum(terms.values()))
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert shares["distance"] > 0.9 and shares["safety"] == 0.0
+    flat = {"capture": np.ones((1, 4, 2))}
+    assert math.isnan(variance_shares(flat, flat["capture"])["capture"])
+
+
+def test_diagnostic_columns_exist_and_sum(tmp_path):
+    cfg = make_config("tiny", overrides=["eval_evaders=[\"heuristic\",\"random\"]"])
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    for row in rows:
+        shares = [float(row[f"var_share_{k}"]) for k in ("capture", "distance", "safety")]
+        assert sum(shares) == pytest.approx(1.0)
+        assert 0.0 <= float(row["mean_speed"]) <= 0.2 + 1e-9  # the pursuers' top speed
+        assert 0.0 <= float(row["success_rate"]) <= 1.0
+    cpu = [float(r["cpu_s"]) for r in rows]
+    assert cpu == sorted(cpu) and cpu[0] > 0
+    assert rows[-1]["eval_heuristic"] != "" and rows[-1]["eval_random"] != ""
+
+
+def test_reward_to_go_applied_actions_and_ego_layout(tmp_path):
+    from sharkswarm.models import magrpo
+    from sharkswarm.models.policy import TeamPolicy
+
+    cfg = make_config("tiny", overrides=["returns=reward_to_go", "action_logp=applied", "noise_start=3.0",
+                                         "policy.observation=ego-v2", "boundary_weight=0"])
+    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+    batch, returns, diagnostics, _ = magrpo.collect(team, cfg, 0, noise_std=3.0)
+    assert returns.shape == (cfg.groups, cfg.group_size, cfg.n_pursuers, cfg.horizon)
+    assert batch["actions"].abs().max() <= cfg.policy.alpha  # the applied (clipped) actions are stored
+    assert diagnostics["var_share_safety"] == 0.0
+    adv, _ = magrpo.group_advantages(returns, cfg)
+    assert np.allclose(adv.mean(axis=1), 0.0, atol=1e-6)  # normalised over the group at every step
+    world = magrpo.PoolWorld(magrpo.world_config(cfg), 1)
+    assert world.config.observation == "ego-v2" and world.config.boundary_weight == 0.0
+    magrpo.train(cfg, tmp_path, progress=False)
+    assert load_policy(tmp_path / "policy.pt").config.observation == "ego-v2"
+
+
+def test_evaluation_builds_each_pursuers_layout(tmp_path):
+    from sharkswarm.models.evaluate import evaluate
+    from sharkswarm.models.policy import LearnedPursuer, PolicyConfig, TeamPolicy, save_policy
+    from sharkswarm.sim.world import WorldConfig
+
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4, observation="ego-v2"))
+    save_policy(team, tmp_path / "ego.pt")
+    ego_world = WorldConfig(horizon=10, observation="ego-v2")
+    # a heuristic reads world-v1 whatever the world's layout: the same trials either way
+    a, _ = evaluate("intercept", "random", ego_world, episodes=8)
+    b, _ = evaluate("intercept", "random", WorldConfig(horizon=10), episodes=8)
+    assert (a.successes, a.mean_steps_to_capture) == (b.successes, b.mean_steps_to_capture)
+    # an ego-v2 policy is fed ego-v2 observations in a world-v1 world
+    from sharkswarm.models import magrpo
+    pursuer = LearnedPursuer(team)
+    seen = []
+    act = pursuer.act
+    pursuer.act = lambda obs: (seen.append(obs), act(obs))[1]
+    world = magrpo.PoolWorld(WorldConfig(horizon=3), 2)
+    magrpo.rollout(pursuer, world, np.array([1, 2], dtype=np.uint64))
+    world.reset(np.array([1, 2], dtype=np.uint64))
+    assert np.allclose(seen[0], world.observe("ego-v2"))
