@@ -292,8 +292,9 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
     step, best, cpu_before, episode = 0, float("inf"), 0.0, 0
     if resume and ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ckpt["config"] != cfg.to_dict():
-            raise ValueError(f"checkpoint {str(ckpt_path)!r} was trained with another config; use a new --out")
+        if {**ckpt["config"], "steps": cfg.steps} != cfg.to_dict():  # only `steps` may grow (a longer run)
+            raise ValueError(f"checkpoint {str(ckpt_path)!r} was trained with another config; use a new --out "
+                             "(only steps may change on resuming)")
         for module, key in ((actor, "actor"), (critic, "critic"), (actor_target, "actor_target"),
                             (critic_target, "critic_target"), (actor_opt, "actor_opt"), (critic_opt, "critic_opt")):
             module.load_state_dict(ckpt[key])

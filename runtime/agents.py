@@ -180,6 +180,9 @@ class EvaderAgent(Agent):
     def __init__(self, team: Team, policy_name: str, dt: float):
         super().__init__(team, team.evader_id, dt)
         self.policy = make_evader(policy_name)
+        trained_dt = getattr(self.policy, "card", {}).get("dt", dt)  # a learned evader's model card
+        if abs(trained_dt - dt) > 1e-9:
+            raise ValueError(f"the learned evader was trained at dt = {trained_dt} s, the pool runs at {dt} s")
         self.reset(0)
 
     def reset(self, seed: int = 0) -> None:

@@ -19,6 +19,7 @@ from pathlib import Path
 import tomli_w
 
 from sharkswarm.comms.bus import BusConfig
+from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
 from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS
 
@@ -190,6 +191,8 @@ class RuntimeConfig:
                               f"got {self.policy.evader!r}")
         if evader_file and not self.path(evader_file).is_file():
             raise ConfigError(f"policy.evader: file not found: {self.path(evader_file)}")
+        if kind == "learned" and not evader_file and not SHIPPED_EVADER.is_file():
+            raise ConfigError(f"policy.evader: the shipped learned evader {SHIPPED_EVADER} is missing")
         if self.policy.pursuer and not self.path(self.policy.pursuer).is_file():
             raise ConfigError(f"policy.pursuer: file not found: {self.path(self.policy.pursuer)}")
         if self.camera.calibration and not self.path(self.camera.calibration).is_file():

@@ -103,6 +103,8 @@ def test_tiny_training_resumes_exports_and_runs_as_learned(tmp_path):
                for k, v in first.items())
     with pytest.raises(ValueError, match="another config"):
         dd.train_evader(dd.make_evader_config(overrides + ["seed=2"]), tmp_path / "run", progress=False)
+    dd.train_evader(dd.make_evader_config(overrides + ["steps=60"]), tmp_path / "run", progress=False)  # longer
+    assert [int(r["step"]) for r in csv.DictReader((tmp_path / "run" / "log.csv").open())] == [20, 40, 60]
     card = dd.export_evader(tmp_path / "run" / "best.pt", tmp_path / "evader.onnx", eval_episodes=4)
     assert card.role == "evader" and card.observation["layout"] == "evader-v1"
     assert set(card.evaluation["capture_rate"]) == {"intercept", "pure_pursuit"}

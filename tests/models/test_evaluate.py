@@ -67,3 +67,13 @@ def test_planner_continuing_with_a_policy_file(tmp_path, capsys):
     assert "only continue with a .pt policy" in capsys.readouterr().err
     assert main(["eval", "--pursuer", "planner:none.pt", "--episodes", "2"]) == 2
     assert "none.pt" in capsys.readouterr().err
+
+
+def test_eval_against_the_shipped_learned_evader(tmp_path, capsys):
+    assert main(["eval", "--pursuer", "intercept", "--evader", "learned", "--episodes", "6", "--seed", "3",
+                 "--json", str(tmp_path / "r.json")]) == 0
+    assert "vs learned" in capsys.readouterr().out
+    assert json.loads((tmp_path / "r.json").read_text())["evader"] == "learned"
+    assert main(["eval", "--pursuer", "intercept", "--evader", f"learned:{tmp_path / 'none.onnx'}",
+                 "--episodes", "2"]) == 2
+    assert "none.onnx" in capsys.readouterr().err

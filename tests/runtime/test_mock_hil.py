@@ -33,6 +33,15 @@ def test_mock_episodes_write_a_run_folder_that_replays_identically(tmp_path, pol
     assert main(["plot", str(out)]) == 0 and (out / "plot.png").stat().st_size > 10_000
 
 
+def test_mock_run_against_the_learned_evader(tmp_path, policy_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--mock", "--policy", str(policy_path), "--evader", "learned", "--episodes", "1",
+                 "--out", str(out)]) == 0
+    assert "learned evader" in capsys.readouterr().out
+    assert 'evader = "learned"' in (out / "config.toml").read_text()
+    assert replay(out, check=True).identical
+
+
 def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path, monkeypatch):
     run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
                   print_fn=lambda s: None)

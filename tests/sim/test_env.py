@@ -15,6 +15,12 @@ def test_parallel_api_four_pursuers_random_evader():
     parallel_api_test(PoolPursuitEnv(n_pursuers=4, evader="random"), num_cycles=60)
 
 
+def test_parallel_api_learned_evader():
+    env = PoolPursuitEnv(evader="learned")
+    parallel_api_test(env, num_cycles=40)
+    assert env.world.evader.name == "learned"
+
+
 def test_parallel_seed():
     parallel_seed_test(PoolPursuitEnv)
 
