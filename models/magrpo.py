@@ -305,8 +305,14 @@ def bc_fit(team: TeamPolicy, optimizer, data: dict, cfg: TrainConfig, generator:
 
 
 def provenance(cfg: TrainConfig) -> dict:
-    """What a run writes next to its results and into every policy file: its config and code version."""
-    return {"config": cfg.to_dict(), "code_version": code_version()}
+    """What a run writes next to its results and into every policy file: its config, code version and the
+    sha256 of every learned evader's graph it trains or is evaluated against."""
+    import hashlib
+
+    graphs = {name: make_evader(name).path for name in {*training_evaders(cfg), *cfg.eval_evaders}
+              if name.startswith("learned")}
+    return {"config": cfg.to_dict(), "code_version": code_version(),
+            "evader_graphs": {name: hashlib.sha256(path.read_bytes()).hexdigest() for name, path in graphs.items()}}
 
 
 def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
@@ -529,7 +535,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             start, best, cpu_before = ckpt["update"], ckpt["best"], ckpt.get("cpu_s", 0.0)
         except (KeyError, TypeError, RuntimeError) as err:
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
-    (out / "config.json").write_text(json.dumps(provenance(cfg), indent=2) + "\n")
+    prov = provenance(cfg)
+    (out / "config.json").write_text(json.dumps(prov, indent=2) + "\n")
     t0, cpu0 = time.perf_counter(), time.process_time()  # wall and CPU times below include the warm start
     if cfg.init_policy and not resumed:
         start_from = load_policy(cfg.init_policy)
@@ -574,7 +581,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             if score > best:
                 best = score
                 save_policy(team, out / "best.pt", update=update + 1,
-                            **{f"eval_{name}": row[f"eval_{name}"] for name in cfg.eval_evaders}, **provenance(cfg))
+                            **{f"eval_{name}": row[f"eval_{name}"] for name in cfg.eval_evaders}, **prov)
         elapsed = time.perf_counter() - tick
         row.update(wall_s=time.perf_counter() - t0, cpu_s=cpu_s(),
                    steps_per_s=cfg.group_size * cfg.groups * cfg.horizon / elapsed)
@@ -584,6 +591,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
                         kl=f"{stats['approx_kl']:.4f}")
         if (update + 1) % cfg.checkpoint_every == 0 or last:
             checkpoint(update + 1)
-    save_policy(team, out / "policy.pt", updates=cfg.updates, **provenance(cfg))
+    save_policy(team, out / "policy.pt", updates=cfg.updates, **prov)
     plot_log(log_path, out / "curves.png")
     return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)

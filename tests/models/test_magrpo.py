@@ -257,3 +257,19 @@ def test_evaluation_builds_each_pursuers_layout(tmp_path):
     magrpo.rollout(pursuer, world, np.array([1, 2], dtype=np.uint64))
     world.reset(np.array([1, 2], dtype=np.uint64))
     assert np.allclose(seen[0], world.observe("ego-v2"))
+
+
+def test_training_against_the_learned_evader_records_its_graph(tmp_path):
+    import hashlib
+
+    from sharkswarm.sim.evaders import SHIPPED_EVADER
+
+    cfg = make_config("tiny", overrides=["evader=heuristic+learned", 'eval_evaders=["learned","random"]'])
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert [r["evader"] for r in rows] == ["heuristic", "learned", "heuristic"]
+    assert rows[-1]["eval_learned"] != "" and "eval_heuristic" not in rows[-1]
+    graphs = json.loads((tmp_path / "config.json").read_text())["evader_graphs"]
+    assert graphs == {"learned": hashlib.sha256(SHIPPED_EVADER.read_bytes()).hexdigest()}
+    with pytest.raises(ValueError, match="unknown evader"):
+        make_config("tiny", overrides=["evader=heuristic+ddpg"])

@@ -1,0 +1,112 @@
+"""The from-scratch design-choice table of docs/results.md: train each row's seeds, then evaluate them.
+
+    python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 400]
+    python tools/scratch_ablation.py eval  [--rows ROW …] [--seeds 1 2] [--episodes 1000] [--seed 2026]
+
+Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
+the literal `paper` preset; runs go to runs/ablation/<row>/seed<k> and resume where they
+stopped (checkpoints), so the grid can be run a piece at a time, several processes at once
+(each on its own rows/seeds). `eval` runs each finished run's best.pt (chosen by its own
+periodic evaluations, on seeds disjoint from the test seeds) on `--episodes` trials of the
+test seed against every evader and prints the table with 95 % Wilson intervals, the mean over
+seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+ROWS = {
+    # the literal paper preset: T = 25, one group, boundary term on, capturer credit, world-v1
+    "paper": ("paper", []),
+    # the fixed recipe
+    "scratch": ("scratch", []),
+    # each choice of the recipe switched back to the paper's
+    "world_frame_obs": ("scratch", ["policy.observation=world-v1"]),
+    "boundary_on": ("scratch", ["boundary_weight=1.0"]),
+    "boundary_0.1": ("scratch", ["boundary_weight=0.1"]),
+    "horizon_25": ("scratch", ["horizon=25"]),
+    "capturer_credit": ("scratch", ["capture_credit=capturer"]),
+    "one_group": ("scratch", ["groups=1"]),
+    # readings the paper leaves open
+    "episode_return": ("scratch", ["returns=episode"]),
+    "applied_logp": ("scratch", ["action_logp=applied"]),
+}
+EVALUATED = ["random", "heuristic", "learned"]
+
+
+def run_dir(root: Path, row: str, seed: int) -> Path:
+    return root / row / f"seed{seed}"
+
+
+def train_rows(args) -> None:
+    import torch
+
+    from sharkswarm.models.magrpo import make_config, train
+
+    torch.set_num_threads(1)
+    for row in args.rows:
+        preset, overrides = ROWS[row]
+        for seed in args.seeds:
+            budget = [f"updates={args.updates}"] if args.updates and row != "paper" else []
+            cfg = make_config(preset, overrides=[*overrides, *budget, f"seed={seed}"])
+            out = run_dir(args.root, row, seed)
+            print(f"{row} seed {seed}: {out}", flush=True)
+            train(cfg, out, progress=False)
+
+
+def eval_rows(args) -> None:
+    from sharkswarm.models.evaluate import evaluate
+    from sharkswarm.sim.world import WorldConfig
+
+    cells = []
+    print(f"best.pt of each run, {args.episodes} trials of seed {args.seed} per evader, 2 pursuers, 60 steps\n")
+    print("| row | seed | " + " | ".join(f"vs {e}" for e in args.evaders) + " | CPU min |")
+    print("|---|---|" + "---|" * len(args.evaders) + "---|")
+    for row in args.rows:
+        per_seed = []
+        for seed in args.seeds:
+            out = run_dir(args.root, row, seed)
+            if not (out / "policy.pt").is_file():
+                print(f"| {row} | {seed} | (not finished) |")
+                continue
+            rates = {}
+            for evader in args.evaders:
+                r, _ = evaluate(str(out / "best.pt"), evader, WorldConfig(), episodes=args.episodes, seed=args.seed)
+                rates[evader] = (r.success_rate, r.ci_low, r.ci_high)
+            cpu = float(list(csv.DictReader((out / "log.csv").open()))[-1]["cpu_s"]) / 60
+            per_seed.append(rates)
+            cells.append(dict(row=row, seed=seed, cpu_min=cpu, **{e: v for e, v in rates.items()}))
+            print(f"| {row} | {seed} | " + " | ".join(f"{100 * p:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"
+                                                      for p, lo, hi in rates.values()) + f" | {cpu:.0f} |",
+                  flush=True)
+        if len(per_seed) > 1:
+            means = [np.mean([s[e][0] for s in per_seed]) for e in args.evaders]
+            print(f"| {row} | mean | " + " | ".join(f"**{100 * m:.1f} %**" for m in means) + " | |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(cells, indent=2) + "\n")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("command", choices=["train", "eval"])
+    parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=list(ROWS), help="table rows")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2], help="training seeds")
+    parser.add_argument("--updates", type=int, default=400,
+                        help="MAGRPO updates per run (0: the preset's; the paper row always runs as written)")
+    parser.add_argument("--root", type=Path, default=Path("runs/ablation"), help="where the runs go")
+    parser.add_argument("--episodes", type=int, default=1000, help="eval: trials per cell")
+    parser.add_argument("--seed", type=int, default=2026, help="eval: the test trials' seed (not used in training)")
+    parser.add_argument("--evaders", nargs="+", default=EVALUATED, help="eval: evaders")
+    parser.add_argument("--json", help="eval: write every cell here")
+    args = parser.parse_args()
+    (train_rows if args.command == "train" else eval_rows)(args)
+
+
+if __name__ == "__main__":
+    main()
