@@ -45,6 +45,7 @@ class EventKind(IntEnum):
     STOP = 3
     ESTOP = 4
     SAFETY = 5  # a safety intervention (wall guard, collision avoidance, …)
+    READY = 6  # a node has reset for an episode (acknowledges its START)
 
 
 def _finite(*values: float) -> None:

@@ -92,7 +92,8 @@ def _run(args) -> None:
     def say(text: str) -> None:
         (display.print if display is not None else print)(text)
 
-    run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
+    run = (MockRun(config, out, print_fn=say) if config.is_mock
+           else LiveRun(config, out, print_fn=say, without_radio=args.without_radio))
     session, supervisor = run.session, run.session.supervisor.supervisor
     if config.is_mock:
         print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
@@ -219,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
     p.add_argument("--realtime", action="store_true",
                    help="pace the mock pool (or a recorded camera video) to the wall clock")
+    p.add_argument("--without-radio", action="store_true",
+                   help="--config: run even if the radio port does not open (the trial is marked as "
+                        "having no radio link)")
     p.set_defaults(func=_run)
 
     p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")

@@ -81,6 +81,8 @@ class RadioSection:
     port: str = MOCK  # "mock" or a serial device / pyserial URL
     repeat_period: float = 0.1  # s between repeats of a robot's command
     failsafe_timeout: float = 1.0  # s: the mock firmware's failsafe
+    connect_timeout_s: float = 2.0  # s: a live run refuses to start if the port is not open by then
+    telemetry_stale_s: float = 0.5  # s without a reply from a robot → its telemetry is stale
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,7 @@ class RunSection:
     seed: int = 0
     realtime: bool = False  # mock: pace to the wall clock
     lockstep_timeout_s: float = 1.0  # mock: wait this long for a tick's commands
+    start_timeout_s: float = 10.0  # give up on nodes that never acknowledge an episode's (repeated) START
 
 
 @dataclass(frozen=True)
@@ -197,7 +200,10 @@ class RuntimeConfig:
                     "safety.max_command_rate_hz": self.safety.max_command_rate_hz,
                     "radio.repeat_period": self.radio.repeat_period,
                     "radio.failsafe_timeout": self.radio.failsafe_timeout,
-                    "run.lockstep_timeout_s": self.run.lockstep_timeout_s}
+                    "radio.connect_timeout_s": self.radio.connect_timeout_s,
+                    "radio.telemetry_stale_s": self.radio.telemetry_stale_s,
+                    "run.lockstep_timeout_s": self.run.lockstep_timeout_s,
+                    "run.start_timeout_s": self.run.start_timeout_s}
         if self.pool.dt is not None:
             positive["pool.dt"] = self.pool.dt
         for name, value in positive.items():

@@ -5,7 +5,8 @@ Tracks; at a control tick the loop waits until every live agent's command for th
 has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`), so results do not
 depend on thread scheduling; then the simulated pool advances one frame period (the
 firmware applies what arrived over RF). An episode ends on capture — tracked (any pursuer
-within R_c of the evader in the tracks) or in the simulator — or at the horizon.
+within R_c of the evader in the tracks) or in the simulator — at the horizon, or on E-stop;
+its result says which, and whether the radio link failed during it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from .config import RuntimeConfig
 from .mock import MockPool
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
-from .team import Team, nearest_pursuer, team_arrays
+from .team import Team, nearest_pursuer, team_arrays, tracked_capture
 
 RESULTS_CSV, RESULTS_JSON = "episodes.csv", "episodes.json"
 
@@ -43,17 +44,22 @@ class EpisodeResult:
     duration_s: float
     frames: int
     lockstep_timeouts: int
+    ended: str = ""  # "capture", "captured in the simulator", "horizon" or "E-stop (…)"
+    link_lost: bool = False  # the radio port failed during the episode (frames unsent or reconnected)
 
     def line(self) -> str:
         sim = (f"simulator: {self.simulator_capture_time_s:.2f} s" if self.captured_in_simulator
                else "simulator: no capture")
         if self.captured:
             what = f"captured by pursuer {self.capturer} at {self.capture_time_s:.2f} s"
+        elif self.ended.startswith("E-stop"):
+            what = f"{self.ended} at {self.duration_s:.2f} s, closest {self.closest_m:.2f} m"
         elif self.captured_in_simulator:
             what = f"captured in the simulator only (tracked closest {self.closest_m:.3f} m)"
         else:
             what = f"escaped until the horizon ({self.duration_s:.1f} s), closest {self.closest_m:.2f} m"
-        return f"episode {self.episode} (seed {self.seed}): {what}; {sim}"
+        link = "; RADIO LINK LOST during the episode" if self.link_lost else ""
+        return f"episode {self.episode} (seed {self.seed}): {what}; {sim}{link}"
 
 
 class MockRun:
@@ -65,18 +71,21 @@ class MockRun:
         policy = load_checked_policy(config)
         self.dt = config.pool.dt or policy.card.dt
         self.team = Team.from_config(config, self.dt)
-        self.pool = MockPool(config, self.team, **({"faults": faults} if faults is not None else {}))
-        if out is not None:
-            write_run_info(out, config, policy.path)
-            self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
-        else:
-            self.frames = None
-        link = SerialLink(self.pool.radio.port, repeat_period=config.radio.repeat_period).start()
-        self.session = Session(config, policy, self.team, link, out)
         self.results: list[EpisodeResult] = []
         self.stop_requested: str | None = None  # set to a reason to end the run after this frame
         self.frame_hooks: list[Callable[[object], None]] = []  # called with each episode loop (fault tests)
         self.camera_frozen = False
+        self.pool = MockPool(config, self.team, **({"faults": faults} if faults is not None else {}))
+        self.frames = self.session = None
+        try:
+            if out is not None:
+                write_run_info(out, config, policy.path)
+                self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
+            link = SerialLink(self.pool.radio.port, repeat_period=config.radio.repeat_period).start()
+            self.session = Session(config, policy, self.team, link, out, clock=lambda: self.pool.time)
+        except BaseException:
+            self._close_devices()
+            raise
 
     # ---- episodes ---------------------------------------------------------------------
     def run(self, episodes: int) -> list[EpisodeResult]:
@@ -92,8 +101,9 @@ class MockRun:
     def episode(self, k: int, seed: int) -> EpisodeResult:
         cfg, pool, session = self.config, self.pool, self.session
         pool.reset(seed)
-        session.supervisor.supervisor.start_episode(k, seed)
-        session.wait_for_episode(k)
+        link = session.link
+        unsent, reconnects = link.unsent, link.reconnects
+        session.start_episode(k, seed, cancelled=lambda: self.stop_requested is not None)
         ticks = ControlTicks(self.dt)
         t0, wall0 = pool.time, time.monotonic()
         closest, capture, timeouts, sim_time = math.inf, None, 0, None
@@ -112,8 +122,8 @@ class MockRun:
                 gap = nearest_pursuer(tracks, self.team)
                 if gap is not None:
                     closest = min(closest, gap[1])
-                    if gap[1] <= cfg.pool.capture_radius:
-                        capture = (gap[0], tracks.stamp - t0)
+                if tracked_capture(tracks, self.team, cfg.pool.capture_radius) is not None:
+                    capture = (gap[0], tracks.stamp - t0)
             if capture is not None or bool(world.captured[0]) or pool.time - t0 >= cfg.pool.horizon_s - 1e-9:
                 break
             if cfg.run.realtime:
@@ -121,13 +131,15 @@ class MockRun:
             pool.step()
             if sim_time is None and world.captured[0]:
                 sim_time = pool.time - t0  # the end of the frame period it happened in
+        ended = ("capture" if capture is not None else self.stop_requested if self.stop_requested
+                 else "captured in the simulator" if world.captured[0] else "horizon")
         if capture is None:
-            session.supervisor.supervisor.end_episode("captured in the simulator" if world.captured[0]
-                                                      else "horizon")
+            session.supervisor.supervisor.end_episode(ended)
+        link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
         return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
                              None if capture is None else capture[0], bool(world.captured[0]),
                              sim_time, closest, pool.time - t0,
-                             round((pool.time - t0) / pool.frame_period) + 1, timeouts)
+                             round((pool.time - t0) / pool.frame_period) + 1, timeouts, ended, link_lost)
 
     def _wait_for_commands(self, stamp: float) -> bool:
         """Wait until every live agent's command stamped `stamp` has been handled by the radio bridge."""
@@ -149,6 +161,7 @@ class MockRun:
                 "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
                          "evader_policy": self.config.policy.evader},
                 "dt": self.dt, "stopped_early": self.stop_requested,
+                "link_lost_episodes": [r.episode for r in self.results if r.link_lost],
                 "supervisor": self.session.supervisor.supervisor.summary(),
                 "radio": dict(self.session.radio.bridge.counts)}
 
@@ -165,10 +178,19 @@ class MockRun:
     def close(self) -> dict:
         """Stop every robot, close nodes and recordings; returns (and writes) the summary."""
         self.session.close()
-        if self.frames is not None:
-            self.frames.close()
-        self.pool.close()
+        self._close_devices()
         summary = self.summary()
         if self.out is not None:
             (self.out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
         return summary
+
+    def _close_devices(self) -> None:
+        if self.frames is not None:
+            self.frames.close()
+        self.pool.close()
+
+    def __enter__(self) -> "MockRun":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

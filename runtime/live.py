@@ -6,6 +6,10 @@ with `run.realtime`, for a recorded video), the agents step on the camera stamps
 radio bridge writes their commands to the serial port. The trial ends on a tracked capture,
 after `pool.horizon_s` of camera time, when the source ends, or on E-stop; closing stops
 every robot. Nodes started elsewhere (`shark-runtime node …`) can join the hub's endpoints.
+
+It refuses to start when the radio port does not open within `radio.connect_timeout_s`
+(`without_radio=True`, `run --without-radio`, runs anyway), and a trial during which the port
+failed says so in its outcome and in summary.json.
 """
 
 from __future__ import annotations
@@ -23,7 +27,12 @@ from .agents import load_checked_policy
 from .config import ConfigError, RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
-from .team import Team, nearest_pursuer
+from .team import Team, nearest_pursuer, tracked_capture
+
+
+class RadioLinkError(ConfigError):
+    """The radio port cannot be opened: the robots would not hear a single command."""
+
 
 @dataclass
 class TrialResult:
@@ -33,36 +42,67 @@ class TrialResult:
     closest_m: float | None  # smallest tracked pursuer–evader distance
     duration_s: float  # camera time
     frames: int
+    link_lost: bool = False  # the radio port failed during the trial (frames unsent, reconnects)
 
     def line(self) -> str:
         closest = "—" if self.closest_m is None else f"{self.closest_m:.2f} m"
-        what = (f"captured by pursuer {self.capturer} at {self.capture_time_s:.2f} s" if self.capturer is not None
-                else f"no capture ({self.ended}), closest {closest}")
-        return f"trial: {what}; {self.frames} frames, {self.duration_s:.1f} s of camera time"
+        if self.capturer is not None:
+            what = f"captured by pursuer {self.capturer} at {self.capture_time_s:.2f} s"
+        elif self.ended.startswith("E-stop"):
+            what = f"{self.ended} at {self.duration_s:.2f} s, closest {closest}"
+        else:
+            what = f"no capture ({self.ended}), closest {closest}"
+        link = "; RADIO LINK LOST during the trial" if self.link_lost else ""
+        return f"trial: {what}; {self.frames} frames, {self.duration_s:.1f} s of camera time{link}"
+
+
+def open_radio(config: RuntimeConfig, without_radio: bool = False) -> SerialLink:
+    """The started serial link; RadioLinkError if its port does not open within radio.connect_timeout_s
+    (unless `without_radio`)."""
+    link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
+    deadline = time.monotonic() + config.radio.connect_timeout_s
+    while not link.connected and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if not link.connected and not without_radio:
+        link.close()
+        raise RadioLinkError(f"radio.port: cannot open {config.radio_url()} within "
+                             f"{config.radio.connect_timeout_s:g} s; no robot would hear a command "
+                             "(fix the port, or run with --without-radio to run anyway)")
+    return link
 
 
 class LiveRun:
     """Camera source, serial link and every node of a session; `run()` runs one trial."""
 
-    def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = print):
+    def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = print,
+                 without_radio: bool = False):
         if config.is_mock:
             raise ConfigError("camera.source: a live run needs a camera (use --mock for the mock pool)")
         self.config, self.out, self.print = config, out, print_fn
         policy = load_checked_policy(config)
         self.team = Team.from_config(config, config.pool.dt or policy.card.dt)
-        self.source = open_source(config.camera_spec(), fps=config.camera.fps)
-        if out is not None:
-            write_run_info(out, config, policy.path)
-        self.frames: FrameRecorder | None = None  # opened at the first frame (its size)
-        link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
-        self.session = Session(config, policy, self.team, link, out)
         self.stop_requested: str | None = None
         self.result: TrialResult | None = None
+        self.frames: FrameRecorder | None = None  # opened at the first frame (its size)
+        self.source = open_source(config.camera_spec(), fps=config.camera.fps)
+        try:
+            link = open_radio(config, without_radio)
+            if out is not None:
+                write_run_info(out, config, policy.path)
+            try:
+                self.session = Session(config, policy, self.team, link, out)
+            except BaseException:
+                link.close()
+                raise
+        except BaseException:
+            self.source.close()
+            raise
 
     def run(self) -> TrialResult:
         cfg, session = self.config, self.session
-        session.supervisor.supervisor.start_episode(0, cfg.run.seed)
-        session.wait_for_episode(0)
+        link = session.link
+        unsent, reconnects = link.unsent, link.reconnects
+        session.start_episode(0, cfg.run.seed, cancelled=lambda: self.stop_requested is not None)
         closest, capture, ended, frames = None, None, None, 0
         t0 = wall0 = None
         stamp = 0.0
@@ -89,21 +129,23 @@ class LiveRun:
             gap = nearest_pursuer(tracks, self.team)
             if gap is not None:
                 closest = gap[1] if closest is None else min(closest, gap[1])
-                if gap[1] <= cfg.pool.capture_radius:
-                    capture, ended = (gap[0], stamp - t0), "capture"
+            if tracked_capture(tracks, self.team, cfg.pool.capture_radius) is not None:
+                capture, ended = (gap[0], stamp - t0), "capture"
             if ended is None and stamp - t0 >= cfg.pool.horizon_s - 1e-9:
                 ended = "horizon"
         if capture is None:
             session.supervisor.supervisor.end_episode(ended)
+        link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
         self.result = TrialResult(ended, None if capture is None else capture[0],
                                   None if capture is None else capture[1], closest,
-                                  0.0 if t0 is None else stamp - t0, frames)
+                                  0.0 if t0 is None else stamp - t0, frames, link_lost)
         self.print(self.result.line())
         return self.result
 
     def summary(self) -> dict:
         r = self.result
         return {"trial": None if r is None else asdict(r),
+                "link_lost": None if r is None else r.link_lost,
                 "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
                          "evader_policy": self.config.policy.evader},
                 "supervisor": self.session.supervisor.supervisor.summary(),

@@ -7,6 +7,8 @@
     supervisor  Tracks, liveliness → events            (supervisor.Supervisor)
 
 A node's callbacks run on Zenoh's threads; each node serialises its own with a lock.
+Tracker, agents and radio reset on the first START of an episode and answer every START
+with READY (runtime/events.py): the supervisor repeats a START until all have answered.
 """
 
 from __future__ import annotations
@@ -20,9 +22,32 @@ from sharkswarm.comms.bus import Bus
 from sharkswarm.vision import FrameSource
 
 from .agents import Agent
+from .events import EpisodeStart, Ready
 from .radio import RadioBridge
-from .supervisor import Supervisor, agent_node_name, parse_start
+from .supervisor import Supervisor, agent_node_name
 from .tracking import TrackerNode
+
+
+class EpisodeFollower:
+    """A node that resets on an episode's first START and acknowledges every START with READY."""
+
+    bus: Bus
+    start: EpisodeStart | None = None  # the episode it last reset for
+    _lock: threading.Lock
+
+    @property
+    def episode(self) -> int | None:
+        return None if self.start is None else self.start.episode
+
+    def follow(self, event: schemas.Event, reset: Callable[[EpisodeStart], None]) -> None:
+        start = EpisodeStart.of(event)
+        if start is None:
+            return
+        with self._lock:
+            if start != self.start:
+                reset(start)
+                self.start = start
+        self.bus.publish(Ready(self.bus.node, start).event(event.stamp))
 
 
 class Periodic:
@@ -43,12 +68,11 @@ class Periodic:
         self._thread.join(timeout=2.0)
 
 
-class AgentNode:
+class AgentNode(EpisodeFollower):
     """An agent on the bus: resets on an episode START, publishes its commands."""
 
     def __init__(self, bus: Bus, agent: Agent):
         self.bus, self.agent = bus, agent
-        self.episode: int | None = None  # the latest episode it reset for
         self.closed = False
         self.on_command: Callable[[schemas.Command, float], None] | None = None  # latency probe
         self.tracks_stamp: float | None = None  # of the latest Tracks handled
@@ -62,11 +86,7 @@ class AgentNode:
         return cls(Bus(bus_config, agent_node_name(agent.robot_id)), agent)
 
     def _event(self, event: schemas.Event) -> None:
-        start = parse_start(event)
-        if start is not None:
-            with self._lock:
-                self.agent.reset(start[1])
-                self.episode = start[0]
+        self.follow(event, lambda start: self.agent.reset(start.seed))
 
     def _tracks(self, tracks: schemas.Tracks) -> None:
         with self._lock:
@@ -84,21 +104,19 @@ class AgentNode:
         self.bus.close()
 
 
-class RadioNode:
+class RadioNode(EpisodeFollower):
     """The radio bridge on the bus; telemetry published every `telemetry_period` s."""
 
     def __init__(self, bus: Bus, bridge: RadioBridge, telemetry_period: float = 0.2):
         self.bus, self.bridge = bus, bridge
-        self.episode: int | None = None
+        self._lock = threading.Lock()
         bus.on_events(self._event)
         bus.on_command(bridge.on_command)
         self._telemetry = Periodic(telemetry_period, bridge.publish_telemetry, "radio-telemetry")
 
     def _event(self, event: schemas.Event) -> None:
         self.bridge.on_event(event)
-        start = parse_start(event)
-        if start is not None:
-            self.episode = start[0]
+        self.follow(event, lambda start: None)  # the bridge itself restarts once per episode
 
     def close(self) -> None:
         self._telemetry.stop()
@@ -111,6 +129,7 @@ class SupervisorNode:
 
     def __init__(self, bus: Bus, supervisor: Supervisor, watchdog_period: float = 0.02):
         self.bus, self.supervisor = bus, supervisor
+        bus.on_events(supervisor.on_event)
         bus.on_tracks(supervisor.on_tracks)
         bus.watch_nodes(supervisor.on_node_join, supervisor.on_node_leave)
         self._watchdog = Periodic(watchdog_period, supervisor.watchdog, "supervisor-watchdog")
@@ -120,12 +139,11 @@ class SupervisorNode:
         self.bus.close()
 
 
-class TrackerBusNode:
+class TrackerBusNode(EpisodeFollower):
     """The tracker on the bus: publishes one Tracks per frame; resets on an episode START."""
 
     def __init__(self, bus: Bus, tracker: TrackerNode):
         self.bus, self.tracker = bus, tracker
-        self.episode: int | None = None
         self.frames = 0
         self.last_stamp: float | None = None  # of the latest Tracks published
         self.on_tracks: Callable[[schemas.Tracks, float], None] | None = None  # (tracks, capture time): status
@@ -133,11 +151,7 @@ class TrackerBusNode:
         bus.on_events(self._event)
 
     def _event(self, event: schemas.Event) -> None:
-        start = parse_start(event)
-        if start is not None:
-            with self._lock:
-                self.tracker.reset()
-                self.episode = start[0]
+        self.follow(event, lambda start: self.tracker.reset())
 
     def process(self, frame, captured: float | None = None) -> schemas.Tracks:
         """Track and publish one frame; `captured`: its perf_counter capture time (default: now)."""

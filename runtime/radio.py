@@ -3,9 +3,16 @@
 It is the last hop before the robots, so it enforces what the supervisor decides: a
 robot stopped by a STOP/CAPTURE event (or everyone, robot −1; E-stop latches) gets RF
 STOP and no further commands until a START event. It also applies the command limits:
-ω and b are clamped to the robot's range and commands faster than the rate limit (in
-camera time, restarted by each episode START) are dropped; the first intervention of each
-kind per robot is a SAFETY event.
+ω and b are clamped to the robot's range, and a command that comes sooner than
+1 / max_command_rate_hz after the robot's last *forwarded* one, on the bridge's own clock
+(never the sender's stamp; restarted by each episode START), is dropped; the first
+intervention of each kind per robot is a SAFETY event.
+
+Robots that get no command (stopped, or before their first) are asked for telemetry with a
+heartbeat each telemetry period. Telemetry is published once per reply received (never a stale sample again); a robot that
+has not replied for `radio.telemetry_stale_s` gets a SAFETY event "telemetry stale" (and
+one when replies resume), and `stale` lists it for the status display. A command written
+while the port is down counts as "unsent (port down)", not as forwarded.
 """
 
 from __future__ import annotations
@@ -20,10 +27,8 @@ from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 
 from .config import RuntimeConfig
-from .supervisor import parse_start
+from .events import ALL, EpisodeStart
 from .team import Team
-
-ALL = -1
 
 
 class RadioBridge:
@@ -40,6 +45,12 @@ class RadioBridge:
         self.max_offset = {i: s.max_offset_rad if s.max_offset_rad is not None else team.profile(i).max_offset
                            for i in team.ids}
         self.min_interval = 1.0 / s.max_command_rate_hz
+        self.telemetry_stale_s = config.radio.telemetry_stale_s
+        self.started_at = time.monotonic()
+        self.stale: set[int] = set()  # robots whose telemetry is stale
+        self._published: dict[int, float] = {}  # robot → receive time of its last published telemetry
+        self.last_forwarded: dict[int, float] = {}  # robot → bridge clock of its last forwarded command
+        self.start: EpisodeStart | None = None  # the current episode
         self.stopped: dict[int, str] = {}  # robot id → why
         self.estopped = False
         self.last_stamp: dict[int, float] = {}  # robot → camera stamp of the last command handled
@@ -55,12 +66,13 @@ class RadioBridge:
             if cmd.robot_id not in self.address:
                 self.counts["unknown robot"] += 1
                 return
-            previous = self.last_stamp.get(cmd.robot_id)
             self.last_stamp[cmd.robot_id] = cmd.stamp
             if self.estopped or cmd.robot_id in self.stopped:
                 self.counts["held (stopped)"] += 1
                 return
-            if previous is not None and cmd.stamp - previous < self.min_interval - 1e-9:
+            now = self.clock()
+            previous = self.last_forwarded.get(cmd.robot_id)
+            if previous is not None and now - previous < self.min_interval - 1e-9:
                 self.counts["dropped (rate limit)"] += 1
                 self._safety("rate", cmd.robot_id, f"commands faster than {1 / self.min_interval:g} Hz dropped")
                 return
@@ -71,7 +83,8 @@ class RadioBridge:
                 self._safety("range", cmd.robot_id, f"command ({cmd.omega:.3f} Hz, {cmd.offset:.3f} rad) clamped")
             self.link.set_command(self.address[cmd.robot_id], omega, offset)
             self.last_command[cmd.robot_id] = (omega, offset)
-            self.counts["forwarded"] += 1
+            self.last_forwarded[cmd.robot_id] = now
+            self.counts["forwarded" if self.link.connected else "unsent (port down)"] += 1
         if self.on_written is not None:
             self.on_written(cmd, time.perf_counter())
 
@@ -79,9 +92,13 @@ class RadioBridge:
     def on_event(self, event: schemas.Event) -> None:
         with self._lock:
             if event.kind == EventKind.START:
-                if parse_start(event) is not None:
-                    self.last_stamp.clear()  # a new episode's first command is not "too fast"
-                if event.robot_id == ALL:
+                start = EpisodeStart.of(event)
+                if start is not None:
+                    if start != self.start:  # its repeats change nothing
+                        self.start = start
+                        self.last_forwarded.clear()  # a new episode's first command is not "too fast"
+                        self.stopped.clear()
+                elif event.robot_id == ALL:
                     self.stopped.clear()
                 else:
                     self.stopped.pop(event.robot_id, None)
@@ -104,14 +121,33 @@ class RadioBridge:
 
     # ---- telemetry --------------------------------------------------------------------
     def publish_telemetry(self) -> None:
-        """Publish the latest telemetry of every robot heard from."""
-        for address, t in list(self.link.telemetry.items()):
+        """Ask the robots that get no command for telemetry (a robot replies to each frame), publish
+        every reply not yet published, and mark robots silent for telemetry_stale_s."""
+        with self._lock:
+            idle = [i for i in self.team.ids if self.estopped or i in self.stopped or i not in self.last_forwarded]
+        for robot in idle:
+            self.link.heartbeat(self.address[robot])
+        now = time.monotonic()  # the serial link stamps replies with the monotonic clock
+        heard = dict(self.link.telemetry)
+        for address, t in heard.items():
             robot = self.robot_of_address.get(address)
-            if robot is None:
+            if robot is None or self._published.get(robot) == t.received:
                 continue
+            self._published[robot] = t.received
             m = t.telemetry
             self.publish(schemas.RobotTelemetry(t.received, robot, m.omega, m.offset, m.last_seq, int(m.failsafe),
                                                 m.battery))
+        for robot in self.team.ids:
+            t = heard.get(self.address[robot])
+            silent = now - (self.started_at if t is None else t.received)
+            if silent > self.telemetry_stale_s and robot not in self.stale:
+                self.stale.add(robot)
+                self.counts["telemetry stale"] += 1
+                self.publish(schemas.Event(self.clock(), EventKind.SAFETY, robot,
+                                           f"robot {robot}: telemetry stale (no reply for {silent:.2f} s)"))
+            elif silent <= self.telemetry_stale_s and robot in self.stale:
+                self.stale.discard(robot)
+                self.publish(schemas.Event(self.clock(), EventKind.SAFETY, robot, f"robot {robot}: telemetry resumed"))
 
     def _safety(self, what: str, robot_id: int, text: str) -> None:
         if (what, robot_id) not in self._warned:

@@ -21,7 +21,7 @@ from sharkswarm.comms import schemas
 from .agents import load_pursuer_policy, make_agents
 from .config import load_config
 from .recording import BUS_FILE, CONFIG_FILE, read_frames, read_messages
-from .supervisor import parse_start
+from .events import EpisodeStart
 from .team import Team
 from .tracking import TrackerNode, on_the_wire
 
@@ -69,9 +69,9 @@ def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0
             last_seq[msg.robot_id] = max(msg.seq, last_seq.get(msg.robot_id, 0))
         elif isinstance(msg, schemas.Tracks):
             tracked_frames.add(msg.frame)
-        elif isinstance(msg, schemas.Event) and parse_start(msg) is not None:
-            episode, seed = parse_start(msg)
-            seeds[episode] = seed
+        elif isinstance(msg, schemas.Event) and EpisodeStart.of(msg) is not None:
+            start = EpisodeStart.of(msg)
+            seeds[start.episode] = start.seed
     report = ReplayReport()
     episode, wall0, stamp0 = None, None, None
     for frame, frame_episode in read_frames(run_dir):

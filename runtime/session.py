@@ -3,7 +3,8 @@
 The hub is a router session listening on the config's `bus.listen` endpoints (a free
 loopback port by default); the nodes are its clients, so each has its own liveliness
 token and nodes started elsewhere (`shark-runtime node …`) can join through the same
-endpoints. `Session.close()` stops everyone's robot first and closes the recorder last.
+endpoints. `Session.close()` stops everyone's robot first and closes the recorder last; a
+session that fails while it is built closes what it had opened before the error leaves it.
 """
 
 from __future__ import annotations
@@ -45,18 +46,26 @@ class Session:
     """Hub, recorder, tracker, one agent per robot, radio bridge and supervisor on one link."""
 
     def __init__(self, config: RuntimeConfig, policy: OnnxPolicy, team: Team, link: SerialLink,
-                 out: Path | None = None):
-        self.config, self.team = config, team
-        hub_config, self.node_config = hub_and_node_configs(config)
-        self.hub = Bus(hub_config, "runtime")
-        self.recorder = BusRecorder(Bus(self.node_config, "recorder"), out / BUS_FILE) if out else None
-        self.supervisor = SupervisorNode(Bus(self.node_config, "supervisor"),
-                                         Supervisor(config, team, self._publisher("supervisor")))
-        self.link = link
-        self.radio = RadioNode(Bus(self.node_config, "radio"), RadioBridge(link, config, team, self._publisher("radio")))
-        self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"),
-                                      TrackerNode.from_config(config))
-        self.agents = [AgentNode.open(self.node_config, agent) for agent in make_agents(config, policy, team)]
+                 out: Path | None = None, clock=time.monotonic):
+        """`clock`: the radio bridge's (its rate limit): the wall clock, or the mock pool's simulated one."""
+        self.config, self.team, self.link = config, team, link
+        self.hub = self.recorder = self.supervisor = self.radio = self.tracker = None
+        self.agents: list[AgentNode] = []
+        tracker, agents = TrackerNode.from_config(config), make_agents(config, policy, team)
+        try:
+            hub_config, self.node_config = hub_and_node_configs(config)
+            self.hub = Bus(hub_config, "runtime")
+            self.recorder = BusRecorder(Bus(self.node_config, "recorder"), out / BUS_FILE) if out else None
+            self.supervisor = SupervisorNode(Bus(self.node_config, "supervisor"),
+                                             Supervisor(config, team, self._publisher("supervisor")))
+            self.radio = RadioNode(Bus(self.node_config, "radio"),
+                                   RadioBridge(link, config, team, self._publisher("radio"), clock))
+            self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"), tracker)
+            for agent in agents:
+                self.agents.append(AgentNode.open(self.node_config, agent))
+        except BaseException:
+            self.close()
+            raise
 
     def _publisher(self, name: str):
         # Late-bound: the node's Bus exists once its constructor returns.
@@ -66,15 +75,13 @@ class Session:
     def nodes(self) -> list:
         return [self.tracker, *self.agents, self.radio]
 
-    def wait_for_episode(self, episode: int, timeout: float = 10.0) -> None:
-        """Block until tracker, agents and radio have reset for `episode` (routes are up)."""
-        deadline = time.monotonic() + timeout
-        def late():
-            return [n.bus.node for n in self.nodes if n.episode != episode and not getattr(n, "closed", False)]
-        while late():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"nodes {late()} did not start episode {episode} within {timeout} s")
-            time.sleep(0.002)
+    def start_episode(self, episode: int, seed: int, cancelled=lambda: False) -> bool:
+        """Announce `episode` and block until tracker, agents and radio have acknowledged it (the
+        supervisor repeats the START meanwhile); False if E-stopped or `cancelled()` first.
+        TimeoutError after `run.start_timeout_s`."""
+        supervisor = self.supervisor.supervisor
+        supervisor.start_episode(episode, seed)
+        return supervisor.wait_ready(self.config.run.start_timeout_s, cancelled)
 
     def drain(self, timeout: float = 2.0) -> bool:
         """Wait until the live agents have handled the last Tracks and the recorder holds it and their commands."""
@@ -93,15 +100,20 @@ class Session:
         return True
 
     def close(self) -> None:
-        self.drain()
-        self.supervisor.supervisor.shutdown()
+        """Stop every robot and close every node, the link and the hub (also a half-built session)."""
+        if self.tracker is not None:
+            self.drain()
+        if self.supervisor is not None:
+            self.supervisor.supervisor.shutdown()
         for agent in self.agents:
             agent.close()
-        self.tracker.close()
-        self.supervisor.close()
+        for node in (self.tracker, self.supervisor):
+            if node is not None:
+                node.close()
         time.sleep(0.05)  # let the shutdown STOP reach the recorder
-        self.radio.close()
-        if self.recorder is not None:
-            self.recorder.close()
+        for node in (self.radio, self.recorder):
+            if node is not None:
+                node.close()
         self.link.close()
-        self.hub.close()
+        if self.hub is not None:
+            self.hub.close()

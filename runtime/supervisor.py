@@ -6,10 +6,16 @@ camera time) or lost, it is tracked outside the geofence, its agent's liveliness
 is gone, no tracks at all arrived for `camera_timeout_s` of wall time (frozen camera:
 everyone), a capture (everyone, until the next episode), E-stop (everyone, latched) and
 shutdown. The radio bridge applies the STOP/START events; `summary()` counts them.
+
+Episodes start with a handshake (runtime/events.py): `start_episode` announces the START
+and the watchdog repeats it every `START_REPEAT_S` until every expected node (tracker,
+radio, one agent per robot; a node that was seen and left is not waited for) has answered
+READY; `wait_ready` blocks until then, for an E-stop, or for a deadline.
 """
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from collections import Counter
@@ -19,26 +25,20 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 
 from .config import RuntimeConfig
-from .team import Team, nearest_pursuer
+from .events import ALL, EpisodeStart, Ready
+from .team import Team, tracked_capture
 
-ALL = -1
 AGENT_PREFIX = "agent-"
+START_REPEAT_S = 0.2  # s between repeats of an unacknowledged episode START
 
 
 def agent_node_name(robot_id: int) -> str:
     return f"{AGENT_PREFIX}{robot_id}"
 
 
-def start_event_text(episode: int, seed: int) -> str:
-    return f"episode {episode} seed {seed}"
-
-
-def parse_start(event: schemas.Event) -> tuple[int, int] | None:
-    """(episode, seed) of an episode START event, else None."""
-    if event.kind != EventKind.START or event.robot_id != ALL or not event.text.startswith("episode "):
-        return None
-    words = event.text.split()
-    return int(words[1]), int(words[3])
+def expected_nodes(team: Team) -> tuple[str, ...]:
+    """The nodes an episode waits for: tracker, radio and one agent per robot."""
+    return ("tracker", "radio", *(agent_node_name(i) for i in team.ids))
 
 
 class Supervisor:
@@ -58,18 +58,58 @@ class Supervisor:
         self.shut_down = False
         self.interventions: Counter[str] = Counter()
         self.log: list[schemas.Event] = []
-        self._lock = threading.RLock()
+        self.expected = expected_nodes(team)
+        self.run_id = secrets.token_hex(4)
+        self.start: EpisodeStart | None = None  # the current episode
+        self.ready: set[str] = set()  # nodes that acknowledged its START
+        self.gone: set[str] = set()  # nodes seen on the bus that left it
+        self._last_start_wall = 0.0
+        self._ready_changed = threading.Condition(threading.RLock())
+        self._lock = self._ready_changed
 
     # ---- episodes ---------------------------------------------------------------------
     def start_episode(self, episode: int, seed: int) -> None:
-        """Clear every reason but E-stop and announce the episode (agents and tracker reset on it)."""
+        """Clear every reason but E-stop and a gone agent; announce the episode (repeated until READY)."""
         with self._lock:
             for reasons in self.reasons.values():
-                reasons.clear()
+                reasons.intersection_update({"agent gone"})
             self.last_seen.clear()
             self.captured = False
             self.last_tracks_wall = None
-            self._emit(EventKind.START, ALL, start_event_text(episode, seed))
+            self.start, self.ready = EpisodeStart(episode, seed, self.run_id), set()
+            self._announce()
+
+    def missing(self) -> list[str]:
+        """Expected nodes that have not acknowledged the current episode's START."""
+        with self._lock:
+            return [n for n in self.expected if n not in self.ready and n not in self.gone]
+
+    def wait_ready(self, timeout: float, cancelled: Callable[[], bool] = lambda: False) -> bool:
+        """Block until every expected node is READY (True), or E-stop/`cancelled()` (False).
+
+        TimeoutError naming the nodes that did not answer after `timeout` s of repeated STARTs."""
+        deadline = time.monotonic() + timeout
+        with self._ready_changed:
+            while self.missing():
+                if self.estopped or cancelled():
+                    return False
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"nodes {self.missing()} did not acknowledge the START of episode "
+                                       f"{self.start.episode} within {timeout:g} s (repeated every "
+                                       f"{START_REPEAT_S} s)")
+                self._ready_changed.wait(min(left, 0.05))
+            return not self.estopped
+
+    def on_event(self, event: schemas.Event) -> None:
+        """Bus events: a node's READY for the current episode."""
+        ready = Ready.of(event)
+        if ready is None:
+            return
+        with self._ready_changed:
+            if ready.start == self.start:
+                self.ready.add(ready.node)
+                self._ready_changed.notify_all()
 
     def end_episode(self, why: str) -> None:
         """Stop every robot at the end of an episode without a tracked capture."""
@@ -94,28 +134,35 @@ class Supervisor:
                 self._set(i, "stale track", p is not None and stale)
                 outside = p is not None and max(abs(p.x), abs(p.y)) > self.safety.geofence_m
                 self._set(i, "geofence", outside)
-            gap = nearest_pursuer(tracks, self.team)
-            if gap is not None and gap[1] <= self.capture_radius and not self.captured:
+            gap = tracked_capture(tracks, self.team, self.capture_radius)
+            if gap is not None and not self.captured:
                 self.captured = True
                 self._emit(EventKind.CAPTURE, gap[0], f"pursuer {gap[0]} within {gap[1]:.3f} m of the evader", "capture")
                 for reasons in self.reasons.values():
                     reasons.add("capture")
 
     def on_node_join(self, name: str) -> None:
-        robot = self._robot_of_node(name)
-        if robot is not None:
-            with self._lock:
+        with self._lock:
+            self.gone.discard(name)
+            robot = self._robot_of_node(name)
+            if robot is not None:
                 self._set(robot, "agent gone", False)
 
     def on_node_leave(self, name: str) -> None:
-        robot = self._robot_of_node(name)
-        if robot is not None and not self.shut_down:
-            with self._lock:
+        with self._ready_changed:
+            self.gone.add(name)
+            self._ready_changed.notify_all()
+            robot = self._robot_of_node(name)
+            if robot is not None and not self.shut_down:
                 self._set(robot, "agent gone", True)
 
     def watchdog(self) -> None:
-        """Call periodically: no tracks for camera_timeout_s of wall time → stop everyone."""
+        """Call periodically: repeats an unacknowledged START; no tracks for camera_timeout_s of wall
+        time → stop everyone."""
         with self._lock:
+            if self.start is not None and self.missing() and \
+                    self.wall_clock() - self._last_start_wall >= START_REPEAT_S:
+                self._announce()
             if self.last_tracks_wall is None:
                 return
             silent = self.wall_clock() - self.last_tracks_wall
@@ -139,6 +186,10 @@ class Supervisor:
         return {"interventions": dict(self.interventions), "estopped": self.estopped}
 
     # ---- helpers ----------------------------------------------------------------------
+    def _announce(self) -> None:
+        self._last_start_wall = self.wall_clock()
+        self._emit(EventKind.START, ALL, self.start.event(self.stamp).text)
+
     def _robot_of_node(self, name: str) -> int | None:
         if name.startswith(AGENT_PREFIX) and name[len(AGENT_PREFIX):].isdigit():
             robot = int(name[len(AGENT_PREFIX):])

@@ -1,16 +1,18 @@
-"""The radio bridge's rate limit works in camera time and restarts with each episode."""
+"""The radio bridge: the rate limit counts forwarded commands on the bridge's clock; telemetry is never stale."""
+
+from types import SimpleNamespace
 
 from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.runtime.config import mock_config
+from sharkswarm.runtime.events import EpisodeStart
 from sharkswarm.runtime.radio import ALL, RadioBridge
-from sharkswarm.runtime.supervisor import start_event_text
 from sharkswarm.runtime.team import Team
 
 
 class _Link:
     def __init__(self):
-        self.sent = []
+        self.sent, self.heartbeats, self.telemetry, self.connected = [], [], {}, True
 
     def set_command(self, address, omega, offset):
         self.sent.append((address, omega, offset))
@@ -18,15 +20,87 @@ class _Link:
     def stop(self, address=None):
         pass
 
+    def heartbeat(self, address):
+        self.heartbeats.append(address)
 
-def test_rate_limit_drops_fast_commands_but_not_a_new_episodes_first():
-    config = mock_config(2)
-    link, events = _Link(), []
-    bridge = RadioBridge(link, config, Team.from_config(config, 0.5), events.append)
+
+class _Clock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def _bridge(**safety):
+    config = mock_config(2, safety=safety)
+    link, events, clock = _Link(), [], _Clock()
+    return RadioBridge(link, config, Team.from_config(config, 0.5), events.append, clock=clock), link, events, clock
+
+
+def test_12_hz_commands_against_a_10_hz_limit_forward_every_other_one():
+    bridge, link, events, clock = _bridge(max_command_rate_hz=10.0)
+    for k in range(36):
+        clock.now = 100.0 + k / 12
+        bridge.on_command(schemas.Command(k / 12, 0, k + 1, 1.0 + k / 100, 0.1))
+    # a dropped command does not restart the window: 0, 2, 4, … are ≥ 1/10 s after the last forwarded one
+    assert [omega for _, omega, _ in link.sent] == [1.0 + k / 100 for k in range(0, 36, 2)]
+    assert bridge.counts["forwarded"] == 18 and bridge.counts["dropped (rate limit)"] == 18
+    assert [e.kind for e in events] == [EventKind.SAFETY]  # the first drop is reported once
+
+
+def test_a_future_stamped_command_does_not_block_the_next():
+    bridge, link, events, clock = _bridge()
+    bridge.on_command(schemas.Command(1e6, 0, 1, 1.0, 0.1))  # a sender's clock far ahead
+    clock.now += 0.5
+    bridge.on_command(schemas.Command(10.0, 0, 2, 1.5, 0.1))
+    assert [omega for _, omega, _ in link.sent] == [1.0, 1.5]
+
+
+def test_a_new_episodes_first_command_is_not_too_fast_and_repeated_starts_change_nothing():
+    bridge, link, events, clock = _bridge()
     bridge.on_command(schemas.Command(10.0, 0, 1, 1.0, 0.1))
+    clock.now += 0.05
     bridge.on_command(schemas.Command(10.05, 0, 2, 1.0, 0.1))  # 20 Hz > 10 Hz: dropped
     assert len(link.sent) == 1 and bridge.counts["dropped (rate limit)"] == 1
-    bridge.on_event(schemas.Event(10.05, EventKind.START, ALL, start_event_text(1, 1)))
+    start = EpisodeStart(1, 1, "run").event(10.05)
+    bridge.on_event(start)
     bridge.on_command(schemas.Command(10.05, 0, 3, 1.0, 0.1))  # the next episode's first command
-    assert len(link.sent) == 2 and bridge.counts["dropped (rate limit)"] == 1
-    assert [e.kind for e in events] == [EventKind.SAFETY]
+    assert len(link.sent) == 2
+    bridge.on_event(schemas.Event(10.1, EventKind.STOP, 0, "robot 0: stale track"))
+    bridge.on_event(start)  # a repeat of the same START does not release robot 0
+    assert 0 in bridge.stopped
+
+
+def test_a_command_written_while_the_port_is_down_is_not_counted_as_forwarded():
+    bridge, link, events, clock = _bridge()
+    link.connected = False
+    bridge.on_command(schemas.Command(10.0, 0, 1, 1.0, 0.1))
+    assert bridge.counts["forwarded"] == 0 and bridge.counts["unsent (port down)"] == 1
+
+
+def test_telemetry_is_published_once_per_reply_and_marks_itself_stale(monkeypatch):
+    import sharkswarm.runtime.radio as radio
+    wall = _Clock()
+    monkeypatch.setattr(radio.time, "monotonic", wall)
+    bridge, link, events, clock = _bridge()
+    reply = SimpleNamespace(omega=1.0, offset=0.0, last_seq=3, failsafe=1, battery=7.4)
+    link.telemetry = {a: SimpleNamespace(received=wall.now, telemetry=reply) for a in (0, 1, 2)}
+    bridge.publish_telemetry()
+    bridge.publish_telemetry()  # nothing new: nothing republished
+    assert sum(isinstance(m, schemas.RobotTelemetry) for m in events) == 3
+    assert set(link.heartbeats) == {0, 1, 2}  # no robot commanded yet: asked for telemetry
+    wall.now += 0.6  # no reply for 0.6 s > radio.telemetry_stale_s = 0.5 s
+    bridge.publish_telemetry()
+    stale = [e for e in events if isinstance(e, schemas.Event) and "telemetry stale" in e.text]
+    assert {e.robot_id for e in stale} == {0, 1, 2} and bridge.stale == {0, 1, 2}
+    link.telemetry[0] = SimpleNamespace(received=wall.now, telemetry=reply)
+    bridge.publish_telemetry()
+    assert bridge.stale == {1, 2} and any("telemetry resumed" in getattr(e, "text", "") for e in events)
+
+
+def test_everyone_stop_event_holds_every_robot():
+    bridge, link, events, clock = _bridge()
+    bridge.on_event(schemas.Event(1.0, EventKind.ESTOP, ALL, "E-stop: key"))
+    bridge.on_command(schemas.Command(1.0, 0, 1, 1.0, 0.1))
+    assert link.sent == [] and bridge.counts["held (stopped)"] == 1
