@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import re
 import threading
 from dataclasses import dataclass
 from typing import Callable
@@ -27,6 +28,21 @@ import zenoh
 from . import schemas
 
 log = logging.getLogger(__name__)
+
+
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})(#.*)?$")
+
+
+class BusError(ValueError):
+    """The bus cannot be joined (bad endpoint, port in use, nothing listening); the message names the endpoints."""
+
+
+def check_endpoint(endpoint: str, where: str = "endpoint") -> None:
+    """ValueError unless `endpoint` is `proto/host:port` (tcp, udp, tls, quic; port 0–65535)."""
+    m = ENDPOINT.match(endpoint) if isinstance(endpoint, str) else None
+    if m is None or int(m.group(3)) > 65535:
+        raise ValueError(f"{where} endpoint {endpoint!r} is not proto/host:port "
+                         "(e.g. 'tcp/127.0.0.1:7447'; proto tcp, udp, tls or quic; port 0–65535)")
 
 
 @dataclass(frozen=True)
@@ -41,6 +57,7 @@ class BusConfig:
     multicast_scouting: bool = False
     lease: float = 0.5  # s: a silent link is declared dead after this
     keep_alive: int = 4  # keep-alive messages per lease
+    connect_timeout: float = 0.0  # s a client keeps retrying its connect endpoints at start (0: fail at once)
     # Zenoh's low-latency unicast transport: no batching pipeline and no QoS priorities,
     # messages up to one batch (64 KB). Negotiated per link (a mixed pair still talks); it
     # lowers the loopback p99 when both ends use it (docs/benchmarks.md, "Comms").
@@ -55,6 +72,11 @@ class BusConfig:
                 raise ValueError(f"bus {name} {value!r} is not a plain key expression chunk")
         object.__setattr__(self, "listen", tuple(self.listen))
         object.__setattr__(self, "connect", tuple(self.connect))
+        for name in ("listen", "connect"):
+            for endpoint in getattr(self, name):
+                check_endpoint(endpoint, f"bus {name}")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("bus mode client needs a connect endpoint (the router's)")
 
     @classmethod
     def from_dict(cls, data: dict) -> "BusConfig":
@@ -68,6 +90,10 @@ class BusConfig:
         c.insert_json5("mode", json.dumps(self.mode))
         c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.connect_timeout > 0:
+            c.insert_json5("connect/timeout_ms", json.dumps(round(self.connect_timeout * 1000)))
+            c.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 500,
+                                                        "period_increase_factor": 2}))
         c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         c.insert_json5("transport/link/tx/lease", json.dumps(round(self.lease * 1000)))
         c.insert_json5("transport/link/tx/keep_alive", json.dumps(self.keep_alive))
@@ -113,7 +139,11 @@ class Bus:
     def __init__(self, config: BusConfig, node: str):
         self.config, self.node = config, node
         self.keys = Keys.of(config)
-        self.session = zenoh.open(config.zenoh_config())
+        try:
+            self.session = zenoh.open(config.zenoh_config())
+        except zenoh.ZError as err:
+            raise BusError(f"node {node!r} cannot join the bus as a {config.mode} (listen {list(config.listen)}, "
+                           f"connect {list(config.connect)}): {str(err).split(' at /')[0]}") from None
         self._closed = False
         self._lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}

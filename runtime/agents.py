@@ -71,6 +71,10 @@ def model_differences(policy: OnnxPolicy, config: RuntimeConfig) -> list[str]:
     for r in config.pursuers[1:]:
         if r.motion_profile(config.base_dir).to_dict() != pursuer:
             out.append(f"robot {r.id}: pursuers with different motion profiles cannot share one model")
+    dt = config.pool.dt or card.dt
+    if config.safety.max_command_rate_hz < 1.0 / dt - 1e-9:
+        out.append(f"safety.max_command_rate_hz: {config.safety.max_command_rate_hz:g} Hz is below the control "
+                   f"rate {1.0 / dt:g} Hz (dt = {dt} s): the radio bridge would drop the policy's commands")
     return out
 
 

@@ -133,21 +133,26 @@ def _run(args) -> None:
 
 def _check(args) -> None:
     from .agents import load_checked_policy
-    from .config import ConfigError, load_config
+    from .config import ConfigError, check_devices, load_config
+    from .tracking import load_calibration
 
     config = load_config(args.config)
     try:
         policy = load_checked_policy(config)
-    except ConfigError as err:
+        check_devices(config)
+        load_calibration(config)
+    except (ConfigError, CalibrationError) as err:
         raise ConfigError(f"{args.config}: {err}") from None
     print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
           f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
 
 
 def _node(args) -> None:
+    from .config import load_config
     from .standalone import run_node
 
-    run_node(args.kind, _config(args), args.robot)
+    run_node(args.kind, load_config(args.config), args.robot, without_radio=args.without_radio,
+             print_fn=lambda text: print(text, flush=True))
 
 
 def _replay(args) -> None:
@@ -225,14 +230,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "having no radio link)")
     p.set_defaults(func=_run)
 
-    p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")
-    p.add_argument("kind", choices=["tracker", "agent", "radio", "supervisor"])
+    p = commands.add_parser("node", help="run one node alone: a run split across computers (docs/runtime.md)")
+    p.add_argument("kind", choices=["supervisor", "tracker", "agent", "radio"],
+                   help="supervisor: the bus router, runs the episodes; the others connect to it")
+    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
     p.add_argument("--robot", type=int, help="agent: the robot id")
-    _add_config_args(p)
+    p.add_argument("--without-radio", action="store_true", help="radio: run even if the port does not open")
     p.set_defaults(func=_node)
 
-    p = commands.add_parser("check", help="validate a config and the model card against it")
-    p.add_argument("config")
+    p = commands.add_parser("check", help="validate a config, its files and devices, and the model card against it")
+    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
     p.set_defaults(func=_check)
 
     p = commands.add_parser("replay", help="recorded frames through tracker and agents; compare the commands")

@@ -10,6 +10,8 @@ field as `section.key` (robots as `robots[i].key`).
 from __future__ import annotations
 
 import dataclasses
+import math
+import stat
 import tomllib
 import types
 import typing
@@ -18,14 +20,20 @@ from pathlib import Path
 
 import tomli_w
 
+from sharkswarm.comms import frame as rf
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
-from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS
+from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
 
 MOCK = "mock"
 ROLES = ("pursuer", "evader")
 EVADER_POLICIES = ("heuristic", "random")
 DEFAULT_PROFILES = {"pursuer": PURSUER_PROFILE, "evader": EVADER_PROFILE}
+GEOFENCE_MARGIN_M = 0.5  # the geofence lies at most this far beyond the walls
+MIN_START_DISTANCE_M = WorldConfig.min_start_distance  # pursuers start at least this far from the evader
+MAX_WIRE_OMEGA_HZ = 0xFFFF / rf.OMEGA_SCALE  # what a SET_CPG frame can carry
+MAX_WIRE_OFFSET_RAD = 0x7FFF / rf.OFFSET_SCALE
+NODE_CONNECT_TIMEOUT_S = 30.0  # a standalone node waits this long for the router unless bus.connect_timeout
 
 
 class ConfigError(ValueError):
@@ -137,6 +145,19 @@ class RuntimeConfig:
     def bus_config(self) -> BusConfig:
         return BusConfig.from_dict({"pool": self.pool.name, **self.bus})
 
+    def hub_bus_config(self) -> BusConfig:
+        """The bus router (the one-process runtime, or `node supervisor`): listens on bus.listen."""
+        return dataclasses.replace(self.bus_config(), mode="router", connect=())
+
+    def node_bus_config(self) -> BusConfig:
+        """A standalone node: a client of the router at bus.connect, waiting for it up to bus.connect_timeout."""
+        base = self.bus_config()
+        if not base.connect:
+            raise ConfigError("bus.connect: a standalone node needs the endpoint of the supervisor's router "
+                              "(e.g. connect = [\"tcp/127.0.0.1:7447\"])")
+        return dataclasses.replace(base, mode="client", listen=(),
+                                   connect_timeout=base.connect_timeout or NODE_CONNECT_TIMEOUT_S)
+
     def camera_spec(self) -> str:
         """camera.source for vision.open_source: an index or URL as is, a file or folder resolved next to the config."""
         source = self.camera.source
@@ -162,7 +183,16 @@ class RuntimeConfig:
         return config
 
     def validate(self) -> None:
-        """Cross-field checks (types are checked on construction from a table)."""
+        """Cross-field checks and physical sense (types and finiteness are checked on construction)."""
+        for i, r in enumerate(self.robots):
+            if r.role not in ROLES:
+                raise ConfigError(f"robots[{i}].role: must be one of {ROLES}, got {r.role!r}")
+            if not 0 <= r.id <= 49:
+                raise ConfigError(f"robots[{i}].id: must be in 0–49 (DICT_4X4_50 markers), got {r.id}")
+            if r.marker is not None and not 0 <= r.marker <= 49:
+                raise ConfigError(f"robots[{i}].marker: must be in 0–49 (DICT_4X4_50 markers), got {r.marker}")
+            if r.radio_address is not None and not 0 <= r.radio_address <= rf.MAX_ROBOT_ID:
+                raise ConfigError(f"robots[{i}].radio_address: must be in 0–{rf.MAX_ROBOT_ID}, got {r.radio_address}")
         roles = [r.role for r in self.robots]
         if roles.count("evader") != 1:
             raise ConfigError(f"robots: need exactly one evader, got {roles.count('evader')}")
@@ -174,10 +204,6 @@ class RuntimeConfig:
             if len(set(values)) != len(values):
                 raise ConfigError(f"robots: {what} values {values} are not unique")
         for i, r in enumerate(self.robots):
-            if r.role not in ROLES:
-                raise ConfigError(f"robots[{i}].role: must be one of {ROLES}, got {r.role!r}")
-            if not 0 <= r.id <= 49:
-                raise ConfigError(f"robots[{i}].id: must be in 0–49 (DICT_4X4_50 markers), got {r.id}")
             try:
                 r.motion_profile(self.base_dir)
             except (ValueError, FileNotFoundError, tomllib.TOMLDecodeError) as err:
@@ -204,20 +230,60 @@ class RuntimeConfig:
                     "radio.telemetry_stale_s": self.radio.telemetry_stale_s,
                     "run.lockstep_timeout_s": self.run.lockstep_timeout_s,
                     "run.start_timeout_s": self.run.start_timeout_s}
-        if self.pool.dt is not None:
-            positive["pool.dt"] = self.pool.dt
+        for name, value in (("pool.dt", self.pool.dt), ("safety.max_omega_hz", self.safety.max_omega_hz),
+                            ("safety.max_offset_rad", self.safety.max_offset_rad)):
+            if value is not None:
+                positive[name] = value
         for name, value in positive.items():
             if not value > 0:
                 raise ConfigError(f"{name}: must be > 0, got {value}")
-        if self.safety.geofence_m < self.pool.half_size:
-            raise ConfigError(f"safety.geofence_m: {self.safety.geofence_m} m is inside the pool "
-                              f"(pool.half_size = {self.pool.half_size} m)")
+        for name, value in (("camera.width", self.camera.width), ("camera.height", self.camera.height)):
+            if value < 1:
+                raise ConfigError(f"{name}: must be >= 1 pixel, got {value}")
+        for name, value in (("camera.noise_std", self.camera.noise_std),
+                            ("camera.blur_sigma_px", self.camera.blur_sigma_px), ("run.seed", self.run.seed)):
+            if value < 0:
+                raise ConfigError(f"{name}: must be >= 0, got {value}")
+        h = self.pool.half_size
+        if not h <= self.safety.geofence_m <= h + GEOFENCE_MARGIN_M:
+            raise ConfigError(f"safety.geofence_m: {self.safety.geofence_m} m must lie between the walls "
+                              f"(pool.half_size = {h} m) and {GEOFENCE_MARGIN_M} m beyond them "
+                              "(the tracker holds robots inside the walls: a fence further out never triggers)")
+        if self.pool.capture_radius >= MIN_START_DISTANCE_M:
+            raise ConfigError(f"pool.capture_radius: {self.pool.capture_radius} m must be below the "
+                              f"{MIN_START_DISTANCE_M} m pursuers start from the evader (every episode would "
+                              "start captured)")
+        if self.safety.max_omega_hz is not None and self.safety.max_omega_hz > MAX_WIRE_OMEGA_HZ:
+            raise ConfigError(f"safety.max_omega_hz: {self.safety.max_omega_hz} Hz is above the RF protocol's "
+                              f"{MAX_WIRE_OMEGA_HZ:g} Hz")
+        if self.safety.max_offset_rad is not None and self.safety.max_offset_rad > MAX_WIRE_OFFSET_RAD:
+            raise ConfigError(f"safety.max_offset_rad: {self.safety.max_offset_rad} rad is above the RF "
+                              f"protocol's {MAX_WIRE_OFFSET_RAD:g} rad")
         if self.run.episodes < 1:
             raise ConfigError(f"run.episodes: must be >= 1, got {self.run.episodes}")
+        if "mode" in self.bus or "pool" in self.bus:
+            raise ConfigError("bus: the runtime sets mode (the supervisor or one-process run is the router, every "
+                              "other node its client) and pool (pool.name); remove bus."
+                              + ("mode" if "mode" in self.bus else "pool"))
         try:
             self.bus_config()
         except (ValueError, TypeError) as err:
             raise ConfigError(f"bus: {err}") from None
+
+
+def check_devices(config: RuntimeConfig) -> None:
+    """ConfigError unless the camera source and radio port a live run opens are there (`check`)."""
+    if config.is_mock:
+        return
+    source = config.camera.source
+    if not (source.isdigit() or "://" in source) and not Path(config.camera_spec()).exists():
+        raise ConfigError(f"camera.source: {config.camera_spec()} does not exist")
+    if "://" not in config.radio.port:
+        port = Path(config.radio_url())
+        if not port.exists():
+            raise ConfigError(f"radio.port: {port} does not exist (is the radio plugged in?)")
+        if not stat.S_ISCHR(port.stat().st_mode):
+            raise ConfigError(f"radio.port: {port} is not a serial device")
 
 
 def load_config(path: str | Path) -> RuntimeConfig:
@@ -285,6 +351,8 @@ def _value(kind, value, name: str):
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: must be a finite number, got {value!r}")
         return float(value)
     if kind is int and isinstance(value, bool) or not isinstance(value, kind):
         raise ConfigError(f"{name}: expected {_type_name(kind)}, got {type(value).__name__} {value!r}")

@@ -28,6 +28,7 @@ from .config import ConfigError, RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
 from .team import Team, nearest_pursuer, tracked_capture
+from .tracking import Pacer
 
 
 class RadioLinkError(ConfigError):
@@ -104,7 +105,7 @@ class LiveRun:
         unsent, reconnects = link.unsent, link.reconnects
         session.start_episode(0, cfg.run.seed, cancelled=lambda: self.stop_requested is not None)
         closest, capture, ended, frames = None, None, None, 0
-        t0 = wall0 = None
+        t0, pacer = None, Pacer()
         stamp = 0.0
         while ended is None:
             if self.stop_requested:
@@ -116,9 +117,9 @@ class LiveRun:
                 ended = "camera source ended"
                 break
             if t0 is None:
-                t0, wall0 = frame.timestamp, time.monotonic()
+                t0 = frame.timestamp
             if cfg.run.realtime:
-                time.sleep(max(0.0, wall0 + (frame.timestamp - t0) - time.monotonic()))
+                time.sleep(pacer.delay(frame.timestamp))
             tracks = session.tracker.process(frame, captured)
             if self.out is not None:
                 if self.frames is None:

@@ -25,7 +25,7 @@ from .agents import Agent
 from .events import EpisodeStart, Ready
 from .radio import RadioBridge
 from .supervisor import Supervisor, agent_node_name
-from .tracking import TrackerNode
+from .tracking import Pacer, TrackerNode
 
 
 class EpisodeFollower:
@@ -167,12 +167,15 @@ class TrackerBusNode(EpisodeFollower):
 
     def run(self, source: FrameSource, stop: threading.Event,
             on_frame: Callable[[object], None] | None = None) -> None:
-        """Track every frame of a live source until it ends or `stop` is set."""
+        """Track every frame of a source, paced to its camera clock, until it ends or `stop` is set."""
+        pacer = Pacer()
         while not stop.is_set():
             frame = source.read()
-            captured = time.perf_counter()
             if frame is None:
                 return
+            if stop.wait(pacer.delay(frame.timestamp)):
+                return
+            captured = time.perf_counter()
             if on_frame is not None:
                 on_frame(frame)
             self.process(frame, captured)

@@ -9,6 +9,7 @@ session that fails while it is built closes what it had opened before the error 
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import time
 from pathlib import Path
@@ -35,11 +36,11 @@ def free_endpoint() -> str:
 
 def hub_and_node_configs(config: RuntimeConfig) -> tuple[BusConfig, BusConfig]:
     """(the hub's router config, the nodes' client config) for a one-process run."""
-    base = config.bus_config()
-    listen = base.listen or (free_endpoint(),)
-    fields = {"pool": base.pool, "prefix": base.prefix, "lease": base.lease, "keep_alive": base.keep_alive}
-    return (BusConfig(mode="router", listen=listen, connect=base.connect, **fields),
-            BusConfig(mode="client", connect=tuple(e.replace("0.0.0.0", "127.0.0.1") for e in listen), **fields))
+    hub = config.hub_bus_config()
+    if not hub.listen:
+        hub = dataclasses.replace(hub, listen=(free_endpoint(),))
+    return hub, dataclasses.replace(hub, mode="client", listen=(),
+                                    connect=tuple(e.replace("0.0.0.0", "127.0.0.1") for e in hub.listen))
 
 
 class Session:

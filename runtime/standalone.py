@@ -1,53 +1,183 @@
-"""`shark-runtime node KIND`: one node alone on the configured bus, until Ctrl-C or SIGTERM."""
+"""`shark-runtime node KIND --config pool.toml`: one node alone, for a run split across computers.
+
+Topology: the supervisor is the bus router, listening on `bus.listen`; every other node
+(tracker, radio, one agent per robot) is its client, connecting to `bus.connect` (the
+supervisor computer's address; on one machine the same loopback endpoint) and waiting up to
+`bus.connect_timeout` for it. Only the endpoints change between one machine and several.
+
+The supervisor runs the episodes: it announces each START and waits (printing whom for)
+until every node has answered READY, then ends it on a tracked capture, after
+`pool.horizon_s` of camera time, or on E-stop, and starts the next, `run.episodes` in all;
+then it stops every robot and exits. The tracker tracks its camera paced to the frames'
+clock. Every node prints what it does; SIGINT or SIGTERM ends it (the supervisor's first
+stops every robot, as an E-stop) and it exits within a second.
+"""
 
 from __future__ import annotations
 
 import signal
 import threading
+import time
+from typing import Callable
 
+from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus
-from sharkswarm.comms.serial_link import SerialLink
+from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import open_source
 
-from .agents import EvaderAgent, PursuerAgent, PursuerBatch, load_pursuer_policy
+from .agents import EvaderAgent, PursuerAgent, PursuerBatch, load_checked_policy
 from .config import ConfigError, RuntimeConfig
-from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
+from .events import EpisodeStart
+from .live import open_radio
+from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
-from .supervisor import Supervisor
+from .supervisor import Supervisor, agent_node_name
 from .team import Team
 from .tracking import TrackerNode
 
+KINDS = ("supervisor", "tracker", "agent", "radio")
+STATUS_PERIOD_S = 5.0  # between a node's progress lines
+WAITING_PERIOD_S = 2.0  # between the supervisor's "waiting for" lines
 
-def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None:
+
+def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without_radio: bool = False,
+             print_fn: Callable[[str], None] = print) -> None:
+    """Run one node until SIGINT/SIGTERM (the supervisor: until its episodes are done)."""
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    policy = load_pursuer_policy(config)
+    policy = load_checked_policy(config)
     team = Team.from_config(config, config.pool.dt or policy.card.dt)
-    bus_config = config.bus_config()
+    say = lambda text: print_fn(f"{name}: {text}")  # noqa: E731 - the node's voice
+    if kind == "supervisor":
+        name = "supervisor"
+        hub = config.hub_bus_config()
+        if not hub.listen:
+            raise ConfigError("bus.listen: the supervisor is the bus router and needs an endpoint to listen on "
+                              "(e.g. listen = [\"tcp/0.0.0.0:7447\"])")
+        bus = Bus(hub, name)
+        say(f"bus router on {list(hub.listen)}, pool {hub.pool!r}; {config.run.episodes} episode(s)")
+        node = SupervisorNode(bus, Supervisor(config, team, bus.publish))
+        try:
+            _run_episodes(node.supervisor, config, stop, say)
+        finally:
+            node.supervisor.shutdown()
+            time.sleep(0.05)  # let the shutdown STOP leave
+            node.close()
+        return
+    bus_config = config.node_bus_config()
     if kind == "agent":
         if robot not in team.ids:
             raise ConfigError(f"--robot: give one of the configured robot ids {list(team.ids)}")
+        name = agent_node_name(robot)
         agent = (EvaderAgent(team, config.policy.evader, policy.card.dt) if robot == team.evader_id
                  else PursuerAgent(team, robot, PursuerBatch(team, policy)))
         node = AgentNode.open(bus_config, agent)
+        role = "evader" if robot == team.evader_id else "pursuer"
+        say(f"{role} robot {robot} on {config.policy.evader if role == 'evader' else policy.path.name}; "
+            f"client of {list(bus_config.connect)}")
+        progress = lambda: f"{agent.seq} commands, {agent.skipped} ticks skipped"  # noqa: E731
     elif kind == "radio":
         if config.radio.port == "mock":
             raise ConfigError("radio.port: a standalone radio node needs a serial port, not the mock radio")
-        link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
-        bus = Bus(bus_config, "radio")
+        name = "radio"
+        link = open_radio(config, without_radio)
+        try:
+            bus = Bus(bus_config, name)
+        except BaseException:
+            link.close()
+            raise
         node = RadioNode(bus, RadioBridge(link, config, team, bus.publish))
-    elif kind == "supervisor":
-        bus = Bus(bus_config, "supervisor")
-        node = SupervisorNode(bus, Supervisor(config, team, bus.publish))
-    else:
+        say(f"serial port {config.radio_url()} {'open' if link.connected else 'NOT OPEN'}; "
+            f"client of {list(bus_config.connect)}")
+        progress = lambda: ", ".join(f"{k} {v}" for k, v in sorted(node.bridge.counts.items())) or "no commands"  # noqa: E731
+    elif kind == "tracker":
         if config.is_mock:
-            raise ConfigError("camera.source: a standalone tracker needs a camera, not the mock camera")
-        node = TrackerBusNode(Bus(bus_config, "tracker"), TrackerNode.from_config(config))
-        source = open_source(config.camera_spec())
-        threading.Thread(target=lambda: (node.run(source, stop), stop.set()), daemon=True).start()
-    print(f"node {kind} on pool {bus_config.pool!r}; Ctrl-C to stop")
-    stop.wait()
-    if kind == "supervisor":
-        node.supervisor.shutdown()
-    node.close()
+            raise ConfigError("camera.source: a standalone tracker needs a camera or a video, not the mock camera")
+        name = "tracker"
+        tracker = TrackerNode.from_config(config)
+        source = open_source(config.camera_spec(), fps=config.camera.fps)
+        try:
+            node = TrackerBusNode(Bus(bus_config, name), tracker)
+        except BaseException:
+            source.close()
+            raise
+        say(f"camera {config.camera.source}, paced to its clock; client of {list(bus_config.connect)}")
+        progress = lambda: f"{node.frames} frames, camera {node.last_stamp or 0.0:.1f} s"  # noqa: E731
+
+        def track() -> None:
+            try:
+                node.run(source, stop)
+                if not stop.is_set():
+                    say(f"camera source ended after {node.frames} frames")
+            finally:
+                stop.set()
+        worker = threading.Thread(target=track, name="tracker", daemon=True)
+        worker.start()
+    else:
+        raise ConfigError(f"node kind must be one of {KINDS}, got {kind!r}")
+    node.bus.on_events(lambda e: _report_event(e, say))
+    status = Periodic(STATUS_PERIOD_S, lambda: say(progress()), f"{name}-status")
+    say("running; Ctrl-C to stop")
+    try:
+        stop.wait()
+    finally:
+        status.stop()
+        if kind == "tracker":
+            worker.join(timeout=1.0)
+            source.close()
+        node.close()
+        say(f"stopped: {progress()}")
+
+
+def _report_event(event: schemas.Event, say: Callable[[str], None]) -> None:
+    """A node's line for the supervisor's decisions (a START's repeats and READYs are not news)."""
+    start = EpisodeStart.of(event)
+    if start is not None:
+        return
+    if event.kind in (EventKind.STOP, EventKind.CAPTURE, EventKind.ESTOP):
+        say(f"{event.kind.name}: {event.text}")
+
+
+def _run_episodes(supervisor: Supervisor, config: RuntimeConfig, stop: threading.Event,
+                  say: Callable[[str], None]) -> None:
+    """The standalone supervisor's episodes; SIGINT is an E-stop."""
+    for k in range(config.run.episodes):
+        seed = config.run.seed + k
+        supervisor.start_episode(k, seed)
+        say(f"episode {k} (seed {seed}): START announced")
+        waited = time.monotonic()
+        while True:  # the operator may start the other nodes in any order: wait for them, saying for whom
+            try:
+                ready = supervisor.wait_ready(WAITING_PERIOD_S, cancelled=stop.is_set)
+                break
+            except TimeoutError:
+                say(f"episode {k}: waiting for {supervisor.missing()} ({time.monotonic() - waited:.0f} s)")
+        if not ready:
+            break
+        say(f"episode {k}: every node ready; running")
+        ended = None
+        while ended is None:
+            if stop.wait(0.02):
+                ended = "E-stop (Ctrl-C)"
+            elif supervisor.estopped:
+                ended = "E-stop"
+            elif supervisor.captured:
+                ended = "capture"
+            elif supervisor.episode_t0 is not None and \
+                    supervisor.stamp - supervisor.episode_t0 >= config.pool.horizon_s - 1e-9:
+                ended = "horizon"
+        if ended == "capture":
+            pursuer, distance, at = supervisor.capture
+            say(f"episode {k} (seed {seed}): captured by pursuer {pursuer} at {at:.2f} s ({distance:.3f} m)")
+            continue
+        if ended.startswith("E-stop"):
+            supervisor.estop(ended[len("E-stop ("):-1] if "(" in ended else "bus")
+        else:
+            supervisor.end_episode(ended)
+        t = 0.0 if supervisor.episode_t0 is None else supervisor.stamp - supervisor.episode_t0
+        say(f"episode {k} (seed {seed}): {ended} at {t:.2f} s")
+        if ended.startswith("E-stop"):
+            break
+    if stop.is_set() and not supervisor.estopped:
+        supervisor.estop("Ctrl-C")

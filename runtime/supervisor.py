@@ -55,6 +55,8 @@ class Supervisor:
         self.last_tracks_wall: float | None = None
         self.estopped = False
         self.captured = False
+        self.capture: tuple[int, float, float] | None = None  # (pursuer, distance m, camera s into the episode)
+        self.episode_t0: float | None = None  # camera stamp of the episode's first tracks
         self.shut_down = False
         self.interventions: Counter[str] = Counter()
         self.log: list[schemas.Event] = []
@@ -74,7 +76,7 @@ class Supervisor:
             for reasons in self.reasons.values():
                 reasons.intersection_update({"agent gone"})
             self.last_seen.clear()
-            self.captured = False
+            self.captured, self.capture, self.episode_t0 = False, None, None
             self.last_tracks_wall = None
             self.start, self.ready = EpisodeStart(episode, seed, self.run_id), set()
             self._announce()
@@ -122,6 +124,8 @@ class Supervisor:
     def on_tracks(self, tracks: schemas.Tracks) -> None:
         with self._lock:
             self.stamp = tracks.stamp
+            if self.episode_t0 is None and self.start is not None:
+                self.episode_t0 = tracks.stamp
             self.last_tracks_wall = self.wall_clock()
             self._clear_everyone("camera")
             by_id = {p.robot_id: p for p in tracks.robots}
@@ -137,6 +141,7 @@ class Supervisor:
             gap = tracked_capture(tracks, self.team, self.capture_radius)
             if gap is not None and not self.captured:
                 self.captured = True
+                self.capture = (gap[0], gap[1], tracks.stamp - self.episode_t0)
                 self._emit(EventKind.CAPTURE, gap[0], f"pursuer {gap[0]} within {gap[1]:.3f} m of the evader", "capture")
                 for reasons in self.reasons.values():
                     reasons.add("capture")

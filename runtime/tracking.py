@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
@@ -59,3 +61,18 @@ class TrackerNode:
 def on_the_wire(msg: schemas.Message) -> schemas.Message:
     """`msg` as a subscriber receives it (float32 fields): what replay must compare against."""
     return schemas.decode(schemas.encode(msg))
+
+
+class Pacer:
+    """Holds frames to their camera clock: `delay(timestamp)` is how long to wait before handling the
+    frame so that camera time and wall time advance together from the first frame (a recorded video
+    plays at its own rate; a live camera's frames are already due)."""
+
+    def __init__(self, clock=time.monotonic):
+        self.clock = clock
+        self.origin: tuple[float, float] | None = None  # (first timestamp, wall time then)
+
+    def delay(self, timestamp: float) -> float:
+        if self.origin is None:
+            self.origin = (timestamp, self.clock())
+        return max(0.0, self.origin[1] + (timestamp - self.origin[0]) - self.clock())
