@@ -138,31 +138,35 @@ class Agent:
 class PursuerBatch:
     """Every pursuer of a team stepped in one batched ONNX call per control tick.
 
-    Results are kept for the last `keep` ticks, by camera stamp, so each agent takes its row
-    of the tick it is at; the recurrent state restarts at an agent's first tick of an episode.
+    Results are kept for the last `keep` ticks, by (episode, camera stamp), so each agent takes
+    its row of the tick it is at (an episode may start at the stamp the last one ended on); the
+    recurrent state restarts at the first tick of an episode.
     """
 
     def __init__(self, team: Team, policy: OnnxPolicy, keep: int = 4):
         self.team, self.policy, self.keep = team, policy, keep
         self.state = policy.initial_state(team.n_pursuers)
-        self.actions: OrderedDict[float, np.ndarray] = OrderedDict()  # stamp → μ (N, 2)
+        self.episode: int | None = None  # of the recurrent state
+        self.actions: OrderedDict[tuple[int, float], np.ndarray] = OrderedDict()  # (episode, stamp) → μ (N, 2)
         self._lock = threading.Lock()
 
-    def step(self, stamp: float, first_tick: bool, pos, vel, heading) -> np.ndarray | None:
-        """μ (N, 2) of every pursuer at the tick `stamp`; None for a tick older than the kept ones."""
+    def step(self, episode: int, stamp: float, pos, vel, heading) -> np.ndarray | None:
+        """μ (N, 2) of every pursuer at the tick `stamp` of the agents' `episode`-th episode (counted
+        by their resets); None for a tick older than the kept ones."""
+        key = (episode, stamp)
         with self._lock:
-            if stamp in self.actions:
-                return self.actions[stamp]
-            if first_tick:
-                self.state = self.policy.initial_state(self.team.n_pursuers)
-            elif self.actions and stamp < next(reversed(self.actions)):
+            if key in self.actions:
+                return self.actions[key]
+            if episode != self.episode:
+                self.state, self.episode = self.policy.initial_state(self.team.n_pursuers), episode
+            elif self.actions and key < next(reversed(self.actions)):
                 return None
             obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0]
             mu, _, self.state = self.policy.step(obs, self.state)
-            self.actions[stamp] = mu.astype(np.float64)
+            self.actions[key] = mu.astype(np.float64)
             while len(self.actions) > self.keep:
                 self.actions.popitem(last=False)
-            return self.actions[stamp]
+            return self.actions[key]
 
 
 class PursuerAgent(Agent):
@@ -172,9 +176,14 @@ class PursuerAgent(Agent):
         super().__init__(team, robot_id, batch.policy.card.dt)
         self.batch = batch
         self.slot = team.index(robot_id)
+        self.episodes = 0  # resets so far: the batch's episode key
+
+    def reset(self, seed: int = 0) -> None:
+        super().reset(seed)
+        self.episodes += 1
 
     def act(self, stamp, pos, vel, heading) -> np.ndarray | None:
-        mu = self.batch.step(stamp, self.ticks.origin is None, pos, vel, heading)
+        mu = self.batch.step(self.episodes, stamp, pos, vel, heading)
         return None if mu is None else mu[self.slot]
 
 

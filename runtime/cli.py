@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 
 from sharkswarm.calibration import Calibration, CalibrationError
@@ -155,14 +156,13 @@ def _node(args) -> None:
              print_fn=lambda text: print(text, flush=True))
 
 
-def _replay(args) -> None:
+def _replay(args) -> int:
     from .replay import replay
 
     speed = None if args.fast or args.speed is None else args.speed
     report = replay(args.run_dir, speed=speed, start_s=args.start, check=args.check)
     print(report.text())
-    if args.check and not report.identical:
-        raise SystemExit(1)
+    return 1 if args.check and not report.identical else 0
 
 
 def _plot(args) -> None:
@@ -190,6 +190,30 @@ def _add_config_args(p, episodes: bool = False) -> None:
     p.add_argument("--policy", help="--mock: pursuer ONNX graph (default: the shipped one)")
     p.add_argument("--evader", choices=["heuristic", "random"], help="--mock: the evader's policy")
     p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
+
+
+def _positive(text: str) -> float:
+    value = _number(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -243,12 +267,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_check)
 
     p = commands.add_parser("replay", help="recorded frames through tracker and agents; compare the commands")
-    p.add_argument("run_dir")
+    p.add_argument("run_dir", help="run folder written by `run --out`")
     speed = p.add_mutually_exclusive_group()
-    speed.add_argument("--speed", type=float, help="X × the recorded rate")
+    speed.add_argument("--speed", type=_positive, help="X × the recorded rate (a positive number)")
     speed.add_argument("--fast", action="store_true", help="as fast as possible (default)")
-    p.add_argument("--start", type=float, default=0.0, help="pace from this camera time (s)")
-    p.add_argument("--check", action="store_true", help="exit 1 on the first differing command")
+    p.add_argument("--start", type=_non_negative, default=0.0,
+                   help="seek: begin with the episode holding this camera time (s) and pace from it")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 on a damaged recording or the first differing command")
     p.set_defaults(func=_replay)
 
     for name, func, what in (("plot", _plot, "positions and distances (PNG)"),
@@ -269,11 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.func(args)
+        status = args.func(args) or 0
     except (CalibrationError, FrameSourceError, OSError, ValueError, TimeoutError) as exc:
         print(f"shark-runtime: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return status
 
 
 if __name__ == "__main__":

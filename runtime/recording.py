@@ -5,14 +5,20 @@
                  process loses at most that much and leaves a file `read_messages` can read.
     camera.mkv   FFV1 gray frames (lossless: replay feeds the tracker the very same pixels)
     frames.csv   frame_index, timestamp_s, episode — one row per recorded frame, flushed each frame
-    config.toml  the config used (policy and calibration paths made absolute); version.txt: the code's
+    config.toml  the config used, self-contained: the policy copied in as policy.onnx (its sha256 in
+                 policy.onnx.sha256), the calibration copied in, motion profiles inline; version.txt: the code's
+
+`recording_damage(folder)` says, naming the file, what is missing or broken in a run folder's
+recordings (replay --check fails on it); reading a broken message raises RecordingError.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
+import shutil
 import threading
 import time
 from enum import IntEnum
@@ -35,20 +41,57 @@ from .config import RuntimeConfig
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
+POLICY_FILE, CALIBRATION_STEM = "policy.onnx", "calibration"
+POLICY_SHA_FILE = POLICY_FILE + ".sha256"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
 _JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
 
 
+class RecordingError(ValueError):
+    """A run folder's file that cannot be used; the message names it."""
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def write_run_info(out: Path, config: RuntimeConfig, policy_path: Path) -> None:
-    """Create the run folder with config.toml (the policy and calibration as absolute paths) and version.txt."""
+    """Create a self-contained run folder: the policy (with its sha256) and calibration copied in,
+    config.toml naming them by relative paths with motion profiles inline, and version.txt."""
     out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(policy_path, out / POLICY_FILE)
+    (out / POLICY_SHA_FILE).write_text(f"{sha256(out / POLICY_FILE)}  {POLICY_FILE}\n")
     camera = config.camera
     if camera.calibration:
-        camera = dataclasses.replace(camera, calibration=str(config.path(camera.calibration).resolve()))
-    used = dataclasses.replace(config, policy=dataclasses.replace(config.policy, pursuer=str(policy_path.resolve())),
-                               camera=camera)
+        source = config.path(camera.calibration)
+        shutil.copyfile(source, out / (CALIBRATION_STEM + source.suffix))
+        camera = dataclasses.replace(camera, calibration=CALIBRATION_STEM + source.suffix)
+    if not (camera.source.isdigit() or "://" in camera.source or camera.source == "mock"):
+        camera = dataclasses.replace(camera, source=str(Path(config.camera_spec()).resolve()))  # an input, not copied
+    robots = tuple(dataclasses.replace(r, profile=r.motion_profile(config.base_dir).to_dict()) if r.profile else r
+                   for r in config.robots)
+    used = dataclasses.replace(config, policy=dataclasses.replace(config.policy, pursuer=POLICY_FILE),
+                               camera=camera, robots=robots)
     (out / CONFIG_FILE).write_text(used.to_toml())
     (out / VERSION_FILE).write_text(code_version() + "\n")
+
+
+def check_policy(folder: Path) -> None:
+    """RecordingError if the run's policy.onnx is not the one recorded (its sha256 differs)."""
+    sha_file = folder / POLICY_SHA_FILE
+    if not sha_file.is_file():
+        return  # a run folder from before the policy was copied in: its config names the file
+    want = sha_file.read_text().split()[0]
+    if not (folder / POLICY_FILE).is_file():
+        raise RecordingError(f"{folder / POLICY_FILE}: missing (the run's policy)")
+    got = sha256(folder / POLICY_FILE)
+    if got != want:
+        raise RecordingError(f"{folder / POLICY_FILE}: sha256 {got[:12]}… differs from the recorded "
+                             f"{want[:12]}… ({POLICY_SHA_FILE}): not the policy of this run")
 
 
 def _json_schema(cls) -> dict:
@@ -155,8 +198,39 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
                     records.append(item)
             except Exception:  # noqa: BLE001 - the truncated tail of a killed recording
                 pass
-    for schema, channel, message in records:
-        yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
+    for n, (schema, channel, message) in enumerate(records):
+        try:
+            yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
+            raise RecordingError(f"{path}: message {n} ({channel.topic}) is damaged: {err}") from None
+
+
+def mcap_damage(path: str | Path) -> str | None:
+    """What is wrong with an MCAP file (missing, not MCAP, cut short, a damaged message), or None."""
+    path = Path(path)
+    if not path.is_file():
+        return f"{path}: missing"
+    with open(path, "rb") as stream:
+        try:
+            for _ in make_reader(stream).iter_messages(log_time_order=False):
+                pass
+        except Exception as err:  # noqa: BLE001 - any reader failure is a damaged file
+            stream.seek(0)
+            count = 0
+            try:
+                for _ in NonSeekingReader(stream).iter_messages(log_time_order=False):
+                    count += 1
+            except Exception as inner:  # noqa: BLE001
+                if count == 0:
+                    return f"{path}: not a readable MCAP file ({inner or err})"
+                return f"{path}: cut short or damaged after {count} messages ({inner or err})"
+            return f"{path}: no summary or footer (the recording was cut short; {count} messages readable)"
+    try:
+        for _ in read_messages(path):
+            pass
+    except RecordingError as err:
+        return str(err)
+    return None
 
 
 class FrameRecorder:
@@ -201,8 +275,44 @@ def read_frames(folder: str | Path) -> Iterator[tuple[Frame, int]]:
         for index, timestamp, episode in rows:
             ok, image = capture.read()
             if not ok:
-                return  # the video ends before the CSV (a killed run)
+                return  # the video ends before the CSV (a killed run): recording_damage names it
             yield Frame(index, timestamp, to_gray(image)), episode
     finally:
         capture.release()
+
+
+def video_frame_count(folder: str | Path) -> int:
+    """Frames that camera.mkv actually holds (read through, not the container's claim)."""
+    capture = cv2.VideoCapture(str(Path(folder) / VIDEO_FILE))
+    try:
+        count = 0
+        while capture.isOpened() and capture.grab():
+            count += 1
+        return count
+    finally:
+        capture.release()
+
+
+def recording_damage(folder: str | Path) -> list[str]:
+    """Everything missing or broken in a run folder's recordings, each naming its file (empty: sound)."""
+    folder = Path(folder)
+    problems = []
+    bus = mcap_damage(folder / BUS_FILE)
+    if bus:
+        problems.append(bus)
+    absent = [f"{folder / name}: missing" for name in (VIDEO_FILE, FRAMES_FILE) if not (folder / name).is_file()]
+    if absent:
+        return problems + absent
+    try:
+        rows = read_frame_index(folder)
+    except (ValueError, KeyError, TypeError) as err:
+        return problems + [f"{folder / FRAMES_FILE}: damaged ({err})"]
+    held = video_frame_count(folder)
+    if held < len(rows):
+        problems.append(f"{folder / VIDEO_FILE}: holds {held} frames, {FRAMES_FILE} lists {len(rows)}: "
+                        f"the video is truncated ({len(rows) - held} frames missing)")
+    elif held > len(rows):
+        problems.append(f"{folder / FRAMES_FILE}: lists {len(rows)} frames, {VIDEO_FILE} holds {held}: "
+                        "the frame index disagrees with the video")
+    return problems
 

@@ -48,4 +48,8 @@ def test_batch_restarts_the_recurrent_state_each_episode_and_refuses_old_ticks(p
     assert [c[2:] for c in again] == [c[2:] for c in first]
     batch = agents[0].batch
     pos, vel, heading = np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 3))
-    assert batch.step(5.0, False, pos, vel, heading) is None  # older than the kept ticks
+    assert batch.step(agents[0].episodes, 5.0, pos, vel, heading) is None  # older than the kept ticks
+    for a in agents:
+        a.reset(2)
+    same_stamps = _commands(agents, _tracks(30, 3, t0=10.0))  # a new episode starting where the last ended
+    assert [c[2:] for c in same_stamps] == [c[2:] for c in first]  # not the last episode's cached actions
