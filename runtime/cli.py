@@ -192,6 +192,20 @@ def _add_config_args(p, episodes: bool = False) -> None:
     p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
 
 
+class _Version(argparse.Action):
+    """--version: the package version and the code's `git describe` (asked only when given)."""
+
+    def __init__(self, option_strings, dest, help=None):
+        super().__init__(option_strings, dest, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from sharkswarm import __version__
+        from sharkswarm.version import code_version
+
+        print(f"shark-runtime {__version__} (code {code_version()})")
+        parser.exit()
+
+
 def _positive(text: str) -> float:
     value = _number(text)
     if not value > 0:
@@ -218,6 +232,7 @@ def _number(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shark-runtime", description="sharkswarm pool runtime")
+    parser.add_argument("--version", action=_Version, help="print the version (package and code) and exit")
     commands = parser.add_subparsers(dest="command", required=True)
 
     calibrate = commands.add_parser("calibrate", help="camera intrinsics and the pool mapping")
@@ -237,10 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_calibrate_pool)
 
     p = commands.add_parser("track", help="track robots in a video into a CSV")
-    p.add_argument("--video", required=True)
-    p.add_argument("--calibration", required=True)
-    p.add_argument("--tracks-out", required=True)
-    p.add_argument("--annotated-out")
+    p.add_argument("--video", required=True, help="video file (or image folder) of the pool")
+    p.add_argument("--calibration", required=True, help="calibration file (calibrate pool)")
+    p.add_argument("--tracks-out", required=True, help="CSV of the tracks to write")
+    p.add_argument("--annotated-out", help="annotated video to write (optional)")
     p.set_defaults(func=_track)
 
     p = commands.add_parser("run", help="run the swarm: a trial in the pool (--config) or mock episodes (--mock)")
@@ -277,17 +292,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 1 on a damaged recording or the first differing command")
     p.set_defaults(func=_replay)
 
-    for name, func, what in (("plot", _plot, "positions and distances (PNG)"),
-                             ("render", _render, "annotated video (MP4)")):
+    for name, func, what, default in (
+            ("plot", _plot, "tracked positions, x(t), y(t) and pursuer–evader distances (the paper's Figs. 8–9)",
+             "RUNDIR/plot.png"),
+            ("render", _render, "annotated video: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)",
+             "RUNDIR/render.mp4")):
         p = commands.add_parser(name, help=what)
-        p.add_argument("run_dir")
-        p.add_argument("--out")
+        p.add_argument("run_dir", help="run folder written by `run --out`")
+        p.add_argument("--out", help=f"file to write (default {default})")
         p.set_defaults(func=func)
 
     p = commands.add_parser("bench", help="end-to-end latency p50/p99")
-    p.add_argument("--pursuers", type=int, default=6)
-    p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--policy")
+    p.add_argument("--pursuers", type=int, default=6, help="pursuers in the mock pool (default 6)")
+    p.add_argument("--frames", type=int, default=300, help="camera frames to time (default 300)")
+    p.add_argument("--policy", help="pursuer ONNX graph (default: the shipped one)")
     p.set_defaults(func=_bench)
     return parser
 

@@ -40,12 +40,14 @@ class RobotStatus:
     command: tuple[float, float] | None  # (ω Hz, b rad) last written
     stopped: str | None  # why the radio bridge holds it, None = running
     link_age_s: float | None  # since its last telemetry; None = never heard
+    link_stale: bool  # no reply for radio.telemetry_stale_s (the radio bridge's verdict)
     firmware: str | None  # failsafe state of its last telemetry
     latency_ms: tuple[float, float] | None  # (p50, p99) capture → serial write
 
 
 @dataclass(frozen=True)
 class StatusSnapshot:
+    episode: int | None  # the supervisor's current episode (None before the first)
     camera_s: float  # latest camera stamp
     fps: float  # tracked frames per second of wall time
     robots: tuple[RobotStatus, ...]
@@ -59,13 +61,14 @@ def _num(value: float | None, fmt: str) -> str:
 
 def render_table(s: StatusSnapshot) -> str:
     """A compact multi-line table for a terminal."""
-    head = (f"camera {s.camera_s:8.2f} s   {s.fps:5.1f} fps   "
+    head = (f"episode {_num(s.episode, 'd')}   camera {s.camera_s:8.2f} s   {s.fps:5.1f} fps   "
             + ("E-STOP (latched)" if s.estopped else "E-stop: space or e"))
     rows = [head, f"{'robot':>5} {'role':7} {'track':8} {'x m':>6} {'y m':>6} {'ω Hz':>5} {'b rad':>6} "
                   f"{'link':>7} {'firmware':8} {'p50/p99 ms':>11}  stopped"]
     for r in s.robots:
         omega, offset = r.command if r.command is not None else (None, None)
         link = "—" if r.link_age_s is None else f"{1000 * r.link_age_s:5.0f}ms"
+        link = f"STALE {link.strip()}" if r.link_stale else link
         latency = "—" if r.latency_ms is None else f"{r.latency_ms[0]:.1f}/{r.latency_ms[1]:.1f}"
         rows.append(f"{r.robot_id:>5} {r.role:7} {r.track:8} {_num(r.x, '6.2f'):>6} {_num(r.y, '6.2f'):>6} "
                     f"{_num(omega, '5.2f'):>5} {_num(offset, '6.2f'):>6} {link:>7} {r.firmware or '—':8} "
@@ -77,7 +80,8 @@ def render_table(s: StatusSnapshot) -> str:
 
 def render_line(s: StatusSnapshot) -> str:
     """One log line: time, fps, and per robot its track state, command and latency p99."""
-    parts = [f"t {s.camera_s:.1f} s", f"{s.fps:.1f} fps"] + (["E-STOP"] if s.estopped else [])
+    parts = ([f"episode {_num(s.episode, 'd')}", f"t {s.camera_s:.1f} s", f"{s.fps:.1f} fps"]
+             + (["E-STOP"] if s.estopped else []))
     for r in s.robots:
         cmd = "—" if r.command is None else f"{r.command[0]:.2f}/{r.command[1]:+.2f}"
         p99 = "" if r.latency_ms is None else f" {r.latency_ms[1]:.1f}ms"
@@ -133,10 +137,11 @@ class StatusBoard:
                 i, role, "lost" if p is None else "tracking" if p.measured else "coasting",
                 None if p is None else p.x, None if p is None else p.y, bridge.last_command.get(i),
                 "E-stop" if bridge.estopped else bridge.stopped.get(i),
-                None if heard is None else now - heard.received,
+                None if heard is None else now - heard.received, i in bridge.stale,
                 None if heard is None else heard.telemetry.failsafe.name,
                 latency[i]))
-        return StatusSnapshot(0.0 if tracks is None else tracks.stamp, self.fps(), tuple(robots),
+        episode = None if supervisor.start is None else supervisor.start.episode
+        return StatusSnapshot(episode, 0.0 if tracks is None else tracks.stamp, self.fps(), tuple(robots),
                               supervisor.estopped, dict(supervisor.interventions))
 
 

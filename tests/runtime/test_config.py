@@ -161,3 +161,22 @@ def test_a_listen_endpoint_in_use_is_an_error_naming_it(tmp_path, policy_path, c
         assert main(["run", "--config", str(config)]) == 2
     err = capsys.readouterr().err
     assert endpoint in err and "Traceback" not in err, err
+
+
+def test_every_option_of_every_command_has_help_and_there_is_a_version(capsys):
+    import argparse
+
+    from sharkswarm.runtime.cli import build_parser
+
+    def parsers(parser):
+        yield parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub in action.choices.values():
+                    yield from parsers(sub)
+    undocumented = [(p.prog, a.dest) for p in parsers(build_parser()) for a in p._actions
+                    if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)) and not a.help]
+    assert undocumented == []
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("shark-runtime 0.")
