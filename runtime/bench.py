@@ -56,8 +56,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
     for k in range(frames + warmup):
         if k % 100 == 0:
             pool.reset(k)
-            session.supervisor.supervisor.start_episode(k // 100, k)
-            session.wait_for_episode(k // 100)
+            session.start_episode(k // 100, k)
         frame = pool.read()
         done.clear()
         t_capture = time.perf_counter()
