@@ -81,7 +81,12 @@ class RadioBridge:
             if (omega, offset) != (cmd.omega, cmd.offset):
                 self.counts["clamped (range)"] += 1
                 self._safety("range", cmd.robot_id, f"command ({cmd.omega:.3f} Hz, {cmd.offset:.3f} rad) clamped")
-            self.link.set_command(self.address[cmd.robot_id], omega, offset)
+            try:
+                self.link.set_command(self.address[cmd.robot_id], omega, offset)
+            except ValueError as err:  # beyond what a SET_CPG frame carries (a profile over the wire range)
+                self.counts["rejected (wire range)"] += 1
+                self._safety("wire", cmd.robot_id, f"command not sent: {err}")
+                return
             self.last_command[cmd.robot_id] = (omega, offset)
             self.last_forwarded[cmd.robot_id] = now
             self.counts["forwarded" if self.link.connected else "unsent (port down)"] += 1

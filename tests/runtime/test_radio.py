@@ -15,6 +15,8 @@ class _Link:
         self.sent, self.heartbeats, self.telemetry, self.connected = [], [], {}, True
 
     def set_command(self, address, omega, offset):
+        if omega > 65.535:
+            raise ValueError(f"omega = {omega} outside the wire range [0.0, 65.535]")
         self.sent.append((address, omega, offset))
 
     def stop(self, address=None):
@@ -104,3 +106,11 @@ def test_everyone_stop_event_holds_every_robot():
     bridge.on_event(schemas.Event(1.0, EventKind.ESTOP, ALL, "E-stop: key"))
     bridge.on_command(schemas.Command(1.0, 0, 1, 1.0, 0.1))
     assert link.sent == [] and bridge.counts["held (stopped)"] == 1
+
+
+def test_a_command_beyond_the_wire_range_is_counted_not_raised():
+    bridge, link, events, clock = _bridge()
+    bridge.max_omega[0] = 100.0  # a profile beyond what the RF protocol carries
+    bridge.on_command(schemas.Command(1.0, 0, 1, 80.0, 0.1))
+    assert link.sent == [] and bridge.counts["rejected (wire range)"] == 1
+    assert [e.kind for e in events] == [EventKind.SAFETY] and "wire range" in events[0].text
