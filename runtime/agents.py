@@ -161,7 +161,7 @@ class PursuerBatch:
                 self.state, self.episode = self.policy.initial_state(self.team.n_pursuers), episode
             elif self.actions and key < next(reversed(self.actions)):
                 return None
-            obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers)[0]
+            obs = pursuer_observations(pos, vel, heading, self.team.n_pursuers, self.policy.layout)[0]
             mu, _, self.state = self.policy.step(obs, self.state)
             self.actions[key] = mu.astype(np.float64)
             while len(self.actions) > self.keep:
@@ -170,7 +170,7 @@ class PursuerBatch:
 
 
 class PursuerAgent(Agent):
-    """A pursuer on the exported graph (observation as in sim/observation.py, action μ): its row of the batch."""
+    """A pursuer on the exported graph (observation in its card's layout, sim/observation.py; action μ): its row of the batch."""
 
     def __init__(self, team: Team, robot_id: int, batch: PursuerBatch):
         super().__init__(team, robot_id, batch.policy.card.dt)
@@ -188,11 +188,14 @@ class PursuerAgent(Agent):
 
 
 class EvaderAgent(Agent):
-    """The evader robot on a sim evader policy ("heuristic" or "random"), seeded per episode."""
+    """The evader robot on a sim evader policy (heuristic, random or learned), seeded per episode."""
 
     def __init__(self, team: Team, policy_name: str, dt: float):
         super().__init__(team, team.evader_id, dt)
         self.policy = make_evader(policy_name)
+        trained_dt = getattr(self.policy, "card", {}).get("dt", dt)  # a learned evader's model card
+        if abs(trained_dt - dt) > 1e-9:
+            raise ValueError(f"the learned evader was trained at dt = {trained_dt} s, the pool runs at {dt} s")
         self.reset(0)
 
     def reset(self, seed: int = 0) -> None:
@@ -210,5 +213,8 @@ def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[A
     """One agent per robot in world order: pursuers on one batch of `policy`, the evader on its configured policy."""
     batch = PursuerBatch(team, policy)
     agents: list[Agent] = [PursuerAgent(team, i, batch) for i in team.pursuer_ids]
-    agents.append(EvaderAgent(team, config.policy.evader, policy.card.dt))
+    try:
+        agents.append(EvaderAgent(team, config.evader_policy(), policy.card.dt))
+    except (ValueError, FileNotFoundError) as err:
+        raise ConfigError(f"policy.evader: {err}") from None
     return agents
