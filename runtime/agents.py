@@ -213,8 +213,13 @@ def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[A
     """One agent per robot in world order: pursuers on one batch of `policy`, the evader on its configured policy."""
     batch = PursuerBatch(team, policy)
     agents: list[Agent] = [PursuerAgent(team, i, batch) for i in team.pursuer_ids]
+    agents.append(evader_agent(config, team, policy.card.dt))
+    return agents
+
+
+def evader_agent(config: RuntimeConfig, team: Team, dt: float) -> "EvaderAgent":
+    """The evader robot's agent on its configured policy; ConfigError naming policy.evader if it cannot run."""
     try:
-        agents.append(EvaderAgent(team, config.evader_policy(), policy.card.dt))
+        return EvaderAgent(team, config.evader_policy(), dt)
     except (ValueError, FileNotFoundError) as err:
         raise ConfigError(f"policy.evader: {err}") from None
-    return agents

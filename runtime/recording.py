@@ -6,7 +6,8 @@
     camera.mkv   FFV1 gray frames (lossless: replay feeds the tracker the very same pixels)
     frames.csv   frame_index, timestamp_s, episode — one row per recorded frame, flushed each frame
     config.toml  the config used, self-contained: the policy copied in as policy.onnx (its sha256 in
-                 policy.onnx.sha256), the calibration copied in, motion profiles inline; version.txt: the code's
+                 policy.onnx.sha256), a learned evader's graph as evader.onnx, the calibration copied in,
+                 motion profiles inline; version.txt: the code's
 
 `recording_damage(folder)` says, naming the file, what is missing or broken in a run folder's
 recordings (replay --check fails on it); reading a broken message raises RecordingError.
@@ -32,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 
 from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus
+from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.vision import Frame, FrameSourceError
 from sharkswarm.version import code_version
 from sharkswarm.vision.frames import to_gray
@@ -41,7 +43,7 @@ from .config import RuntimeConfig
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
-POLICY_FILE, CALIBRATION_STEM = "policy.onnx", "calibration"
+POLICY_FILE, EVADER_FILE, CALIBRATION_STEM = "policy.onnx", "evader.onnx", "calibration"
 POLICY_SHA_FILE = POLICY_FILE + ".sha256"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
 _JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
@@ -74,7 +76,12 @@ def write_run_info(out: Path, config: RuntimeConfig, policy_path: Path) -> None:
         camera = dataclasses.replace(camera, source=str(Path(config.camera_spec()).resolve()))  # an input, not copied
     robots = tuple(dataclasses.replace(r, profile=r.motion_profile(config.base_dir).to_dict()) if r.profile else r
                    for r in config.robots)
-    used = dataclasses.replace(config, policy=dataclasses.replace(config.policy, pursuer=POLICY_FILE),
+    evader = config.policy.evader
+    if evader.startswith("learned"):  # the evader's graph too (the shipped one or a file)
+        kind, _, evader_file = config.evader_policy().partition(":")
+        shutil.copyfile(Path(evader_file) if evader_file else SHIPPED_EVADER, out / EVADER_FILE)
+        evader = f"learned:{EVADER_FILE}"
+    used = dataclasses.replace(config, policy=dataclasses.replace(config.policy, pursuer=POLICY_FILE, evader=evader),
                                camera=camera, robots=robots)
     (out / CONFIG_FILE).write_text(used.to_toml())
     (out / VERSION_FILE).write_text(code_version() + "\n")

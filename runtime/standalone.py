@@ -25,7 +25,7 @@ from sharkswarm.comms.bus import Bus
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import open_source
 
-from .agents import EvaderAgent, PursuerAgent, PursuerBatch, load_checked_policy
+from .agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_policy
 from .config import ConfigError, RuntimeConfig
 from .events import EpisodeStart
 from .live import open_radio
@@ -70,7 +70,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
         if robot not in team.ids:
             raise ConfigError(f"--robot: give one of the configured robot ids {list(team.ids)}")
         name = agent_node_name(robot)
-        agent = (EvaderAgent(team, config.policy.evader, policy.card.dt) if robot == team.evader_id
+        agent = (evader_agent(config, team, policy.card.dt) if robot == team.evader_id
                  else PursuerAgent(team, robot, PursuerBatch(team, policy)))
         node = AgentNode.open(bus_config, agent)
         role = "evader" if robot == team.evader_id else "pursuer"

@@ -27,7 +27,7 @@ def test_an_ego_policy_runs_on_ego_observations_in_the_runtime(tmp_path):
     rng = np.random.default_rng(1)
     pos, vel = rng.uniform(-1.5, 1.5, (1, 3, 2)), rng.normal(0, 0.1, (1, 3, 2))
     heading = rng.uniform(-3, 3, (1, 3))
-    mu = PursuerBatch(team, policy).step(0.0, True, pos, vel, heading)
+    mu = PursuerBatch(team, policy).step(1, 0.0, pos, vel, heading)  # episode 1, its first tick
     ego, _, _ = policy.step(pursuer_observations(pos, vel, heading, 2, "ego-v2")[0], policy.initial_state(2))
     world, _, _ = policy.step(pursuer_observations(pos, vel, heading, 2, "world-v1")[0], policy.initial_state(2))
     assert np.allclose(mu, ego) and not np.allclose(mu, world)

@@ -38,7 +38,8 @@ def test_mock_run_against_the_learned_evader(tmp_path, policy_path, capsys):
     assert main(["run", "--mock", "--policy", str(policy_path), "--evader", "learned", "--episodes", "1",
                  "--out", str(out)]) == 0
     assert "learned evader" in capsys.readouterr().out
-    assert 'evader = "learned"' in (out / "config.toml").read_text()
+    assert 'evader = "learned:evader.onnx"' in (out / "config.toml").read_text()  # copied in: self-contained
+    assert (out / "evader.onnx").is_file()
     assert replay(out, check=True).identical
 
 
