@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 
 from sharkswarm.calibration import Calibration, CalibrationError
@@ -92,7 +93,8 @@ def _run(args) -> None:
     def say(text: str) -> None:
         (display.print if display is not None else print)(text)
 
-    run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
+    run = (MockRun(config, out, print_fn=say) if config.is_mock
+           else LiveRun(config, out, print_fn=say, without_radio=args.without_radio))
     session, supervisor = run.session, run.session.supervisor.supervisor
     if config.is_mock:
         print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
@@ -132,31 +134,35 @@ def _run(args) -> None:
 
 def _check(args) -> None:
     from .agents import load_checked_policy
-    from .config import ConfigError, load_config
+    from .config import ConfigError, check_devices, load_config
+    from .tracking import load_calibration
 
     config = load_config(args.config)
     try:
         policy = load_checked_policy(config)
-    except ConfigError as err:
+        check_devices(config)
+        load_calibration(config)
+    except (ConfigError, CalibrationError) as err:
         raise ConfigError(f"{args.config}: {err}") from None
     print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
           f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
 
 
 def _node(args) -> None:
+    from .config import load_config
     from .standalone import run_node
 
-    run_node(args.kind, _config(args), args.robot)
+    run_node(args.kind, load_config(args.config), args.robot, without_radio=args.without_radio,
+             print_fn=lambda text: print(text, flush=True))
 
 
-def _replay(args) -> None:
+def _replay(args) -> int:
     from .replay import replay
 
     speed = None if args.fast or args.speed is None else args.speed
     report = replay(args.run_dir, speed=speed, start_s=args.start, check=args.check)
     print(report.text())
-    if args.check and not report.identical:
-        raise SystemExit(1)
+    return 1 if args.check and not report.identical else 0
 
 
 def _plot(args) -> None:
@@ -187,8 +193,47 @@ def _add_config_args(p, episodes: bool = False) -> None:
     p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
 
 
+class _Version(argparse.Action):
+    """--version: the package version and the code's `git describe` (asked only when given)."""
+
+    def __init__(self, option_strings, dest, help=None):
+        super().__init__(option_strings, dest, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from sharkswarm import __version__
+        from sharkswarm.version import code_version
+
+        print(f"shark-runtime {__version__} (code {code_version()})")
+        parser.exit()
+
+
+def _positive(text: str) -> float:
+    value = _number(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shark-runtime", description="sharkswarm pool runtime")
+    parser.add_argument("--version", action=_Version, help="print the version (package and code) and exit")
     commands = parser.add_subparsers(dest="command", required=True)
 
     calibrate = commands.add_parser("calibrate", help="camera intrinsics and the pool mapping")
@@ -208,10 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_calibrate_pool)
 
     p = commands.add_parser("track", help="track robots in a video into a CSV")
-    p.add_argument("--video", required=True)
-    p.add_argument("--calibration", required=True)
-    p.add_argument("--tracks-out", required=True)
-    p.add_argument("--annotated-out")
+    p.add_argument("--video", required=True, help="video file (or image folder) of the pool")
+    p.add_argument("--calibration", required=True, help="calibration file (calibrate pool)")
+    p.add_argument("--tracks-out", required=True, help="CSV of the tracks to write")
+    p.add_argument("--annotated-out", help="annotated video to write (optional)")
     p.set_defaults(func=_track)
 
     p = commands.add_parser("run", help="run the swarm: a trial in the pool (--config) or mock episodes (--mock)")
@@ -220,38 +265,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
     p.add_argument("--realtime", action="store_true",
                    help="pace the mock pool (or a recorded camera video) to the wall clock")
+    p.add_argument("--without-radio", action="store_true",
+                   help="--config: run even if the radio port does not open (the trial is marked as "
+                        "having no radio link)")
     p.set_defaults(func=_run)
 
-    p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")
-    p.add_argument("kind", choices=["tracker", "agent", "radio", "supervisor"])
+    p = commands.add_parser("node", help="run one node alone: a run split across computers (docs/runtime.md)")
+    p.add_argument("kind", choices=["supervisor", "tracker", "agent", "radio"],
+                   help="supervisor: the bus router, runs the episodes; the others connect to it")
+    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
     p.add_argument("--robot", type=int, help="agent: the robot id")
-    _add_config_args(p)
+    p.add_argument("--without-radio", action="store_true", help="radio: run even if the port does not open")
     p.set_defaults(func=_node)
 
-    p = commands.add_parser("check", help="validate a config and the model card against it")
-    p.add_argument("config")
+    p = commands.add_parser("check", help="validate a config, its files and devices, and the model card against it")
+    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
     p.set_defaults(func=_check)
 
     p = commands.add_parser("replay", help="recorded frames through tracker and agents; compare the commands")
-    p.add_argument("run_dir")
+    p.add_argument("run_dir", help="run folder written by `run --out`")
     speed = p.add_mutually_exclusive_group()
-    speed.add_argument("--speed", type=float, help="X × the recorded rate")
+    speed.add_argument("--speed", type=_positive, help="X × the recorded rate (a positive number)")
     speed.add_argument("--fast", action="store_true", help="as fast as possible (default)")
-    p.add_argument("--start", type=float, default=0.0, help="pace from this camera time (s)")
-    p.add_argument("--check", action="store_true", help="exit 1 on the first differing command")
+    p.add_argument("--start", type=_non_negative, default=0.0,
+                   help="seek: begin with the episode holding this camera time (s) and pace from it")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 on a damaged recording or the first differing command")
     p.set_defaults(func=_replay)
 
-    for name, func, what in (("plot", _plot, "positions and distances (PNG)"),
-                             ("render", _render, "annotated video (MP4)")):
+    for name, func, what, default in (
+            ("plot", _plot, "tracked positions, x(t), y(t) and pursuer–evader distances (the paper's Figs. 8–9)",
+             "RUNDIR/plot.png"),
+            ("render", _render, "annotated video: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)",
+             "RUNDIR/render.mp4")):
         p = commands.add_parser(name, help=what)
-        p.add_argument("run_dir")
-        p.add_argument("--out")
+        p.add_argument("run_dir", help="run folder written by `run --out`")
+        p.add_argument("--out", help=f"file to write (default {default})")
         p.set_defaults(func=func)
 
     p = commands.add_parser("bench", help="end-to-end latency p50/p99")
-    p.add_argument("--pursuers", type=int, default=6)
-    p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--policy")
+    p.add_argument("--pursuers", type=int, default=6, help="pursuers in the mock pool (default 6)")
+    p.add_argument("--frames", type=int, default=300, help="camera frames to time (default 300)")
+    p.add_argument("--policy", help="pursuer ONNX graph (default: the shipped one)")
     p.set_defaults(func=_bench)
     return parser
 
@@ -259,11 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.func(args)
+        status = args.func(args) or 0
     except (CalibrationError, FrameSourceError, OSError, ValueError, TimeoutError) as exc:
         print(f"shark-runtime: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return status
 
 
 if __name__ == "__main__":
