@@ -1,50 +1,287 @@
-"""Export a trained policy as a recurrent ONNX step graph with a model card (`shark-policy export`).
+"""Export a trained policy as a lean recurrent ONNX step graph with a model card (`shark-policy export`).
 
-The graph is one control step of one pursuer network (models/policy.py `MambaPolicy.step`)
-on the observation split into tokens — self (M, 6), evader (M, 9), teammates (M, 5, 4) with
-a teammate mask (M, 5), real teammates first — and the explicit recurrent state (temporal
-Mamba2 conv/SSM states, the ring buffer of the last L temporal features and its validity
-mask). The batch axis M is dynamic; the five teammate slots with their mask let one graph
-serve any team of 2–6 (the relational scan over tokens is unrolled, so its length is fixed).
-The model card (models/model_card.py) goes into the graph's metadata_props.
+The graph is one control step of one pursuer network (models/policy.py `MambaPolicy.step`,
+same numbers) on the observation split into tokens — self (M, 6), evader (M, 9), teammates
+(M, 5, 4) with a teammate mask (M, 5), real teammates first — and one flat recurrent state
+row per pursuer (M, S), zeros at an episode's start. The batch axis M is dynamic; every other
+shape is static, so the graph does no shape arithmetic per step.
+
+`StepGraph` is written for the graph, not for training: the weights are folded in float64
+(Linear∘Linear products, LayerNorm and conv taps into the projections, 1/√d into the query,
+the attention and fusion outputs into the trunk), the attention caches each step's key and
+value (one new row per step, not the whole window recomputed), the BiMamba2 over the 7
+tokens is one masked quadratic form per direction (the backward scan anti-causal, so no
+token reversal), and the layouts keep the channel axis last, where onnxruntime's kernels
+are fastest. The state row, oldest first in each part:
+
+    window   L rows of [key (h) | 1 (the slot holds a step of this episode, 0 before) | value (h)]
+    conv     the last d_conv − 1 inputs of the temporal Mamba2's causal conv (conv_dim each)
+    ssm      the temporal Mamba2's SSM state (nheads · headdim · d_state)
+
+The model card (models/model_card.py) goes into the graph's metadata_props; it specifies the
+observation completely, with a worked example computed here from sim/observation.py.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from ..sim.motion import ACTION_BOUND
-from ..sim.observation import EVADER_FIELDS, LAYOUT_FIELDS, SELF_FIELDS, TEAMMATE_FIELDS
+from ..sim.observation import LAYOUT_FIELDS, TEAMMATE_DIM, TEAMMATES_START, pursuer_observations
 from ..sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
-from .model_card import CARD_KEY, ModelCard
-from .onnx_policy import OBS_INPUTS, OUTPUTS, STATE_NAMES
+from .model_card import CARD_KEY, FIELD_DEFINITIONS, OBSERVATION_RULES, ModelCard
+from .onnx_policy import OBS_INPUTS, OUTPUTS, STATE_NAMES, OnnxPolicy
 from .policy import MambaPolicy, TeamPolicy, load_policy
 
 OPSET = 17
+TEAMMATE_SLOTS = MAX_PURSUERS - 1
+# The worked example of the card: 3 pursuers and the evader (x, y, heading, vx, vy), row of pursuer 1.
+EXAMPLE_SCENE = ((-1.0, 0.5, 0.5, 0.1, 0.05), (0.8, -1.2, 2.0, -0.08, 0.15), (1.5, 1.0, -2.5, -0.12, -0.06),
+                 (0.2, 0.3, 1.0, 0.15, 0.2))
+EXAMPLE_PURSUER = 1
 
 
-def observation_card(layout: str) -> dict:
-    """The card's description of an observation layout (sim/observation.py)."""
+def observation_card(layout: str, example: dict | None = None) -> dict:
+    """The card's specification of an observation layout (sim/observation.py) in words."""
     own, evader, mate = LAYOUT_FIELDS[layout]
-    return {"layout": layout, "self": list(own), "evader": list(evader), "teammate": list(mate),
-            "units": "SI (m, m/s), pool frame of docs/conventions.md"}
+    card = {"layout": layout, "self": list(own), "evader": list(evader), "teammate": list(mate),
+            "units": "SI (m, m/s), pool frame of docs/conventions.md",
+            "rules": dict(OBSERVATION_RULES), "fields": dict(FIELD_DEFINITIONS[layout])}
+    if example is not None:
+        card["example"] = example
+    return card
+
+
+def worked_example(layout: str) -> dict:
+    """EXAMPLE_SCENE's observation of pursuer EXAMPLE_PURSUER in `layout`: the flat row and the tensors."""
+    scene = np.array(EXAMPLE_SCENE, dtype=np.float64)
+    n = len(scene) - 1
+    row = pursuer_observations(scene[None, :, :2], scene[None, :, 3:], scene[None, :, 2], n, layout)[0, EXAMPLE_PURSUER]
+    mates = np.zeros((TEAMMATE_SLOTS, TEAMMATE_DIM))
+    mates[: n - 1] = row[TEAMMATES_START:].reshape(n - 1, TEAMMATE_DIM)
+    names = [f"pursuer {i}" for i in range(n)] + ["evader"]
+    return {"robots": [dict(robot=name, x=r[0], y=r[1], heading=r[2], vx=r[3], vy=r[4])
+                       for name, r in zip(names, scene.tolist())],
+            "team_size": n, "pursuer": EXAMPLE_PURSUER, "row": row.tolist(),
+            "self_obs": row[:6].tolist(), "evader_obs": row[6:TEAMMATES_START].tolist(),
+            "teammates": mates.tolist(), "teammate_mask": [k < n - 1 for k in range(TEAMMATE_SLOTS)]}
+
+
+def _f(t: torch.Tensor) -> torch.Tensor:
+    return t.detach().double()
 
 
 class StepGraph(nn.Module):
-    """One control step of a MambaPolicy on tokens with a teammate mask: the exported function."""
+    """One control step of a MambaPolicy, weights folded (float64, then cast), on one flat state row per pursuer."""
 
-    def __init__(self, net: MambaPolicy):
+    def __init__(self, net: MambaPolicy, slots: int = TEAMMATE_SLOTS):
         super().__init__()
-        self.net = net
+        c = net.config
+        self.config, self.slots = c, slots
+        h, lw = c.hidden, c.window
+        self.has_temporal = net.temporal is not None
+        self.has_relational = net.relational is not None
+        self.mlp = c.backbone == "mlp"
+        reg = lambda name, t: self.register_buffer(name, t.contiguous(), persistent=False)
+        trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
+        head_w = torch.cat([_f(net.mu.weight), _f(net.sigma.weight)])  # (4, h)
+        reg("head_w", head_w)
+        reg("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
+        self.alpha, self.eta = c.alpha, c.eta
+        self.kv_width = 2 * h + 1
+        sizes = []
+        if self.mlp:
+            l1, l2 = net.mlp[0], net.mlp[2]
+            reg("mlp1_w", _f(l1.weight)); reg("mlp1_b", _f(l1.bias))
+            reg("mlp2_w", _f(l2.weight)); reg("mlp2_b", _f(l2.bias))
+            reg("trunk_w", trunk_w); reg("trunk_b", trunk_b)
+        if self.has_temporal:
+            m = net.temporal
+            self.tm = dict(d_inner=m.d_inner, conv_dim=m.conv_dim, d_conv=m.d_conv, nheads=m.nheads,
+                           headdim=m.headdim, d_state=m.d_state)
+            di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
+            assert m.ngroups == 1
+            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u
+            w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
+            w_in = _f(m.in_proj.weight)
+            wz, wx, wdt = torch.split(w_in, [di, cd, nh])
+            conv_w = _f(m.conv1d.weight)[:, 0]  # (cd, k)
+            conv_b = _f(m.conv1d.bias)
+            nx = w_tin.shape[1]  # 19
+            # x → [z | xbc | conv pre-activation | dt]; the previous conv inputs (oldest first) add
+            # their taps to the conv pre-activation
+            W = torch.cat([wz, wx, conv_w[:, -1:] * wx, wdt]) @ w_tin
+            b = torch.cat([wz @ b_tin, wx @ b_tin, conv_w[:, -1] * (wx @ b_tin) + conv_b, wdt @ b_tin + _f(m.dt_bias)])
+            reg("tin_w", W); reg("tin_b", b)
+            reg("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
+            reg("t_A", -torch.exp(_f(m.A_log)))
+            reg("t_D", _f(m.D).repeat_interleave(m.headdim))
+            reg("t_norm", _f(m.norm.weight))
+            self.t_eps = m.norm.eps
+            # current = W_out n; k, v = W_k current + b_k, ...; kv row = [k | 1 | v]
+            w_out = _f(m.out_proj.weight)  # (h, di)
+            att = net.fusion
+            d = h // att.heads
+            cols = [_f(att.k.weight) @ w_out, torch.zeros(1, di, dtype=torch.float64), _f(att.v.weight) @ w_out]
+            bias = [_f(att.k.bias), torch.ones(1, dtype=torch.float64), _f(att.v.bias)]
+            if not self.has_relational:  # the query and the trunk read the current temporal feature
+                cols += [_f(att.q.weight) @ w_out / math.sqrt(d), trunk_w @ w_out]
+                bias += [_f(att.q.bias) / math.sqrt(d), trunk_b + trunk_w @ _f(att.out.bias)]
+            reg("kv_w", torch.cat(cols)); reg("kv_b", torch.cat(bias))
+            head_of = torch.arange(h) // d
+            reg("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
+            reg("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
+            sizes = [self.kv_width, (lw - 1) * self.kv_width, cd, (k - 2) * cd, nh * m.headdim * ds]
+        self.state_sizes = sizes
+        if self.has_relational:
+            self._fold_relational(net, trunk_w, trunk_b)
 
-    def forward(self, self_obs, evader_obs, teammates, teammate_mask, conv_state, ssm_state, window, valid):
-        obs = torch.cat([self_obs, evader_obs, teammates.flatten(1)], dim=-1)
-        return self.net.step(obs, conv_state, ssm_state, window, valid, teammate_mask=teammate_mask)
+    def _fold_relational(self, net, trunk_w, trunk_b):
+        reg = lambda name, t: self.register_buffer(name, t.contiguous(), persistent=False)
+        c = self.config
+        h = c.hidden
+        ti, tn = net.token_in, net.token_norm
+        reg("se_w", torch.block_diag(_f(ti["self_"].weight), _f(ti["evader"].weight)))
+        reg("se_b", torch.cat([_f(ti["self_"].bias), _f(ti["evader"].bias)]))
+        reg("mate_w", _f(ti["teammate"].weight).T); reg("mate_b", _f(ti["teammate"].bias))
+        n_tok = 2 + self.slots
+        gamma = torch.stack([_f(tn["self_"].weight), _f(tn["evader"].weight)] + [_f(tn["teammate"].weight)] * self.slots)
+        beta = torch.stack([_f(tn["self_"].bias), _f(tn["evader"].bias)] + [_f(tn["teammate"].bias)] * self.slots)
+        self.ln_eps = tn["self_"].eps
+        reg("tok_gamma", gamma); reg("tok_beta", beta)
+        fwd, bwd = net.relational, net.relational_reversed
+        self.rm = dict(d_inner=fwd.d_inner, conv_dim=fwd.conv_dim, nheads=fwd.nheads, headdim=fwd.headdim,
+                       d_state=fwd.d_state, d_conv=fwd.d_conv)
+        di, cd, nh, k = fwd.d_inner, fwd.conv_dim, fwd.nheads, fwd.d_conv
+        # token-major: (M, 2 directions, T tokens, channels)
+        reg("r_in", torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)]))  # (2·(di+cd+nh), h)
+        zero = torch.zeros(di + cd, dtype=torch.float64)
+        reg("r_in_b", torch.cat([torch.cat([zero, _f(m.dt_bias)]) for m in (fwd, bwd)]))
+        # the depthwise conv over tokens as k shifted copies in one product: forward causal
+        # (tap j reads token i − (k − 1 − j)), backward anti-causal (token i + (k − 1 − j))
+        shifts = torch.zeros(2, k, n_tok, n_tok, dtype=torch.float64)
+        for j in range(k):
+            s = k - 1 - j
+            shifts[0, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), -s)
+            shifts[1, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), s)
+        self.r_taps = k
+        reg("r_shift", shifts.permute(0, 2, 1, 3).reshape(2, n_tok, k * n_tok))  # [d, i, (tap, j)]
+        reg("r_conv_w", torch.stack([_f(m.conv1d.weight)[:, 0].T for m in (fwd, bwd)])[:, :, None, :])  # (2,k,1,cd)
+        reg("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
+        reg("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
+        reg("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
+        lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
+        reg("r_cum", torch.stack([lower.T, lower]))  # cum = a @ r_cum: (2,T,T)
+        inf = torch.tensor(-math.inf, dtype=torch.float64)
+        mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
+        reg("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
+        self.r_eps = fwd.norm.eps
+        reg("r_norm", torch.stack([_f(m.norm.weight) for m in (fwd, bwd)])[:, None, :])
+        w_rel = torch.cat([_f(fwd.out_proj.weight), _f(bwd.out_proj.weight)], 1)  # F_rel = W_rel [pool_f; pool_b]
+        if self.has_temporal:
+            att = net.fusion
+            d = h // att.heads
+            reg("q_w", _f(att.q.weight) @ w_rel / math.sqrt(d)); reg("q_b", _f(att.q.bias) / math.sqrt(d))
+            reg("trunk_w", torch.cat([trunk_w @ w_rel, _f(self.att_out_w)], 1))
+            reg("trunk_b", trunk_b + trunk_w @ _f(att.out.bias))
+        else:
+            reg("trunk_w", trunk_w @ w_rel); reg("trunk_b", trunk_b)
+
+    # ---- the graph ------------------------------------------------------------------
+    @staticmethod
+    def _silu(x):
+        return x * torch.sigmoid(x)
+
+    @staticmethod
+    def _rms(x, eps):
+        return x / torch.sqrt((x * x).mean(-1, keepdim=True) + eps)
+
+    def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
+        w = teammate_mask.to(self_obs.dtype)  # (M, K)
+        count = w.sum(-1, keepdim=True)
+        se = torch.cat([self_obs, evader_obs], -1)
+        parts = []
+        if self.has_temporal or self.mlp:
+            mean = ((w / count).unsqueeze(-1) * teammates).sum(1)
+        if self.has_temporal:
+            kv_drop, kv_keep, conv_drop, conv_keep, ssm = torch.split(state, self.state_sizes, -1)
+            t = self.tm
+            di, cd, nh, p, ds = t["d_inner"], t["conv_dim"], t["nheads"], t["headdim"], t["d_state"]
+            pre = F.linear(torch.cat([se, mean], -1), self.tin_w, self.tin_b)
+            z, xbc_in, conv, dt = torch.split(pre, [di, cd, cd, nh], -1)
+            conv = conv + torch.matmul(torch.cat([conv_drop, conv_keep], -1), self.conv_taps)
+            x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
+            dt = F.softplus(dt)
+            decay = torch.exp(dt * self.t_A)
+            ssm = (ssm.reshape(-1, nh, p, ds) * decay.reshape(-1, nh, 1, 1)
+                   + (x.reshape(-1, nh, p, 1) * dt.reshape(-1, nh, 1, 1)) * b.reshape(-1, 1, 1, ds))
+            y = torch.matmul(ssm.reshape(-1, di, ds), cc.unsqueeze(-1)).reshape(-1, di) + x * self.t_D
+            y = self._rms(y * self._silu(z), self.t_eps) * self.t_norm
+            row = F.linear(y, self.kv_w, self.kv_b)
+            kvw = self.kv_width
+            kv_row = row if self.has_relational else row[:, :kvw]
+            new_state = [kv_keep, kv_row, conv_keep, xbc_in, ssm.reshape(-1, nh * p * ds)]
+            kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
+            h = self.config.hidden
+            keys, valid, values = torch.split(kv, [h, 1, h], -1)
+        else:
+            new_state = [state]
+        if self.has_relational:
+            pooled = self._relational(se, teammates, w, count)
+            if self.has_temporal:
+                query = F.linear(pooled, self.q_w, self.q_b)
+        elif self.has_temporal:
+            query, trunk_cur = torch.split(row[:, kvw:], [self.config.hidden, self.config.hidden], -1)
+        if self.mlp:
+            hid = self._silu(F.linear(torch.cat([se, mean], -1), self.mlp1_w, self.mlp1_b))
+            hid = self._silu(F.linear(hid, self.mlp2_w, self.mlp2_b))
+            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
+        elif self.has_temporal:
+            scores = torch.matmul(keys, query.unsqueeze(-1) * self.heads) + torch.log(valid)  # (M, L, H)
+            weights = torch.matmul(scores.softmax(1), self.heads.T)  # (M, L, h)
+            attended = (weights * values).sum(1)
+            if self.has_relational:
+                trunk = F.linear(torch.cat([pooled, attended], -1), self.trunk_w, self.trunk_b)
+            else:
+                trunk = trunk_cur + F.linear(attended, self.att_out_w)
+        else:
+            trunk = F.linear(pooled, self.trunk_w, self.trunk_b)
+        head = F.linear(self._silu(trunk), self.head_w, self.head_b)
+        mu, sigma = torch.split(head, [2, 2], -1)
+        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, torch.cat(new_state, -1)
+
+    def _relational(self, se, teammates, w, count):
+        r = self.rm
+        di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
+        n_tok, h = 2 + self.slots, self.config.hidden
+        tok = torch.cat([F.linear(se, self.se_w, self.se_b).reshape(-1, 2, h),
+                         torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, h)
+        tok = F.layer_norm(tok, (h,), eps=self.ln_eps) * self.tok_gamma + self.tok_beta
+        proj = F.linear(tok.reshape(-1, h), self.r_in, self.r_in_b).reshape(-1, n_tok, 2, di + cd + nh)
+        proj = proj.transpose(1, 2)  # (M, 2, T, ·)
+        z, xbc, dt = torch.split(proj, [di, cd, nh], -1)
+        present = F.pad(w, (2, 0), value=1.0).reshape(-1, 1, n_tok, 1)  # self, evader, real teammates
+        taps = ((xbc * present).unsqueeze(2) * self.r_conv_w).reshape(-1, 2, self.r_taps * n_tok, cd)
+        conv = torch.matmul(self.r_shift, taps) + self.r_conv_b  # the taps summed by the product
+        x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
+        dt = (F.softplus(dt) * present).transpose(-1, -2)  # (M, 2, H, T)
+        cum = torch.matmul(dt * self.r_A, self.r_cum)  # (M, 2, H, T)
+        decay = torch.exp(cum.unsqueeze(-1) - cum.unsqueeze(-2) + self.r_mask)  # (M, 2, H, T_i, T_j)
+        cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, T_i, T_j)
+        gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2)
+        xs = x.reshape(-1, 2, n_tok, nh, p).transpose(2, 3)  # (M, 2, H, T, P)
+        y = (torch.matmul(gain, xs) + xs * self.r_D).transpose(2, 3).reshape(-1, 2, n_tok, di)
+        y = self._rms(y * self._silu(z), self.r_eps) * self.r_norm
+        share = (present / (count.reshape(-1, 1, 1, 1) + 2)).transpose(-1, -2)  # (M, 1, 1, T)
+        return torch.matmul(share, y).reshape(-1, 2 * di)
 
 
 def policy_variant(net: MambaPolicy) -> str:
@@ -66,7 +303,8 @@ def build_card(team: TeamPolicy, world: WorldConfig, training: dict, evaluation:
     c = net.config
     sizes = list(range(MIN_PURSUERS, MAX_PURSUERS + 1)) if team.shared else [team.n_pursuers]
     return ModelCard(
-        role="pursuer", variant=policy_variant(net), observation=observation_card(c.observation), team_sizes=sizes,
+        role="pursuer", variant=policy_variant(net), team_sizes=sizes,
+        observation=observation_card(c.observation, worked_example(c.observation)),
         dt=world.dt, alpha=c.alpha, eta=c.eta, history_length=c.window,
         motion_profile=world.pursuer_profile.to_dict(), world=world.to_dict(),
         training={"trained_team_size": team.n_pursuers, "shared": team.shared,
@@ -74,26 +312,64 @@ def build_card(team: TeamPolicy, world: WorldConfig, training: dict, evaluation:
         evaluation=evaluation)
 
 
+def interface_card(graph: StepGraph) -> dict:
+    """The card's description of the graph's inputs, outputs and state row."""
+    c = graph.config
+    parts, offset = [], 0
+    if graph.has_temporal:
+        t = graph.tm
+        rows = [("window", c.window * graph.kv_width,
+                 f"{c.window} rows, oldest first, each [key ({c.hidden}) | 1 if the slot holds a step of this "
+                 f"episode, else 0 | value ({c.hidden})]"),
+                ("conv", (t["d_conv"] - 1) * t["conv_dim"],
+                 f"the last {t['d_conv'] - 1} inputs of the temporal Mamba2's causal conv, oldest first, "
+                 f"{t['conv_dim']} each"),
+                ("ssm", t["nheads"] * t["headdim"] * t["d_state"],
+                 f"temporal Mamba2 SSM state (heads {t['nheads']}, headdim {t['headdim']}, d_state {t['d_state']})")]
+        for name, size, text in rows:
+            parts.append({"name": name, "offset": offset, "size": size, "layout": text})
+            offset += size
+    return {"inputs": {"self_obs": "(M, 6) float32", "evader_obs": "(M, 9) float32",
+                       "teammates": f"(M, {graph.slots}, 4) float32", "teammate_mask": f"(M, {graph.slots}) bool",
+                       "state": f"(M, {offset}) float32"},
+            "outputs": {"mu": "(M, 2) float32, the deterministic action (clip to [-alpha, alpha])",
+                        "sigma": "(M, 2) float32", "next_state": f"(M, {offset}) float32, the next step's state"},
+            "state": {"width": offset, "parts": parts, "episode_start": "all zeros"}}
+
+
 def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: int = OPSET) -> Path:
-    """Write net's step graph with the card to `out`; checks it with onnx.checker."""
+    """Write net's step graph with the card to `out`; checks it with onnx.checker.
+
+    The card gains the graph's interface and the worked example's first-step action, run here.
+    """
+    import onnxruntime as ort
+
     if card.alpha != ACTION_BOUND:
         raise ValueError(f"policy α = {card.alpha} differs from the world's action bound {ACTION_BOUND}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    net = net.eval().float()
-    m = 2
-    k = MAX_PURSUERS - 1  # the token loop is unrolled: always K_max teammate slots, masked
-    example = (torch.zeros(m, len(SELF_FIELDS)), torch.zeros(m, len(EVADER_FIELDS)),
-               torch.zeros(m, k, len(TEAMMATE_FIELDS)), torch.ones(m, k, dtype=torch.bool), *net.init_state(m))
+    graph = StepGraph(net.eval()).float().eval()
+    m, k = 2, graph.slots
+    example = (torch.zeros(m, 6), torch.zeros(m, 9), torch.zeros(m, k, TEAMMATE_DIM), torch.ones(m, k, dtype=torch.bool),
+               torch.zeros(m, sum(graph.state_sizes)))
     dynamic = {name: {0: "batch"} for name in OBS_INPUTS + STATE_NAMES + OUTPUTS}
     with torch.no_grad(), warnings.catch_warnings():
         # The tracer notes the fixed token count (5 teammate slots) and the legacy exporter; both intended.
         warnings.simplefilter("ignore", category=torch.jit.TracerWarning)
         warnings.simplefilter("ignore", category=DeprecationWarning)
         warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")
-        torch.onnx.export(StepGraph(net), example, str(out), input_names=list(OBS_INPUTS + STATE_NAMES),
+        torch.onnx.export(graph, example, str(out), input_names=list(OBS_INPUTS + STATE_NAMES),
                           output_names=list(OUTPUTS), dynamic_axes=dynamic, opset_version=opset, dynamo=False)
-    write_card(out, card)
+    observation = dict(card.observation)
+    if "example" in observation:
+        ex = dict(observation["example"])
+        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        feed = {"self_obs": np.array([ex["self_obs"]], np.float32), "evader_obs": np.array([ex["evader_obs"]], np.float32),
+                "teammates": np.array([ex["teammates"]], np.float32), "teammate_mask": np.array([ex["teammate_mask"]]),
+                "state": np.zeros((1, sum(graph.state_sizes)), np.float32)}
+        ex["mu_first_step"] = session.run(["mu"], feed)[0][0].tolist()
+        observation["example"] = ex
+    write_card(out, dataclasses.replace(card, observation=observation, interface=interface_card(graph)))
     return out
 
 
@@ -122,8 +398,8 @@ def export_policy(checkpoint: str | Path, out: str | Path, pursuer_index: int = 
         raise ValueError(f"pursuer index {pursuer_index} out of range: the policy has {len(team.nets)} network(s)")
     world = WorldConfig(n_pursuers=team.n_pursuers, observation=team.config.observation)
     meta = read_metadata(checkpoint)
-    card = build_card(team, world, training=meta, evaluation={})
-    export_network(team.nets[pursuer_index], card, out)
+    export_network(team.nets[pursuer_index], build_card(team, world, training=meta, evaluation={}), out)
+    card = OnnxPolicy(out).card  # with the interface and the worked example's action
     if eval_episodes and team.shared:
         evaluation = {}
         for evader in ("heuristic", "random"):

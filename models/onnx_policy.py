@@ -6,11 +6,15 @@ pursuer interface of sim/pursuers.py (`reset`, `act`), so `shark-policy eval` an
 runtime's agents run exactly the graph that goes to the pool.
 
 Graph interface (models/export.py writes it; batch axis M is dynamic; K = 5 teammate slots,
-the N − 1 real teammates first, the rest masked out):
+the N − 1 real teammates first, the rest masked out; S from the card's interface):
 
     inputs   self_obs (M, 6), evader_obs (M, 9), teammates (M, K, 4), teammate_mask (M, K) bool,
-             conv_state, ssm_state, window (M, L, h), valid (M, L) bool
-    outputs  mu (M, 2), sigma (M, 2), next_conv_state, next_ssm_state, next_window, next_valid
+             state (M, S), zeros at an episode's start
+    outputs  mu (M, 2), sigma (M, 2), next_state (M, S)
+
+A graph is refused unless its card names an observation layout this code builds with the
+same fields in the same order (sim/observation.py LAYOUT_FIELDS): a reordered layout of the
+same width would otherwise run, silently wrong.
 """
 
 from __future__ import annotations
@@ -21,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim.observation import EVADER_SLICE, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START, WORLD_V1, check_layout
+from ..sim.observation import (EVADER_SLICE, LAYOUT_FIELDS, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START, WORLD_V1,
+                               check_layout)
 from .model_card import CARD_KEY, ModelCard
 
 SHIPPED_PURSUER = Path(__file__).parent / "policies" / "pursuer.onnx"  # the shipped policy, exported
 OBS_INPUTS = ("self_obs", "evader_obs", "teammates", "teammate_mask")
-STATE_NAMES = ("conv_state", "ssm_state", "window", "valid")
-OUTPUTS = ("mu", "sigma") + tuple(f"next_{name}" for name in STATE_NAMES)
+STATE_NAMES = ("state",)
+OUTPUTS = ("mu", "sigma", "next_state")
 
 
 @dataclass
@@ -43,6 +48,15 @@ class PolicyState:
 
     def take(self, index) -> "PolicyState":
         return PolicyState(self.model_id, {k: v[index] for k, v in self.arrays.items()})
+
+
+def check_observation_card(observation: dict, layout: str) -> None:
+    """ValueError unless the card's field lists are exactly `layout`'s in this code (order included)."""
+    for part, code in zip(("self", "evader", "teammate"), LAYOUT_FIELDS[layout]):
+        card = observation.get(part)
+        if card != list(code):
+            raise ValueError(f"the model card's {part} fields {card} are not those of observation layout "
+                             f"{layout!r} in this code {list(code)}; the graph would read the observation wrongly")
 
 
 class OnnxPolicy:
@@ -70,12 +84,14 @@ class OnnxPolicy:
         self.card = ModelCard.from_json(meta[CARD_KEY])
         try:  # cards written before layouts were versioned describe world-v1
             self.layout = check_layout(self.card.observation.get("layout", WORLD_V1))
+            check_observation_card(self.card.observation, self.layout)
         except ValueError as err:
             raise ValueError(f"{str(path)!r}: {err}") from None
         inputs = {i.name: i for i in self.session.get_inputs()}
         expected = set(OBS_INPUTS + STATE_NAMES)
         if set(inputs) != expected or {o.name for o in self.session.get_outputs()} != set(OUTPUTS):
-            raise ValueError(f"{str(path)!r} does not have the step-graph interface: inputs {sorted(inputs)}")
+            raise ValueError(f"{str(path)!r} does not have the step-graph interface of this code (inputs {sorted(inputs)}); "
+                             "re-export it with `shark-policy export`")
         # State shapes after the batch axis, read off the graph itself.
         self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}
         self.teammate_slots = int(inputs["teammates"].shape[1])

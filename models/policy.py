@@ -178,19 +178,26 @@ class MambaPolicy(nn.Module):
         return mu, sigma
 
     # ---- the two paths --------------------------------------------------------------
-    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        """Parallel pass over trajectories obs (M, T, D), each starting at its episode's first step → μ, σ (M, T, 2)."""
+    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Parallel pass over trajectories obs (M, T, D), each starting at its episode's first step → μ, σ (M, T, 2).
+
+        teammate_mask (M, N − 1) or (M, T, N − 1) bool, real teammates first: lets trajectories of
+        smaller teams, padded to a common width, share a batch (None: every slot is a teammate).
+        """
         m, t, d = obs.shape
+        if teammate_mask is not None:
+            teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
         current = window = valid = None
         if self.temporal is not None:
-            current, _ = self.temporal(self.temporal_in(summary_features(obs)))  # (M, T, h)
+            current, _ = self.temporal(self.temporal_in(summary_features(obs, teammate_mask)))  # (M, T, h)
             lw = self.config.window
             padded = F.pad(current, (0, 0, lw - 1, 0))  # zeros before the episode start
             window = padded.unfold(1, lw, 1).transpose(-1, -2).reshape(m * t, lw, -1)  # (M·T, L, h)
             slot_step = torch.arange(t)[:, None] - (lw - 1) + torch.arange(lw)[None, :]
             valid = (slot_step >= 0).expand(m, t, lw).reshape(m * t, lw)
             current = current.reshape(m * t, -1)
-        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid)
+        flat_mask = None if teammate_mask is None else teammate_mask.reshape(m * t, -1)
+        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid, flat_mask)
         return mu.reshape(m, t, 2), sigma.reshape(m, t, 2)
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -235,14 +242,21 @@ class TeamPolicy(nn.Module):
         if not self.shared and n != self.n_pursuers:
             raise ValueError(f"per-pursuer policy was built for {self.n_pursuers} pursuers, got {n}")
 
-    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        """obs (B, N, T, D) → μ, σ (B, N, T, 2); the shared network runs all B·N trajectories in one call."""
+    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """obs (B, N, T, D) → μ, σ (B, N, T, 2); the shared network runs all B·N trajectories in one call.
+
+        teammate_mask (B, N, K) or (B, N, T, K), K = (D − 15) / 4, real teammates first: a batch of
+        mixed team sizes, padded to one width (MambaPolicy.forward). N counts rows here, so padded
+        pursuer rows are allowed; the caller ignores their outputs.
+        """
         b, n, t, d = obs.shape
         self._check(n)
         if self.shared:
-            mu, sigma = self.nets[0](obs.reshape(b * n, t, d))
+            mask = None if teammate_mask is None else teammate_mask.flatten(0, 1)
+            mu, sigma = self.nets[0](obs.reshape(b * n, t, d), mask)
             return mu.reshape(b, n, t, 2), sigma.reshape(b, n, t, 2)
-        outs = [net(obs[:, i]) for i, net in enumerate(self.nets)]
+        outs = [net(obs[:, i], None if teammate_mask is None else teammate_mask[:, i])
+                for i, net in enumerate(self.nets)]
         return torch.stack([o[0] for o in outs], 1), torch.stack([o[1] for o in outs], 1)
 
     def init_state(self, batch: int, n: int) -> list[tuple[Tensor, ...]]:

@@ -85,6 +85,7 @@ def test_masked_teammates_change_nothing(exported):
     np.testing.assert_allclose(padded[1], sigma.numpy(), atol=1e-5)
 
 
+@pytest.mark.filterwarnings("ignore:divide by zero encountered in log")  # log 0 = −inf: the empty window slots
 def test_reference_evaluator_agrees_on_a_short_rollout(exported):
     from onnx.reference import ReferenceEvaluator
 

@@ -151,3 +151,28 @@ def test_a_fork_continues_the_chosen_environments(shared):
     for k in range(4, 6):  # the fork and the original go on independently and agree row for row
         np.testing.assert_allclose(fork.act(obs[envs, :, k]), pursuer.act(obs[:, :, k])[envs], atol=1e-6)
     assert LearnedPursuer(team).fork(envs).state is None  # before the first step: a fresh episode
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_training_forward_applies_the_teammate_mask_on_mixed_team_sizes(variant):
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4, **VARIANTS[variant])).eval()
+    small, large = rollout_obs(2, 12, seed=1), rollout_obs(4, 12, seed=2)  # (2, 2, T, 19), (2, 4, T, 27)
+    width = large.shape[-1]
+    padded = torch.cat([small, 50 * torch.randn(*small.shape[:3], width - small.shape[-1], dtype=small.dtype)], -1)
+    obs = torch.cat([padded.flatten(0, 1), large.flatten(0, 1)]).float()  # (4 + 8, T, 27): one batch, two sizes
+    mask = torch.tensor([[True, False, False]] * 4 + [[True, True, True]] * 8)
+    net = team.nets[0]
+    with torch.no_grad():
+        mu, sigma = net(obs, mask)
+        mu_t, _ = net(obs, mask[:, None, :].expand(-1, obs.shape[1], -1))  # per-step masks: the same
+        alone_small, sigma_small = net(small.flatten(0, 1).float())
+        alone_large, _ = net(large.flatten(0, 1).float())
+        unmasked, _ = net(obs)
+        team_mu, _ = team(padded.float(), mask[:4].reshape(2, 2, 3))
+    torch.testing.assert_close(mu[:4], alone_small, atol=1e-5, rtol=0)
+    torch.testing.assert_close(sigma[:4], sigma_small, atol=1e-5, rtol=0)
+    torch.testing.assert_close(mu[4:], alone_large, atol=1e-5, rtol=0)
+    torch.testing.assert_close(mu_t, mu, atol=1e-6, rtol=0)
+    torch.testing.assert_close(team_mu[0], alone_small.reshape(2, 2, 12, 2)[0], atol=1e-5, rtol=0)
+    assert (unmasked[:4] - alone_small).abs().max() > 1e-2  # without the mask the padding leaks in
