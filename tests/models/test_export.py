@@ -186,3 +186,25 @@ def test_export_cli_measures_the_card_evaluation_on_the_graph(tmp_path, capsys):
     (tmp_path / "bad.pt").write_bytes(b"garbage")
     assert main(["export", str(tmp_path / "bad.pt"), "--out", str(out)]) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
+
+
+def test_a_card_that_does_not_match_the_code_layout_is_refused(exported, tmp_path):
+    import dataclasses
+    import shutil
+
+    from sharkswarm.models.export import write_card
+
+    _, graph = exported
+    obs = graph.card.observation
+    for name, changed in [("swapped", dict(obs, self=["y", "x", *obs["self"][2:]])),  # same width, reordered
+                          ("relabelled", dict(obs, layout="ego-v2")),  # world-v1 fields under another name
+                          ("unknown", dict(obs, layout="world-v9"))]:
+        path = tmp_path / f"{name}.onnx"
+        shutil.copy(graph.path, path)
+        write_card(path, dataclasses.replace(graph.card, observation=changed))
+        with pytest.raises(ValueError, match="fields|unknown observation layout"):
+            OnnxPolicy(path)
+    legacy = dict(obs)
+    del legacy["layout"]  # cards from before layouts were versioned: world-v1
+    write_card(path, dataclasses.replace(graph.card, observation=legacy))
+    assert OnnxPolicy(path).layout == "world-v1"
