@@ -6,6 +6,9 @@ floor with its reference markers and every robot's body with its marker, then ap
 a lighting gradient, glare that hides markers, blur, sensor noise and lens distortion.
 Robot poses come from any provider: a `PoolWorld` (environment 0) or a callable
 `poses(t) -> iterable of RobotPose` evaluated at the frame's capture time t (s).
+A `TailBeat` swings each body's (and so its marker's, the head's) yaw about the
+provider's heading, as a robot shark's head swings with every tail beat; `last_poses`
+holds the poses drawn in the latest frame (the truth for a tracker).
 Markers are rendered supersampled so that their image corners are exact to ~0.05 px.
 """
 
@@ -167,6 +170,27 @@ def marker_homography(texture: np.ndarray, pool_corners: np.ndarray, pool_to_ima
     return pool_to_image @ tex_to_pool
 
 
+@dataclass(frozen=True)
+class TailBeat:
+    """Head yaw swing: amplitude_deg · sin(2π · frequency_hz · t + phase), the phase per robot id.
+
+    The phase of robot i is 2π · frac(0.618… · (i + 1)), so robots do not swing in step.
+    """
+
+    amplitude_deg: float = 20.0
+    frequency_hz: float = 2.0  # the pursuer profile's max_frequency (sim/motion.py)
+
+    def yaw(self, robot_id: int, t: float) -> float:
+        """The swing (rad) added to robot `robot_id`'s heading at time t (s)."""
+        phase = 2 * np.pi * ((0.6180339887 * (robot_id + 1)) % 1.0)
+        return float(np.radians(self.amplitude_deg) * np.sin(2 * np.pi * self.frequency_hz * t + phase))
+
+    def apply(self, poses: Iterable[RobotPose], t: float) -> list[RobotPose]:
+        """`poses` with each heading swung (wrapped to (−π, π])."""
+        return [p._replace(heading=float(np.angle(np.exp(1j * (p.heading + self.yaw(p.robot_id, t))))))
+                for p in poses]
+
+
 @dataclass
 class MockCamera(FrameSource):
     """A frame source rendering robots from a pose provider; see the module docstring.
@@ -174,7 +198,8 @@ class MockCamera(FrameSource):
     glare_probability: chance per robot per frame that a glare spot covers its marker
     (`last_glared` lists those robots for the latest frame). noise_std: sensor noise (DN).
     blur_sigma_px: Gaussian optical blur. lighting_gradient: relative brightness change
-    across the image (0.3: from 85 % to 115 %).
+    across the image (0.3: from 85 % to 115 %). gain: overall brightness factor (0.45: a
+    dark pool). tail_beat: the head yaw swing (None: the provider's headings as they are).
     """
 
     poses: object  # PoolWorld or Callable[[float], Iterable[RobotPose]]
@@ -190,6 +215,8 @@ class MockCamera(FrameSource):
     body_length_m: float = 0.45
     body_width_m: float = 0.2
     clock: Callable[[], float] | None = None  # capture time source; default index / fps
+    gain: float = 1.0
+    tail_beat: TailBeat | None = None
 
     def __post_init__(self) -> None:
         self.image_size = self.rig.image_size
@@ -201,6 +228,7 @@ class MockCamera(FrameSource):
         self._base = self._render_floor()
         self._gain = self._lighting()
         self.last_glared: list[int] = []
+        self.last_poses: list[RobotPose] = []
         if callable(self.poses):
             self._provider = self.poses
         elif hasattr(self.poses, "state"):
@@ -225,12 +253,12 @@ class MockCamera(FrameSource):
         return canvas
 
     def _lighting(self) -> np.ndarray | None:
-        if self.lighting_gradient == 0:
+        if self.lighting_gradient == 0 and self.gain == 1:
             return None
         w, h = self.image_size
         x = np.linspace(-0.5, 0.5, w, dtype=np.float32)[None, :]
         y = np.linspace(-0.5, 0.5, h, dtype=np.float32)[:, None]
-        return 1.0 + self.lighting_gradient * (0.7 * x + 0.3 * y) * np.ones((h, 1), np.float32)
+        return self.gain * (1.0 + self.lighting_gradient * (0.7 * x + 0.3 * y) * np.ones((h, 1), np.float32))
 
     def render(self, poses: Iterable[RobotPose]) -> np.ndarray:
         """One image of robots at `poses` (gray, or BGR when `color`)."""
@@ -278,6 +306,8 @@ class MockCamera(FrameSource):
 
     def read(self) -> Frame:
         t = self.clock() if self.clock is not None else self._index / self.fps
-        frame = Frame(self._index, t, self.render(self._provider(t)))
+        poses = list(self._provider(t))
+        self.last_poses = poses if self.tail_beat is None else self.tail_beat.apply(poses, t)
+        frame = Frame(self._index, t, self.render(self.last_poses))
         self._index += 1
         return frame

@@ -1,17 +1,27 @@
 """Frame-by-frame tracking of the robots' poses in the pool frame.
 
 Per frame: detect the robots' markers (in regions of interest around the predicted
-positions, or the full frame while a robot is lost and every `full_search_period`
-frames to find new robots; the region of a known robot not found is searched again
-enlarged 2×), map their corners through the calibration into the pool,
-and update one filterpy KalmanFilter per robot. State [x, y, θ, vx, vy, ω]: constant
-velocity in position and in heading, the heading wrapped to (−π, π] and its innovation
-taken on the circle. A sighting is rejected when its Mahalanobis distance exceeds the
-gate or it jumps further than `max_speed_mps` allows. Predictions are held inside the
-pool walls (`pool_half_size_m`): a robot that swims into a wall stops there, and the
-velocity component into the wall is dropped, as the simulator does. A robot not seen coasts on its
-prediction for up to `coast_time_s`, then is lost; a lost robot's next sighting starts a
-fresh filter. Marker ids that are neither robots nor references are ignored and counted.
+positions; the full frame while any robot of the marker map has no active track, so a
+robot coming into view is found at once, and every `full_search_period` frames; the
+region of a known robot not found is searched again enlarged 2×), map their corners
+through the calibration into the pool, and update one filterpy KalmanFilter per robot.
+
+Motion model, state [x, y, θb, vx, vy, ωb, s, ṡ]: constant velocity in position; the
+body heading θb turns at a rate ωb (white-noise yaw acceleration); the head swings about
+it with every tail beat, s a harmonic oscillator at `tail_beat_hz` (its amplitude and
+phase free, driven by white noise). The marker sits on the head: the measured and
+reported heading is θb + s, its rate ωb + ṡ. θb is wrapped to (−π, π] and the heading
+innovation taken on the circle.
+
+Gating: a sighting is rejected when its Mahalanobis distance exceeds the gate or it jumps
+further than `max_speed_mps` allows. Marker ids are unique, so `reacquire_after`
+consecutive rejected sightings of one robot that agree with each other restart its
+filter there (no lockout). Predictions are held inside the pool walls
+(`pool_half_size_m`): a robot that swims into a wall stops there; the velocity into the
+wall is dropped and that axis's velocity made uncertain again, so the robot turning off
+the wall is followed at once. A robot not seen coasts on its prediction for up to
+`coast_time_s`, then is lost; a lost robot's next sighting starts a fresh filter. Marker
+ids that are neither robots nor references are ignored and counted.
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ from filterpy.kalman import KalmanFilter
 from sharkswarm.sim.motion import wrap_angle
 
 from .frames import Frame, to_gray
-from .markers import MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
+from .markers import CORNER_REFINEMENT, MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
 
 if TYPE_CHECKING:  # calibration builds on vision's frames and detectors; vision needs only its interface
     from sharkswarm.calibration import Calibration
@@ -41,12 +51,21 @@ class TrackerConfig:
     position_std_m: float = 0.002  # measurement noise of a marker centre
     heading_std_rad: float = 0.012  # measurement noise of a marker heading
     accel_std: float = 0.5  # m/s², white-noise acceleration
-    yaw_accel_std: float = 3.0  # rad/s², white-noise yaw acceleration
-    initial_speed_std: float = 0.3  # m/s, velocity uncertainty of a new track
+    yaw_accel_std: float = 3.0  # rad/s², white-noise body yaw acceleration
+    initial_speed_std: float = 0.3  # m/s, velocity uncertainty of a new track (and at a wall)
     initial_yaw_rate_std: float = 1.0  # rad/s
+    # Head swing with the tail beat: a harmonic oscillator whose frequency is estimated in
+    # [tail_beat_min_hz, tail_beat_hz], starting at tail_beat_hz (the profile's highest CPG
+    # frequency, sim/motion.py max_frequency); tail_beat_hz None: no swing (the heading is the body's).
+    tail_beat_hz: float | None = 2.0
+    tail_beat_min_hz: float = 0.3
+    tail_beat_drift_hz: float = 0.5  # Hz/√s, random walk of the tail-beat frequency
+    swing_std_rad: float = 0.35  # prior amplitude of the swing (a new track's uncertainty)
+    swing_accel_std: float = 5.0  # rad/s², white noise driving the swing's amplitude and phase
     gate_chi2: float = 16.27  # Mahalanobis² gate, 3 degrees of freedom, 99.9 %
     max_speed_mps: float = 1.0  # jump limit: max_jump_m + max_speed · time since the last sighting
     max_jump_m: float = 0.05
+    reacquire_after: int = 3  # consecutive agreeing rejected sightings that restart a filter
     coast_time_s: float = 1.0
     full_search_period: int = 15  # frames; 1: always search the full frame
     roi_margin_m: float = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
@@ -55,6 +74,29 @@ class TrackerConfig:
     # held inside and their velocity into the wall dropped. None: no walls. Markers riding
     # h above the reference markers' plane appear scaled by d/(d - h): scale it likewise.
     pool_half_size_m: float | None = 2.0
+
+    def __post_init__(self) -> None:
+        positive = ("position_std_m", "heading_std_rad", "accel_std", "yaw_accel_std", "initial_speed_std",
+                    "initial_yaw_rate_std", "tail_beat_min_hz", "tail_beat_drift_hz", "swing_std_rad",
+                    "swing_accel_std", "gate_chi2", "max_speed_mps",
+                    "max_jump_m", "coast_time_s", "roi_margin_m")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"tracker: {name} must be a finite number > 0, got {value!r}")
+        for name in ("tail_beat_hz", "pool_half_size_m"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"tracker: {name} must be > 0 or None, got {value!r}")
+        for name in ("full_search_period", "reacquire_after"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"tracker: {name} must be an integer >= 1, got {getattr(self, name)!r}")
+        if self.tail_beat_hz is not None and self.tail_beat_hz < self.tail_beat_min_hz:
+            raise ValueError(f"tracker: tail_beat_hz {self.tail_beat_hz} is below tail_beat_min_hz "
+                             f"{self.tail_beat_min_hz}")
+        if self.corner_refinement not in CORNER_REFINEMENT:
+            raise ValueError(f"tracker: corner_refinement must be one of {sorted(CORNER_REFINEMENT)}, "
+                             f"got {self.corner_refinement!r}")
 
 
 @dataclass(frozen=True)
@@ -75,12 +117,21 @@ class Track:
     last_seen_s: float
 
 
+# Filter state [x, y, θb, vx, vy, ωb, s, ṡ, Ω] (Ω: the tail beat, rad/s); the track's
+# heading and yaw rate are the head's: θ = θb + s, ω = ωb + ṡ.
+N_STATE = 9
+_TO_TRACK = np.zeros((6, N_STATE))
+_TO_TRACK[[0, 1, 2, 3, 4, 5], [0, 1, 2, 3, 4, 5]] = 1.0
+_TO_TRACK[2, 6] = _TO_TRACK[5, 7] = 1.0
+
+
 @dataclass
 class _RobotFilter:
     kf: KalmanFilter
     time_s: float
     last_seen_s: float
     status: str = TRACKING
+    rejected: list = field(default_factory=list)  # (time, z) of consecutive rejected sightings
 
 
 @dataclass
@@ -91,6 +142,7 @@ class TrackerStats:
     full_searches: int = 0
     sightings: int = 0
     rejected: int = 0  # robot sightings that failed the gate or the jump limit
+    reacquired: int = 0  # filters restarted after `reacquire_after` agreeing rejected sightings
     upscaled_searches: int = 0  # regions of robots not found searched again at 2×
     unknown_markers: Counter = field(default_factory=Counter)  # marker id → sightings
 
@@ -146,8 +198,8 @@ class Tracker:
     def detect(self, gray: np.ndarray, frame_index: int) -> list[MarkerSighting]:
         """Marker sightings: in regions around the active tracks' predictions, or the full frame (middle stage)."""
         active = [f for f in self._filters.values() if f.status != LOST]
-        full = (not active or len(active) < len(self._filters)
-                or frame_index % max(1, self.config.full_search_period) == 0)
+        full = (len(active) < len(self.markers.robot_of_marker)
+                or frame_index % self.config.full_search_period == 0)
         if full:
             self.stats.full_searches += 1
             found = self.detector.detect(gray)
@@ -168,10 +220,10 @@ class Tracker:
     def tracks(self, frame_index: int = -1) -> list[Track]:
         out = []
         for robot_id, f in sorted(self._filters.items()):
-            x = f.kf.x.ravel()
+            x = _TO_TRACK @ f.kf.x.ravel()
             out.append(Track(robot_id, f.status, frame_index, f.time_s, float(x[0]), float(x[1]),
-                             float(wrap_angle(x[2])), float(x[3]), float(x[4]), float(x[5]), f.kf.P.copy(),
-                             f.last_seen_s))
+                             float(wrap_angle(x[2])), float(x[3]), float(x[4]), float(x[5]),
+                             _TO_TRACK @ f.kf.P @ _TO_TRACK.T, f.last_seen_s))
         return out
 
     # ---- helpers ----------------------------------------------------------------------
@@ -189,44 +241,69 @@ class Tracker:
 
     def _new_filter(self, z: np.ndarray, t: float) -> _RobotFilter:
         c = self.config
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.x = np.array([z[0], z[1], z[2], 0.0, 0.0, 0.0]).reshape(6, 1)
-        kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        kf = KalmanFilter(dim_x=N_STATE, dim_z=3)
+        swing = c.tail_beat_hz is not None
+        w = 2 * np.pi * c.tail_beat_hz if swing else 0.0
+        kf.x = np.array([z[0], z[1], z[2], 0.0, 0.0, 0.0, 0.0, 0.0, w]).reshape(N_STATE, 1)
+        kf.H = np.zeros((3, N_STATE))
+        kf.H[0, 0] = kf.H[1, 1] = kf.H[2, 2] = kf.H[2, 6] = 1.0
         kf.R = np.diag([c.position_std_m ** 2, c.position_std_m ** 2, c.heading_std_rad ** 2])
-        kf.P = np.diag([c.position_std_m ** 2, c.position_std_m ** 2, c.heading_std_rad ** 2,
-                        c.initial_speed_std ** 2, c.initial_speed_std ** 2, c.initial_yaw_rate_std ** 2])
+        a2 = c.swing_std_rad ** 2 if swing else 0.0
+        kf.P = np.diag([c.position_std_m ** 2, c.position_std_m ** 2, c.heading_std_rad ** 2 + a2,
+                        c.initial_speed_std ** 2, c.initial_speed_std ** 2, c.initial_yaw_rate_std ** 2,
+                        a2, w ** 2 * a2, (w / 2) ** 2])
+        kf.P[2, 6] = kf.P[6, 2] = -a2  # one heading seen: θb + s is known, how it splits is not
         return _RobotFilter(kf, t, t)
 
     def _predict(self, f: _RobotFilter, t: float) -> None:
+        """Extended Kalman prediction: linear but for the swing's dependence on Ω."""
         dt = t - f.time_s
         if dt <= 0:
             return
-        c = self.config
-        F = np.eye(6)
+        c, kf = self.config, f.kf
+        F = np.eye(N_STATE)
         F[0, 3] = F[1, 4] = F[2, 5] = dt
         q = np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
-        Q = np.zeros((6, 6))
+        Q = np.zeros((N_STATE, N_STATE))
         for i, var in enumerate((c.accel_std ** 2, c.accel_std ** 2, c.yaw_accel_std ** 2)):
             Q[np.ix_([i, i + 3], [i, i + 3])] = q * var
-        f.kf.predict(F=F, Q=Q)
-        f.kf.x[2, 0] = wrap_angle(f.kf.x[2, 0])
+        jacobian = F.copy()
+        if c.tail_beat_hz is not None:
+            w = kf.x[8, 0]
+            s, ds = kf.x[6, 0], kf.x[7, 0]
+            cos, sin = np.cos(w * dt), np.sin(w * dt)
+            F[6:8, 6:8] = jacobian[6:8, 6:8] = [[cos, sin / w], [-w * sin, cos]]
+            jacobian[6, 8] = -dt * sin * s + (dt * cos / w - sin / w ** 2) * ds
+            jacobian[7, 8] = -(sin + w * dt * cos) * s - dt * sin * ds
+            Q[6:8, 6:8] = q * c.swing_accel_std ** 2
+            Q[8, 8] = (2 * np.pi * c.tail_beat_drift_hz) ** 2 * dt
+        kf.x = F @ kf.x
+        kf.P = jacobian @ kf.P @ jacobian.T + Q
+        kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        if c.tail_beat_hz is not None:
+            kf.x[8, 0] = np.clip(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz, 2 * np.pi * c.tail_beat_hz)
         if c.pool_half_size_m is not None:
-            self._hold_inside(f.kf.x, c.pool_half_size_m)
+            self._hold_inside(kf, c.pool_half_size_m, c.initial_speed_std)
         f.time_s = t
 
     @staticmethod
-    def _hold_inside(x: np.ndarray, half_size: float) -> None:
-        """A predicted state (6, 1) past a wall: back onto the wall, its velocity into it dropped.
+    def _hold_inside(kf: KalmanFilter, half_size: float, speed_std: float) -> None:
+        """A predicted state past a wall: back onto the wall, its velocity into it dropped.
 
         The robot stops at the wall while a constant-velocity prediction would carry on
-        through it; left alone, the next sightings fail the gate and the track coasts away.
+        through it. The dropped velocity says nothing about where the robot goes next (it
+        may turn off the wall): that axis's velocity becomes uncertain again (speed_std,
+        uncorrelated), or a filter certain of "stopped" would gate out the robot leaving.
         """
+        x, P = kf.x, kf.P
         for i in (0, 1):
             if abs(x[i, 0]) > half_size:
                 side = np.sign(x[i, 0])
                 x[i, 0] = side * half_size
                 if x[i + 3, 0] * side > 0:
                     x[i + 3, 0] = 0.0
+                P[i + 3, :] = P[:, i + 3] = 0.0
+                P[i + 3, i + 3] = speed_std ** 2
 
     def _update(self, robot_id: int, z: np.ndarray, t: float) -> bool:
         """Feed a measurement; False when the gate or the jump limit rejects it."""
@@ -235,18 +312,41 @@ class Tracker:
             self._filters[robot_id] = self._new_filter(z, t)
             return True
         kf, c = f.kf, self.config
-        pred = kf.x.ravel()
+        pred = kf.H @ kf.x.ravel()
         z = np.array([z[0], z[1], pred[2] + wrap_angle(z[2] - pred[2])])  # innovation on the circle
-        y = z - pred[:3]
+        y = z - pred
         S = kf.H @ kf.P @ kf.H.T + kf.R
         d2 = float(y @ np.linalg.solve(S, y))
         jump = float(np.hypot(y[0], y[1]))
         if d2 > c.gate_chi2 or jump > c.max_jump_m + c.max_speed_mps * (t - f.last_seen_s):
             self.stats.rejected += 1
-            return False
+            return self._reject(robot_id, f, z, t)
         kf.update(z.reshape(3, 1))
         kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        if c.tail_beat_hz is not None:
+            kf.x[8, 0] = np.clip(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz, 2 * np.pi * c.tail_beat_hz)
         f.last_seen_s = t
+        f.rejected.clear()
+        return True
+
+    def _reject(self, robot_id: int, f: _RobotFilter, z: np.ndarray, t: float) -> bool:
+        """Count a rejected sighting; after `reacquire_after` agreeing ones in a row, restart the filter there.
+
+        Marker ids are unique: a marker seen again and again where the filter does not
+        expect it is the robot, and the filter is wrong (a lockout coasted a clearly
+        visible robot for a whole second, its heading drifting 156° off). Agreeing: each
+        within the jump limit of the previous rejected sighting.
+        """
+        c = self.config
+        if f.rejected:
+            t0, z0 = f.rejected[-1]
+            if np.hypot(*(z[:2] - z0[:2])) > c.max_jump_m + c.max_speed_mps * (t - t0):
+                f.rejected.clear()
+        f.rejected.append((t, z))
+        if len(f.rejected) < c.reacquire_after:
+            return False
+        self.stats.reacquired += 1
+        self._filters[robot_id] = self._new_filter(np.array([z[0], z[1], wrap_angle(z[2])]), t)
         return True
 
     def _region(self, f: _RobotFilter) -> tuple[int, int, int, int]:

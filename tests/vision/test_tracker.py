@@ -23,7 +23,7 @@ def feed(tracker, index, t, sightings):
 
 def test_tracks_a_mock_sequence_to_millimetres(rig, calibration, circling_poses):
     cam = MockCamera(circling_poses, rig, noise_std=4.0, blur_sigma_px=0.8, lighting_gradient=0.3)
-    tracker = Tracker(calibration)
+    tracker = Tracker(calibration, markers=MarkerConfig(robot_of_marker={0: 0, 1: 1, 2: 2}))
     pos_err, head_err = [], []
     for _ in range(45):
         frame = cam.read()
@@ -39,7 +39,8 @@ def test_tracks_a_mock_sequence_to_millimetres(rig, calibration, circling_poses)
     assert np.degrees(np.sqrt(np.mean(np.square(head_err)))) < 1.0
     v = tracks[2]
     assert abs(np.hypot(v.vx, v.vy) - 0.3) < 0.03  # robot 2 swims at 0.3 m/s
-    assert tracker.stats.full_searches < tracker.stats.frames  # regions of interest were used
+    # every robot of the marker map is tracked: regions of interest, a full search every 15 frames
+    assert tracker.stats.full_searches == 3
 
 
 def test_heading_wraps_across_pi(calibration):
