@@ -23,7 +23,8 @@ import sys
 
 from sharkswarm.calibration import Calibration, CalibrationError
 from sharkswarm.calibration.intrinsics import calibrate_intrinsics
-from sharkswarm.calibration.pool import DEFAULT_MAX_ERROR_PX, calibrate_pool
+from sharkswarm.calibration.pool import (CHECK_FRAMES, DEFAULT_CHECK_ERROR_PX, DEFAULT_MAX_ERROR_PX,
+                                         DEFAULT_SEARCH_FRAMES, calibrate_pool, check_calibration)
 from sharkswarm.vision.frames import FrameSourceError, open_source
 from sharkswarm.vision.track_video import track_video
 
@@ -44,6 +45,7 @@ def _calibrate_pool(args) -> None:
     with open_source(args.video) as source:
         calibration = calibrate_pool(source, intrinsics=intrinsics.intrinsics if intrinsics else None,
                                      n_frames=args.frames, max_error_px=args.max_error_px,
+                                     search_frames=args.search_frames,
                                      image_size=intrinsics.image_size if intrinsics else None)
     calibration.save(args.out)
     p = calibration.pool
@@ -52,9 +54,17 @@ def _calibrate_pool(args) -> None:
 
 
 def _track(args) -> None:
+    from sharkswarm.vision.markers import MarkerConfig
+
     calibration = Calibration.load(args.calibration)
+    markers = MarkerConfig(robot_of_marker={i: i for i in args.robots}) if args.robots else MarkerConfig()
+
+    def check(frames):
+        check_calibration(frames, calibration, markers, max_error_px=args.max_calibration_error_px,
+                          what=f"video {args.video} (calibration {args.calibration})")
     with open_source(args.video) as source:
-        tracker = track_video(source, calibration, args.tracks_out, args.annotated_out)
+        tracker = track_video(source, calibration, args.tracks_out, args.annotated_out, markers=markers,
+                              check=None if args.max_calibration_error_px <= 0 else (CHECK_FRAMES, check))
     s = tracker.stats
     unknown = ", ".join(f"{m}: {n}" for m, n in sorted(s.unknown_markers.items())) or "none"
     print(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate, "
@@ -202,6 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intrinsics", help="calibration file with the camera's intrinsics")
     p.add_argument("--out", required=True, help="calibration file to write (.json or .toml)")
     p.add_argument("--frames", type=int, default=10, help="first frames to average (default 10)")
+    p.add_argument("--search-frames", type=int, default=DEFAULT_SEARCH_FRAMES,
+                   help=f"frames to search for a reference marker hidden in the first ones (default {DEFAULT_SEARCH_FRAMES})")
     p.add_argument("--max-error-px", type=float, default=DEFAULT_MAX_ERROR_PX,
                    help=f"refuse above this per-marker RMS error (default {DEFAULT_MAX_ERROR_PX} px)")
     p.set_defaults(func=_calibrate_pool)
@@ -210,6 +222,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", required=True)
     p.add_argument("--calibration", required=True)
     p.add_argument("--tracks-out", required=True)
+    p.add_argument("--robots", type=int, nargs="+", help="robot ids in the video (marker id = robot id; "
+                   "default 0–6): the full frame is searched while one of them has no track")
+    p.add_argument("--max-calibration-error-px", type=float, default=DEFAULT_CHECK_ERROR_PX,
+                   help="refuse the video when its reference markers are further (RMS px) from where the "
+                        f"calibration puts them (default {DEFAULT_CHECK_ERROR_PX}; 0: no check)")
     p.add_argument("--annotated-out")
     p.set_defaults(func=_track)
 

@@ -62,7 +62,10 @@ class FrameSource:
 class VideoSource(FrameSource):
     """A video file, or a live camera (int index or URL) through cv2.VideoCapture.
 
-    Files: the timestamp is index / fps of the container (index / 30 when it has none).
+    Files: the timestamp is index / fps of the container (index / 30 when it has none). A
+    file that ends before the frame count its container states, or a frame that fails to
+    decode, raises FrameSourceError naming the file and the frame (a truncated or corrupt
+    recording must not pass for a short one).
     Live: the host's monotonic clock since the first frame.
     """
 
@@ -76,6 +79,8 @@ class VideoSource(FrameSource):
             raise FrameSourceError(f"cannot open video {spec!r} (not a video, corrupt, or no such camera)")
         fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = fps if fps and np.isfinite(fps) and fps > 0 else default_fps
+        count = 0 if self.live else self._cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        self.frame_count = int(count) if count and np.isfinite(count) and count > 0 else None  # the container's
         self._index = 0
         self._t0: float | None = None
         self._pending = self._grab()
@@ -87,6 +92,8 @@ class VideoSource(FrameSource):
     def _grab(self) -> Frame | None:
         ok, image = self._cap.read()
         if not ok or image is None:
+            if self.frame_count is not None and self._index < self.frame_count:
+                self._fail()
             return None
         if self.live:
             now = time.monotonic()
@@ -97,6 +104,14 @@ class VideoSource(FrameSource):
         frame = Frame(self._index, t, image)
         self._index += 1
         return frame
+
+    def _fail(self) -> None:
+        """Raise for a file whose frame `self._index` (of `frame_count`) cannot be read."""
+        i, n = self._index, self.frame_count
+        rest = self._cap.read()[0]  # anything after it: a corrupt frame; nothing: the file ends early
+        what = (f"frame {i} of {n} failed to decode (corrupt)" if rest else
+                f"ended after {i} of the {n} frames its container states (truncated or corrupt)")
+        raise FrameSourceError(f"video {self.spec}: {what}")
 
     def read(self) -> Frame | None:
         if self._pending is not None:

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from itertools import chain, islice
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import cv2
 import numpy as np
 
-from .frames import FrameSource, FrameSourceError
+from .frames import Frame, FrameSource, FrameSourceError
 from .markers import MarkerConfig
 from .track_log import TrackCsvWriter
 from .tracker import TRACKING, Track, Tracker, TrackerConfig
@@ -37,15 +38,27 @@ def annotate(image: np.ndarray, tracks: list[Track], calibration: Calibration) -
 
 def track_video(source: FrameSource, calibration: Calibration, tracks_out: str | Path,
                 annotated_out: str | Path | None = None, config: TrackerConfig | None = None,
-                markers: MarkerConfig | None = None) -> Tracker:
-    """Track every frame of `source`; returns the tracker (its stats count unknown markers, rejections)."""
+                markers: MarkerConfig | None = None,
+                check: tuple[int, Callable[[list[Frame]], object]] | None = None) -> Tracker:
+    """Track every frame of `source`; returns the tracker (its stats count unknown markers, rejections).
+
+    check: (n, fn) — fn(first n frames) runs before anything is tracked or written and
+    raises to refuse the video (calibration.pool.check_calibration: the reference markers
+    where the calibration puts them). A source that fails mid-way (a truncated or corrupt
+    file) raises after the rows of the frames before it are written.
+    """
     calibration.check_image_size(source.image_size)
     tracker = Tracker(calibration, config, markers)
+    frames = iter(source)
+    if check is not None:
+        head = list(islice(frames, check[0]))
+        check[1](head)
+        frames = chain(head, frames)
     writer = None
     try:
         with open(tracks_out, "w", newline="") as stream:
             log = TrackCsvWriter(stream)
-            for frame in source:
+            for frame in frames:
                 tracks = tracker.update(frame)
                 log.write(frame.index, frame.timestamp, tracks)
                 if annotated_out is not None:

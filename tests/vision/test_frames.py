@@ -49,3 +49,35 @@ def test_image_folder_in_name_order_and_size_checked(tmp_path):
 def test_empty_folder_is_an_error(tmp_path):
     with pytest.raises(FrameSourceError, match="no images"):
         ImageFolderSource(tmp_path)
+
+
+def textured_video(path, n=60, size=(320, 240)):
+    """Frames with detail (JPEG frames big enough that a cut or damaged byte range hits them)."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, size)
+    for k in range(n):
+        image = np.full((size[1], size[0], 3), 4 * k, np.uint8)
+        cv2.putText(image, str(k), (50, 100), cv2.FONT_HERSHEY_SIMPLEX, 2, (255, 255, 255), 3)
+        writer.write(image)
+    writer.release()
+    return path.read_bytes()
+
+
+def test_a_truncated_video_is_an_error_naming_it(tmp_path):
+    data = textured_video(tmp_path / "full.avi")
+    (tmp_path / "cut.avi").write_bytes(data[: len(data) // 3])
+    with VideoSource(tmp_path / "full.avi") as source:
+        assert source.frame_count == 60 and len(list(source)) == 60
+    with VideoSource(tmp_path / "cut.avi") as source, \
+            pytest.raises(FrameSourceError, match=r"cut.avi: ended after \d+ of the 60 frames .*truncated"):
+        list(source)
+
+
+def test_a_frame_that_fails_to_decode_is_an_error_naming_it(tmp_path):
+    data = bytearray(textured_video(tmp_path / "full.avi"))
+    rng = np.random.default_rng(0)
+    for i in range(len(data) // 4, len(data) - 2000, 997):  # damage bytes inside the later frames
+        data[i] = rng.integers(0, 256)
+    (tmp_path / "damaged.avi").write_bytes(bytes(data))
+    with VideoSource(tmp_path / "damaged.avi") as source, \
+            pytest.raises(FrameSourceError, match=r"damaged.avi: frame \d+ of 60 failed to decode"):
+        list(source)

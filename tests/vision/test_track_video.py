@@ -61,3 +61,31 @@ def test_no_reference_markers_in_view(tmp_path, capsys):
     writer.release()
     assert main(["calibrate", "pool", "--video", str(path), "--out", str(tmp_path / "c.json")]) == 2
     assert "no reference markers (ids [40, 41, 42, 43]) in view" in capsys.readouterr().err
+
+
+def test_a_truncated_video_fails_naming_it_and_keeps_the_rows_before(pool_video, tmp_path, capsys):
+    calibration = tmp_path / "cal.json"
+    assert main(["calibrate", "pool", "--video", str(pool_video), "--out", str(calibration), "--frames", "3"]) == 0
+    data = pool_video.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: 11 * len(data) // 12])  # past the 10 frames the calibration check reads
+    tracks = tmp_path / "t.csv"
+    assert main(["track", "--video", str(cut), "--calibration", str(calibration), "--tracks-out", str(tracks),
+                 "--robots", "0", "2"]) == 2
+    assert "cut.avi: ended after" in capsys.readouterr().err
+    with open(tracks) as f:
+        assert 1 + 2 * 10 <= len(list(csv.reader(f))) < 1 + 2 * 12  # the frames before the cut are kept
+
+
+def test_a_calibration_from_another_camera_is_refused(pool_video, tmp_path, capsys):
+    from sharkswarm.calibration import Intrinsics
+    from sharkswarm.calibration.pool import calibrate_pool
+    from sharkswarm.vision.mock_camera import CameraRig
+    other_rig = CameraRig(tilt_deg=9.0)  # same 1920x1080 image size as the video's rig
+    other = calibrate_pool([MockCamera(lambda t: [], other_rig).read()],
+                           intrinsics=Intrinsics(other_rig.K, other_rig.distortion))
+    other.save(tmp_path / "other.json")
+    assert main(["track", "--video", str(pool_video), "--calibration", str(tmp_path / "other.json"),
+                 "--tracks-out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "the calibration does not fit video" in err and "pool.avi" in err and "other.json" in err
