@@ -21,6 +21,7 @@ import tomli_w
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
 from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS
+from sharkswarm.vision.tracker import TrackerConfig
 
 MOCK = "mock"
 ROLES = ("pursuer", "evader")
@@ -108,6 +109,7 @@ class RuntimeConfig:
     camera: CameraSection = field(default_factory=CameraSection)
     policy: PolicySection = field(default_factory=PolicySection)
     bus: dict = field(default_factory=dict)  # BusConfig fields
+    tracker: dict = field(default_factory=dict)  # vision TrackerConfig fields (docs/vision.md)
     radio: RadioSection = field(default_factory=RadioSection)
     safety: SafetySection = field(default_factory=SafetySection)
     run: RunSection = field(default_factory=RunSection)
@@ -138,6 +140,18 @@ class RuntimeConfig:
         """camera.source for vision.open_source: an index or URL as is, a file or folder resolved next to the config."""
         source = self.camera.source
         return source if source.isdigit() or "://" in source else str(self.path(source))
+
+    def tracker_config(self) -> TrackerConfig:
+        """[tracker] over the tracker's defaults; unless set there, the walls are pool.half_size and the
+        tail beat the robots' highest profile max_frequency. ConfigError names the field (tracker.key)."""
+        defaults = {"pool_half_size_m": self.pool.half_size,
+                    "tail_beat_hz": max(r.motion_profile(self.base_dir).max_frequency for r in self.robots)}
+        try:
+            return _build(TrackerConfig, {**defaults, **self.tracker}, "tracker")
+        except ConfigError:
+            raise
+        except ValueError as err:
+            raise ConfigError(f"tracker.{err}") from None
 
     def radio_url(self) -> str:
         """radio.port for the serial link: a pyserial URL as is, a device path resolved next to the config."""
@@ -212,6 +226,7 @@ class RuntimeConfig:
             self.bus_config()
         except (ValueError, TypeError) as err:
             raise ConfigError(f"bus: {err}") from None
+        self.tracker_config()
 
 
 def load_config(path: str | Path) -> RuntimeConfig:

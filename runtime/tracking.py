@@ -41,9 +41,8 @@ class TrackerNode:
 
     @classmethod
     def from_config(cls, config: RuntimeConfig) -> "TrackerNode":
-        """The configured robots' markers and calibration; predictions held inside the pool's walls."""
-        return cls(load_calibration(config), marker_config(config),
-                   TrackerConfig(pool_half_size_m=config.pool.half_size))
+        """The configured robots' markers and calibration, and [tracker] (walls: the pool's, unless set)."""
+        return cls(load_calibration(config), marker_config(config), config.tracker_config())
 
     def reset(self) -> None:
         """Forget every track (a new episode: the robots were moved)."""

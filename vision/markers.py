@@ -88,15 +88,29 @@ BORDER_PAD_PX = 8
 
 CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.aruco.CORNER_REFINE_CONTOUR}
 
+# Deblurring for regions whose marker was not found as they are (dark, noisy, blurred
+# footage): smooth σ 1.3 px, then subtract 8× the σ 3 px background (an unsharp mask).
+# Chosen by measurement on the dark mock footage (docs/vision.md: 26 % of sightings found
+# as they are, 98 % sharpened); in good light it costs accuracy, so it is a retry only.
+SHARPEN_SIGMA_PX, SHARPEN_BACKGROUND_PX, SHARPEN_AMOUNT = 1.3, 3.0, 8.0
+
+
+def sharpen(gray: np.ndarray) -> np.ndarray:
+    """The unsharp-masked image (see SHARPEN_*)."""
+    smooth = cv2.GaussianBlur(gray, (0, 0), SHARPEN_SIGMA_PX)
+    background = cv2.GaussianBlur(gray, (0, 0), SHARPEN_BACKGROUND_PX)
+    return cv2.addWeighted(smooth, 1 + SHARPEN_AMOUNT, background, -SHARPEN_AMOUNT, 0)
+
 
 class MarkerDetector:
     """ArUco detection with sub-pixel corners, on the whole image or on regions of it.
 
-    corner_refinement: "subpix" (cornerSubPix on the corners, the default) or "contour"
-    (lines fitted to the marker's edges and intersected).
+    corner_refinement: "contour" (lines fitted to the marker's edges and intersected, the
+    default: 3–4× more accurate headings of small or blurred markers on the mock) or
+    "subpix" (cornerSubPix on the corners).
     """
 
-    def __init__(self, config: MarkerConfig | None = None, corner_refinement: str = "subpix"):
+    def __init__(self, config: MarkerConfig | None = None, corner_refinement: str = "contour"):
         if corner_refinement not in CORNER_REFINEMENT:
             raise ValueError(f"corner_refinement must be one of {sorted(CORNER_REFINEMENT)}, got {corner_refinement!r}")
         self.config = config or MarkerConfig()
@@ -115,6 +129,9 @@ class MarkerDetector:
         params.cornerRefinementMinAccuracy = 0.01
         params.cornerRefinementMaxIterations = 50
         params.minMarkerPerimeterRate = min_perimeter_rate
+        # read each cell's bits from its middle 40 % only (default: 74 %): blurred cell
+        # edges bleed into their neighbours (dark footage: 26 % → 34 % of markers decoded)
+        params.perspectiveRemoveIgnoredMarginPerCell = 0.3
         return params
 
     def detect(self, gray: np.ndarray) -> list[MarkerSighting]:
@@ -124,12 +141,13 @@ class MarkerDetector:
         return self._run(self._full, padded, -p, -p)
 
     def detect_regions(self, gray: np.ndarray, regions: list[tuple[int, int, int, int]],
-                       scale: int = 1) -> list[MarkerSighting]:
+                       scale: int = 1, sharpened: bool = False) -> list[MarkerSighting]:
         """Markers inside regions (x0, y0, x1, y1) of a grayscale image; duplicates (same id) merged.
 
         scale > 1: each region is enlarged that many times (bicubic) before detection, for
         markers whose cells are too few pixels wide to decode reliably (~2.5 px: about 2 %
         of poses fail at 1×, none of 900 at 2× on the 960x540 mock); corners are mapped back.
+        sharpened: each region is deblurred first (`sharpen`), for dark, noisy, blurred footage.
         """
         h, w = gray.shape[:2]
         found: dict[int, MarkerSighting] = {}
@@ -138,6 +156,8 @@ class MarkerDetector:
             if x1 - x0 < 8 or y1 - y0 < 8:
                 continue
             crop = gray[y0:y1, x0:x1]
+            if sharpened:
+                crop = sharpen(crop)
             # pad the sides where the region meets the image's edge (see BORDER_PAD_PX)
             top, left = BORDER_PAD_PX * (y0 == 0), BORDER_PAD_PX * (x0 == 0)
             bottom, right = BORDER_PAD_PX * (y1 == h), BORDER_PAD_PX * (x1 == w)

@@ -69,7 +69,7 @@ class TrackerConfig:
     coast_time_s: float = 1.0
     full_search_period: int = 15  # frames; 1: always search the full frame
     roi_margin_m: float = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
-    corner_refinement: str = "subpix"
+    corner_refinement: str = "contour"
     # Robot centres stay within |x|, |y| <= this (m; the pool's half size): predictions are
     # held inside and their velocity into the wall dropped. None: no walls. Markers riding
     # h above the reference markers' plane appear scaled by d/(d - h): scale it likewise.
@@ -83,19 +83,18 @@ class TrackerConfig:
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"tracker: {name} must be a finite number > 0, got {value!r}")
+                raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
         for name in ("tail_beat_hz", "pool_half_size_m"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"tracker: {name} must be > 0 or None, got {value!r}")
+                raise ValueError(f"{name}: must be > 0 or None, got {value!r}")
         for name in ("full_search_period", "reacquire_after"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
-                raise ValueError(f"tracker: {name} must be an integer >= 1, got {getattr(self, name)!r}")
+                raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
         if self.tail_beat_hz is not None and self.tail_beat_hz < self.tail_beat_min_hz:
-            raise ValueError(f"tracker: tail_beat_hz {self.tail_beat_hz} is below tail_beat_min_hz "
-                             f"{self.tail_beat_min_hz}")
+            raise ValueError(f"tail_beat_hz: {self.tail_beat_hz} is below tail_beat_min_hz {self.tail_beat_min_hz}")
         if self.corner_refinement not in CORNER_REFINEMENT:
-            raise ValueError(f"tracker: corner_refinement must be one of {sorted(CORNER_REFINEMENT)}, "
+            raise ValueError(f"corner_refinement: must be one of {sorted(CORNER_REFINEMENT)}, "
                              f"got {self.corner_refinement!r}")
 
 
@@ -143,7 +142,8 @@ class TrackerStats:
     sightings: int = 0
     rejected: int = 0  # robot sightings that failed the gate or the jump limit
     reacquired: int = 0  # filters restarted after `reacquire_after` agreeing rejected sightings
-    upscaled_searches: int = 0  # regions of robots not found searched again at 2×
+    sharpened_searches: int = 0  # regions of robots not found searched again deblurred
+    upscaled_searches: int = 0  # regions of robots still not found searched again at 2×
     unknown_markers: Counter = field(default_factory=Counter)  # marker id → sightings
 
 
@@ -205,16 +205,19 @@ class Tracker:
             found = self.detector.detect(gray)
         else:
             found = self.detector.detect_regions(gray, [self._region(f) for f in active])
-        # A small marker (cells of ~2.5 px) fails to decode at some poses; a robot held still
-        # at a wall in such a pose stayed unseen for as long as it stayed. Retry the region of
-        # every known robot not found, enlarged 2×.
-        seen = {s.marker_id for s in found}
-        missing = {self.markers.marker_of_robot(robot_id): f for robot_id, f in self._filters.items()
-                   if self.markers.marker_of_robot(robot_id) not in seen}
-        if missing:
-            self.stats.upscaled_searches += len(missing)
-            retry = self.detector.detect_regions(gray, [self._region(f) for f in missing.values()], scale=2)
-            found += [s for s in retry if s.marker_id in missing]
+        # Retry the region of every known robot not found: deblurred (dark, noisy, blurred
+        # footage: a marker found 26 % of the time as it is, 98 % sharpened), then enlarged 2×
+        # (a small marker, cells of ~2.5 px, fails to decode at some poses; a robot held still
+        # at a wall in such a pose stayed unseen for as long as it stayed).
+        for retry, counter in (({"sharpened": True}, "sharpened_searches"), ({"scale": 2}, "upscaled_searches")):
+            seen = {s.marker_id for s in found}
+            missing = {self.markers.marker_of_robot(robot_id): f for robot_id, f in self._filters.items()
+                       if self.markers.marker_of_robot(robot_id) not in seen}
+            if not missing:
+                break
+            setattr(self.stats, counter, getattr(self.stats, counter) + len(missing))
+            again = self.detector.detect_regions(gray, [self._region(f) for f in missing.values()], **retry)
+            found += [s for s in again if s.marker_id in missing]
         return found
 
     def tracks(self, frame_index: int = -1) -> list[Track]:
