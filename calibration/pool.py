@@ -38,7 +38,9 @@ def _seen_references(frames: Iterable[Frame], markers: MarkerConfig, n_frames: i
     """Image corners of each reference marker seen: every sighting in the first `n_frames`
     frames, then on (up to `search_frames` frames in all) until every marker was seen once.
     Returns ({marker id: list of (4, 2) corners}, image size or None, frames read)."""
-    detector = MarkerDetector(markers)
+    # cornerSubPix: the contour refinement fits straight edges, which lens distortion bends
+    # (the reference markers are large and near the image's edges: 0.96 px RMS vs 0.27 px)
+    detector = MarkerDetector(markers, corner_refinement="subpix")
     seen = defaultdict(list)
     size, read = None, 0
     for frame in islice(frames, max(n_frames, search_frames)):

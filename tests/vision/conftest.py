@@ -29,6 +29,12 @@ def circling(robot_id, center, radius, speed, phase=0.0, clockwise=False):
     return pose
 
 
+@pytest.fixture(scope="session")
+def circling_term():
+    """`circling` for test modules (`from conftest import` finds another folder's conftest in a mixed run)."""
+    return circling
+
+
 @pytest.fixture
 def circling_poses():
     """Three robots on circles; robot 1 starts heading ≈ π so its heading wraps across ±π."""

@@ -11,8 +11,8 @@ from sharkswarm.vision.track_log import CSV_COLUMNS
 
 
 @pytest.fixture(scope="module")
-def pool_video(tmp_path_factory, rig):
-    from conftest import circling
+def pool_video(tmp_path_factory, rig, circling_term):
+    circling = circling_term
     terms = [circling(0, (-0.8, 0.5), 0.5, 0.25), circling(2, (0.5, -0.6), 0.6, 0.3, clockwise=True)]
     cam = MockCamera(lambda t: [term(t) for term in terms], rig, noise_std=2.0, blur_sigma_px=0.7)
     path = tmp_path_factory.mktemp("video") / "pool.avi"
