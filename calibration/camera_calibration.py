@@ -12,6 +12,7 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -92,9 +93,13 @@ class Calibration:
         h = self.require_pool_mapping().homography
         return cv2.perspectiveTransform(self.undistort(points)[None], h)[0]
 
+    @cached_property
+    def _pool_to_undistorted(self) -> np.ndarray:
+        return np.linalg.inv(self.require_pool_mapping().homography)
+
     def pool_to_image(self, points: np.ndarray) -> np.ndarray:
         """Image pixels (N, 2) of pool points (N, 2) in m."""
-        h = np.linalg.inv(self.require_pool_mapping().homography)
+        h = self._pool_to_undistorted
         p = cv2.perspectiveTransform(np.asarray(points, dtype=np.float64).reshape(1, -1, 2), h)[0]
         return p if self.intrinsics is None else self.intrinsics.distort(p)
 

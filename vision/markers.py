@@ -93,6 +93,7 @@ CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.ar
 # Chosen by measurement on the dark mock footage (docs/vision.md: 26 % of sightings found
 # as they are, 98 % sharpened); in good light it costs accuracy, so it is a retry only.
 SHARPEN_SIGMA_PX, SHARPEN_BACKGROUND_PX, SHARPEN_AMOUNT = 1.3, 3.0, 8.0
+ROI_THRESHOLD_WINDOW_PX = 7  # adaptive-threshold window of a region's first pass
 
 
 def sharpen(gray: np.ndarray) -> np.ndarray:
@@ -118,7 +119,13 @@ class MarkerDetector:
         # minMarkerPerimeterRate is relative to the larger image side: ~40 px in a full
         # 1920 px frame; a search region is only a few marker sides wide.
         self._full = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.02))
-        self._roi = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.2))
+        # A region's first pass thresholds with one window (ArUco's default: 3, 13 and 23 px),
+        # a third of the time for the same sightings on the mock (docs/vision.md); the
+        # retries of regions whose marker was not found use all three.
+        fast = self._params(corner_refinement, 0.2)
+        fast.adaptiveThreshWinSizeMin = fast.adaptiveThreshWinSizeMax = ROI_THRESHOLD_WINDOW_PX
+        self._roi = cv2.aruco.ArucoDetector(dictionary, fast)
+        self._roi_retry = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.2))
 
     @staticmethod
     def _params(corner_refinement: str, min_perimeter_rate: float):
@@ -144,7 +151,8 @@ class MarkerDetector:
                        scale: int = 1, sharpened: bool = False) -> list[MarkerSighting]:
         """Markers inside regions (x0, y0, x1, y1) of a grayscale image; duplicates (same id) merged.
 
-        scale > 1: each region is enlarged that many times (bicubic) before detection, for
+        The first pass (scale 1, not sharpened) thresholds with one window, the retries with
+        ArUco's three. scale > 1: each region is enlarged that many times (bicubic) before detection, for
         markers whose cells are too few pixels wide to decode reliably (~2.5 px: about 2 %
         of poses fail at 1×, none of 900 at 2× on the 960x540 mock); corners are mapped back.
         sharpened: each region is deblurred first (`sharpen`), for dark, noisy, blurred footage.
@@ -165,7 +173,7 @@ class MarkerDetector:
                 crop = cv2.copyMakeBorder(crop, top, bottom, left, right, cv2.BORDER_CONSTANT, value=255)
             if scale > 1:
                 crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
-            for s in self._run(self._roi, crop, 0, 0):
+            for s in self._run(self._roi_retry if sharpened or scale > 1 else self._roi, crop, 0, 0):
                 # pixel centres: crop pixel i ↔ (i + 0.5) / scale − 0.5 of the padded region
                 corners = (s.corners + 0.5) / scale - 0.5 + [x0 - left, y0 - top]
                 found.setdefault(s.marker_id, MarkerSighting(s.marker_id, corners))

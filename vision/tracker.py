@@ -26,6 +26,7 @@ ids that are neither robots nor references are ignored and counted.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -33,7 +34,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from sharkswarm.sim.motion import wrap_angle
 
 from .frames import Frame, to_gray
 from .markers import CORNER_REFINEMENT, MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
@@ -116,6 +116,12 @@ class Track:
     last_seen_s: float
 
 
+def _wrap(angle: float) -> float:
+    """A scalar angle wrapped to (−π, π] (sim.motion.wrap_angle's convention, without numpy's per-call cost)."""
+    wrapped = math.remainder(float(angle), 2 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
 # Filter state [x, y, θb, vx, vy, ωb, s, ṡ, Ω] (Ω: the tail beat, rad/s); the track's
 # heading and yaw rate are the head's: θ = θb + s, ω = ωb + ṡ.
 N_STATE = 9
@@ -160,6 +166,7 @@ class Tracker:
         self.stats = TrackerStats()
         self._filters: dict[int, _RobotFilter] = {}
         self._last_time: float | None = None
+        self._noise_cache: tuple | None = None
 
     # ---- per frame --------------------------------------------------------------------
     def update(self, frame: Frame) -> list[Track]:
@@ -225,7 +232,7 @@ class Tracker:
         for robot_id, f in sorted(self._filters.items()):
             x = _TO_TRACK @ f.kf.x.ravel()
             out.append(Track(robot_id, f.status, frame_index, f.time_s, float(x[0]), float(x[1]),
-                             float(wrap_angle(x[2])), float(x[3]), float(x[4]), float(x[5]),
+                             _wrap(x[2]), float(x[3]), float(x[4]), float(x[5]),
                              _TO_TRACK @ f.kf.P @ _TO_TRACK.T, f.last_seen_s))
         return out
 
@@ -239,7 +246,7 @@ class Tracker:
         self.stats.sightings += 1
         robot_id = self.markers.robot_of_marker[s.marker_id]
         center, up = marker_pose(self.calibration.image_to_pool(s.corners))
-        heading = wrap_angle(up + self.markers.yaw_offset.get(robot_id, 0.0))
+        heading = _wrap(up + self.markers.yaw_offset.get(robot_id, 0.0))
         return robot_id, np.array([center[0], center[1], heading])
 
     def _new_filter(self, z: np.ndarray, t: float) -> _RobotFilter:
@@ -258,33 +265,44 @@ class Tracker:
         kf.P[2, 6] = kf.P[6, 2] = -a2  # one heading seen: θb + s is known, how it splits is not
         return _RobotFilter(kf, t, t)
 
-    def _predict(self, f: _RobotFilter, t: float) -> None:
-        """Extended Kalman prediction: linear but for the swing's dependence on Ω."""
-        dt = t - f.time_s
-        if dt <= 0:
-            return
-        c, kf = self.config, f.kf
+    def _noise(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The linear part of the transition and the process noise over dt (the same for every
+        robot in a frame: cached for the last dt)."""
+        if self._noise_cache is not None and self._noise_cache[0] == dt:
+            return self._noise_cache[1]
+        c = self.config
         F = np.eye(N_STATE)
         F[0, 3] = F[1, 4] = F[2, 5] = dt
         q = np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
         Q = np.zeros((N_STATE, N_STATE))
         for i, var in enumerate((c.accel_std ** 2, c.accel_std ** 2, c.yaw_accel_std ** 2)):
             Q[np.ix_([i, i + 3], [i, i + 3])] = q * var
-        jacobian = F.copy()
+        if c.tail_beat_hz is not None:
+            Q[6:8, 6:8] = q * c.swing_accel_std ** 2
+            Q[8, 8] = (2 * np.pi * c.tail_beat_drift_hz) ** 2 * dt
+        self._noise_cache = (dt, (F, Q))
+        return F, Q
+
+    def _predict(self, f: _RobotFilter, t: float) -> None:
+        """Extended Kalman prediction: linear but for the swing's dependence on Ω."""
+        dt = t - f.time_s
+        if dt <= 0:
+            return
+        c, kf = self.config, f.kf
+        F, Q = self._noise(dt)
+        F, jacobian = F.copy(), F.copy()
         if c.tail_beat_hz is not None:
             w = kf.x[8, 0]
             s, ds = kf.x[6, 0], kf.x[7, 0]
-            cos, sin = np.cos(w * dt), np.sin(w * dt)
+            cos, sin = math.cos(w * dt), math.sin(w * dt)
             F[6:8, 6:8] = jacobian[6:8, 6:8] = [[cos, sin / w], [-w * sin, cos]]
             jacobian[6, 8] = -dt * sin * s + (dt * cos / w - sin / w ** 2) * ds
             jacobian[7, 8] = -(sin + w * dt * cos) * s - dt * sin * ds
-            Q[6:8, 6:8] = q * c.swing_accel_std ** 2
-            Q[8, 8] = (2 * np.pi * c.tail_beat_drift_hz) ** 2 * dt
         kf.x = F @ kf.x
         kf.P = jacobian @ kf.P @ jacobian.T + Q
-        kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        kf.x[2, 0] = _wrap(kf.x[2, 0])
         if c.tail_beat_hz is not None:
-            kf.x[8, 0] = np.clip(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz, 2 * np.pi * c.tail_beat_hz)
+            kf.x[8, 0] = min(max(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz), 2 * np.pi * c.tail_beat_hz)
         if c.pool_half_size_m is not None:
             self._hold_inside(kf, c.pool_half_size_m, c.initial_speed_std)
         f.time_s = t
@@ -316,7 +334,7 @@ class Tracker:
             return True
         kf, c = f.kf, self.config
         pred = kf.H @ kf.x.ravel()
-        z = np.array([z[0], z[1], pred[2] + wrap_angle(z[2] - pred[2])])  # innovation on the circle
+        z = np.array([z[0], z[1], pred[2] + _wrap(z[2] - pred[2])])  # innovation on the circle
         y = z - pred
         S = kf.H @ kf.P @ kf.H.T + kf.R
         d2 = float(y @ np.linalg.solve(S, y))
@@ -325,9 +343,9 @@ class Tracker:
             self.stats.rejected += 1
             return self._reject(robot_id, f, z, t)
         kf.update(z.reshape(3, 1))
-        kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        kf.x[2, 0] = _wrap(kf.x[2, 0])
         if c.tail_beat_hz is not None:
-            kf.x[8, 0] = np.clip(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz, 2 * np.pi * c.tail_beat_hz)
+            kf.x[8, 0] = min(max(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz), 2 * np.pi * c.tail_beat_hz)
         f.last_seen_s = t
         f.rejected.clear()
         return True
@@ -349,7 +367,7 @@ class Tracker:
         if len(f.rejected) < c.reacquire_after:
             return False
         self.stats.reacquired += 1
-        self._filters[robot_id] = self._new_filter(np.array([z[0], z[1], wrap_angle(z[2])]), t)
+        self._filters[robot_id] = self._new_filter(np.array([z[0], z[1], _wrap(z[2])]), t)
         return True
 
     def _region(self, f: _RobotFilter) -> tuple[int, int, int, int]:
