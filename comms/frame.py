@@ -1,13 +1,19 @@
-"""RF frame codec: the host ↔ robot serial protocol of docs/rf-protocol.md.
+"""RF frame codec: the host ↔ robot serial protocol of docs/rf-protocol.md (version 2, signed).
 
-A frame is header + payload + CRC-32, COBS-encoded and terminated by one 0x00 byte, so
-a receiver resynchronises at the next 0x00 after any garbage. Numbers are fixed-point
-little-endian integers on the wire; the message classes here hold SI values
-(ω in Hz, b in rad, battery in V) and quantise on encode.
+A frame is header + payload + signature + CRC-32, COBS-encoded and terminated by one 0x00
+byte, so a receiver resynchronises at the next 0x00 after any garbage. The signature is
+a link id, a 48-bit timestamp and HMAC-SHA256 truncated to 48 bits over header, payload,
+link id and timestamp (in the manner of MAVLink 2 signing). `decode` checks the framing
+and the CRC; whether the MAC, the sender and the timestamp are acceptable is the
+receiver's decision (comms/signing.py). Numbers are fixed-point little-endian integers on
+the wire; the message classes here hold SI values (ω in Hz, b in rad, battery in V) and
+quantise on encode.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import struct
 import zlib
@@ -15,15 +21,21 @@ from collections import Counter
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+UNSIGNED_VERSION = 1  # the unsigned protocol of before: rejected as "unsigned"
 BROADCAST_ID = 0xFF
 HOST_ID = 0xF0
 MAX_ROBOT_ID = 0xEF  # robot ids 0 … 239; 0xF0 … 0xFE reserved for hosts
-MAX_RAW_SIZE = 32  # header + payload + CRC, before COBS
+MAX_RAW_SIZE = 48  # header + payload + signature + CRC, before COBS (longest today: 32)
 MAX_WIRE_SIZE = MAX_RAW_SIZE + 2  # COBS adds one byte per ≤ 254; plus the 0x00 delimiter
 HEADER = struct.Struct("<BBBHB")  # version, dst, src, seq, type
+TIMESTAMP_SIZE = 6  # u48 little-endian
+MAC_SIZE = 6  # HMAC-SHA256 truncated to 48 bits
+SIGNATURE_SIZE = 1 + TIMESTAMP_SIZE + MAC_SIZE  # link id, timestamp, MAC
+MAX_TIMESTAMP = (1 << 48) - 1
+KEY_SIZE = 32  # bytes of a secret key
 CRC = struct.Struct("<I")
-MIN_RAW_SIZE = HEADER.size + CRC.size
+MIN_RAW_SIZE = HEADER.size + SIGNATURE_SIZE + CRC.size
 
 OMEGA_SCALE = 1000.0  # ω: u16 in mHz
 OFFSET_SCALE = 1000.0  # b: i16 in mrad
@@ -54,7 +66,7 @@ class FrameError(ValueError):
         self.reason = reason
 
 
-REJECT_REASONS = ("cobs", "length", "crc", "version", "type", "payload")
+CODEC_REASONS = ("length", "cobs", "crc", "unsigned", "version", "type", "payload")  # checked by decode, in order
 
 
 def _fixed(value: float, scale: float, lo: int, hi: int, name: str) -> int:
@@ -148,12 +160,19 @@ MESSAGES = {m.TYPE: m for m in (SetCpg, Stop, Heartbeat, Telemetry)}
 
 @dataclass(frozen=True)
 class Frame:
-    """One RF frame: destination and source ids, 16-bit sequence number, message."""
+    """One RF frame: destination and source ids, 16-bit sequence number, message and signature.
+
+    `timestamp` is the sender's 48-bit counter (never repeats for a key and link id), `mac`
+    the 6-byte MAC: filled by decode, computed by encode (a value given to encode is ignored).
+    """
 
     dst: int
     src: int
     seq: int
     msg: Message
+    link_id: int = 0
+    timestamp: int = 0
+    mac: bytes = b""
     version: int = PROTOCOL_VERSION
 
 
@@ -182,47 +201,76 @@ def cobs_decode(data: bytes) -> bytes:
 
 
 # ---- frames -------------------------------------------------------------------------
-def encode(frame: Frame) -> bytes:
-    """The wire bytes of `frame`: COBS(header + payload + CRC-32 LE) + 0x00."""
-    for name in ("dst", "src"):
+def signed_bytes(frame: Frame) -> bytes:
+    """What the MAC covers: header + payload + link id + timestamp (validates every field)."""
+    for name in ("dst", "src", "link_id", "version"):
         if not 0 <= getattr(frame, name) <= 0xFF:
             raise ValueError(f"{name} must be a byte, got {getattr(frame, name)!r}")
     if not 0 <= frame.seq <= 0xFFFF:
         raise ValueError(f"seq must be a u16, got {frame.seq!r}")
-    body = HEADER.pack(frame.version, frame.dst, frame.src, frame.seq, frame.msg.TYPE) + frame.msg.pack()
+    if not 0 <= frame.timestamp <= MAX_TIMESTAMP:
+        raise ValueError(f"timestamp must be a u48, got {frame.timestamp!r}")
+    return (HEADER.pack(frame.version, frame.dst, frame.src, frame.seq, frame.msg.TYPE) + frame.msg.pack()
+            + bytes((frame.link_id,)) + frame.timestamp.to_bytes(TIMESTAMP_SIZE, "little"))
+
+
+def frame_mac(key: bytes, frame: Frame) -> bytes:
+    """The frame's 48-bit MAC under `key`: HMAC-SHA256(key, signed_bytes)[:6]."""
+    if len(key) != KEY_SIZE:
+        raise ValueError(f"an RF key is {KEY_SIZE} bytes, got {len(key)}")
+    return hmac.new(key, signed_bytes(frame), hashlib.sha256).digest()[:MAC_SIZE]
+
+
+def mac_matches(key: bytes, frame: Frame) -> bool:
+    """Whether `frame.mac` is the MAC of `frame` under `key` (constant-time comparison)."""
+    return hmac.compare_digest(frame_mac(key, frame), frame.mac)
+
+
+def encode(frame: Frame, key: bytes) -> bytes:
+    """The wire bytes of `frame` signed with `key`: COBS(header + payload + signature + CRC-32 LE) + 0x00."""
+    body = signed_bytes(frame) + frame_mac(key, frame)
     return cobs_encode(body + CRC.pack(zlib.crc32(body))) + b"\x00"
 
 
 def decode(data: bytes) -> Frame:
-    """Decode one frame's COBS bytes (with or without its trailing 0x00); raises FrameError."""
+    """Decode one frame's COBS bytes (with or without its trailing 0x00); raises FrameError.
+
+    Checks framing, CRC, version, type and payload (CODEC_REASONS, in that order); the MAC
+    is returned in `Frame.mac`, unverified: the receiver checks it with the sender's key."""
     if data.endswith(b"\x00"):
         data = data[:-1]
     if not data or len(data) > MAX_WIRE_SIZE - 1:
         raise FrameError("length")
     raw = cobs_decode(data)
-    if not MIN_RAW_SIZE <= len(raw) <= MAX_RAW_SIZE:
+    if not HEADER.size + CRC.size <= len(raw) <= MAX_RAW_SIZE:
         raise FrameError("length")
     body = raw[:-CRC.size]
     if zlib.crc32(body) != CRC.unpack_from(raw, len(body))[0]:
         raise FrameError("crc")
     version, dst, src, seq, mtype = HEADER.unpack_from(body)
+    if version == UNSIGNED_VERSION:
+        raise FrameError("unsigned")
     if version != PROTOCOL_VERSION:
         raise FrameError("version")
+    if len(raw) < MIN_RAW_SIZE:
+        raise FrameError("length")
     cls = MESSAGES.get(mtype)
     if cls is None:
         raise FrameError("type")
-    payload = body[HEADER.size:]
+    payload, signature = body[HEADER.size:-SIGNATURE_SIZE], body[-SIGNATURE_SIZE:]
     if len(payload) != cls.LAYOUT.size:
         raise FrameError("payload")
-    return Frame(dst, src, seq, cls.unpack(payload), version)
+    timestamp = int.from_bytes(signature[1:1 + TIMESTAMP_SIZE], "little")
+    return Frame(dst, src, seq, cls.unpack(payload), signature[0], timestamp, signature[1 + TIMESTAMP_SIZE:], version)
 
 
 class StreamDecoder:
     """Splits a byte stream at 0x00 delimiters and decodes the frames in it.
 
     Garbage and corrupted frames are dropped and counted in `rejected` (by reason); the
-    decoder is back in sync at the first delimiter after them. Chunks longer than a
-    frame are discarded without buffering them.
+    decoder is back in sync at the first delimiter after them. A chunk longer than the
+    longest frame is discarded as it arrives: at most MAX_WIRE_SIZE − 1 bytes are ever held,
+    however long the zero-free run.
     """
 
     def __init__(self) -> None:
@@ -234,24 +282,31 @@ class StreamDecoder:
     def feed(self, data: bytes) -> list[Frame]:
         """Feed received bytes; returns the valid frames completed by them, in order."""
         out = []
-        parts = bytes(data).split(b"\x00")
-        for k, part in enumerate(parts):
-            last = k == len(parts) - 1
+        view = memoryview(data)
+        start, n = 0, len(view)
+        while start < n:
+            end = data.find(0, start)
+            stop = n if end < 0 else end
             if not self._overflow:
-                self._buf += part
-                if len(self._buf) > MAX_WIRE_SIZE - 1:
+                if len(self._buf) + stop - start > MAX_WIRE_SIZE - 1:
                     self._overflow = True
                     self._buf.clear()
-            if last:
+                else:
+                    self._buf += view[start:stop]
+            if end < 0:
                 break
-            if self._overflow:
-                self.rejected["length"] += 1
-            elif self._buf:
-                try:
-                    out.append(decode(bytes(self._buf)))
-                    self.frames += 1
-                except FrameError as err:
-                    self.rejected[err.reason] += 1
-            self._buf.clear()
-            self._overflow = False
+            self._end_chunk(out)
+            start = end + 1
         return out
+
+    def _end_chunk(self, out: list[Frame]) -> None:
+        if self._overflow:
+            self.rejected["length"] += 1
+        elif self._buf:
+            try:
+                out.append(decode(bytes(self._buf)))
+                self.frames += 1
+            except FrameError as err:
+                self.rejected[err.reason] += 1
+        self._buf.clear()
+        self._overflow = False

@@ -1,8 +1,11 @@
 """Simulated robot firmware and the simulated pool it drives.
 
 `SimulatedFirmware` is one robot's radio endpoint as docs/rf-protocol.md specifies it:
-it parses frames, applies SET_CPG/STOP addressed to it (or broadcast), runs the failsafe
-timer and answers unicast frames with telemetry. `SimulatedPool` is a PoolWorld with a
+it parses frames, admits only authentic new ones (its key, the broadcast key for STOP,
+the replay window), applies SET_CPG/STOP addressed to it (or a broadcast STOP), runs the
+failsafe timer and answers unicast frames with signed telemetry. Its `flash` (a dict) holds
+what a real robot keeps across a reboot: the reserved timestamps of its replay window and
+transmit counter. `SimulatedPool` is a PoolWorld with a
 batch of one, one firmware per robot id (pursuers first, evader last) and an injectable
 clock; `step(duration)` services the attached devices (the mock radio), runs the
 failsafe timers and advances the world with the commands the firmwares apply.
@@ -11,6 +14,7 @@ failsafe timers and advances the world with the commands the firmwares apply.
 from __future__ import annotations
 
 import threading
+from collections import Counter
 from typing import Callable
 
 import numpy as np
@@ -18,6 +22,7 @@ import numpy as np
 from ..sim.world import PoolWorld, WorldConfig
 from . import frame as rf
 from .clock import ManualClock, WallClock
+from .signing import FrameGuard, Keyring, ReplayWindow, TimestampSource
 
 DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s without a valid SET_CPG before the tail stops
 
@@ -25,23 +30,39 @@ DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s without a valid SET_CPG before the tail stop
 class SimulatedFirmware:
     """One robot's firmware: command state, failsafe timer, telemetry replies."""
 
-    def __init__(self, robot_id: int, max_frequency: float, max_offset: float,
+    def __init__(self, robot_id: int, max_frequency: float, max_offset: float, keys: Keyring,
                  failsafe_timeout: float = DEFAULT_FAILSAFE_TIMEOUT, battery: float = 7.4,
-                 on_command: Callable[[int, int, float, float], None] | None = None):
+                 on_command: Callable[[int, int, float, float], None] | None = None,
+                 flash: dict | None = None):
         if not 0 <= robot_id <= rf.MAX_ROBOT_ID:
             raise ValueError(f"robot id must be in 0…{rf.MAX_ROBOT_ID}, got {robot_id}")
+        if keys.robot(robot_id) is None:
+            raise ValueError(f"the keyring has no key for robot {robot_id}")
         self.robot_id = robot_id
+        self.keys = keys.only(robot_id)
         self.max_frequency, self.max_offset = max_frequency, max_offset
         self.failsafe_timeout = failsafe_timeout
         self.battery = battery  # V
         self.on_command = on_command  # called (robot_id, seq, ω, b) for every applied SET_CPG
+        self.flash = flash if flash is not None else {}
+        self.reboot()
+
+    def reboot(self) -> None:
+        """Power-cycle: RAM state is lost (tail still, IDLE), `flash` is kept."""
         self.decoder = rf.StreamDecoder()
+        self.guard = FrameGuard(self.robot_id, self.keys, ReplayWindow(self.flash))
+        self.tx_clock = TimestampSource.for_robot(self.flash)
         self.omega = 0.0  # applied ω, Hz
         self.offset = 0.0  # applied b, rad
         self.state = rf.Failsafe.IDLE
         self.last_seq = 0
         self.last_command_time: float | None = None
         self._tx_seq = 0
+
+    @property
+    def rejected(self) -> Counter:
+        """Frames dropped, by reason: the codec's (framing, CRC, …) and the guard's (MAC, replay, …)."""
+        return self.decoder.rejected + self.guard.rejected
 
     @property
     def command(self) -> tuple[float, float]:
@@ -51,7 +72,7 @@ class SimulatedFirmware:
         """Handle received radio bytes at time `now`; returns the reply bytes (telemetry)."""
         replies = []
         for f in self.decoder.feed(data):
-            if f.dst not in (self.robot_id, rf.BROADCAST_ID) or isinstance(f.msg, rf.Telemetry):
+            if not self.guard.admit(f):
                 continue
             if isinstance(f.msg, rf.SetCpg):
                 self.omega = min(max(f.msg.omega, 0.0), self.max_frequency)
@@ -76,7 +97,8 @@ class SimulatedFirmware:
         """A TELEMETRY frame with the applied command, last sequence number, state and battery."""
         self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         msg = rf.Telemetry(self.omega, self.offset, self.last_seq, self.state, self.battery)
-        return rf.encode(rf.Frame(dst, self.robot_id, self._tx_seq, msg))
+        return rf.encode(rf.Frame(dst, self.robot_id, self._tx_seq, msg, timestamp=self.tx_clock.next()),
+                         self.keys.robot(self.robot_id))
 
     def _halt(self, state: rf.Failsafe) -> None:
         self.omega = self.offset = 0.0
@@ -88,18 +110,21 @@ class SimulatedPool:
 
     With the default ManualClock, `step(duration)` moves time on at once (tests need not
     sleep); `start()` instead steps in real time on a WallClock in a background thread.
+    `keys` are the robots' RF keys (default: fresh random ones, in `self.keys` for the host).
     """
 
     def __init__(self, config: WorldConfig | None = None, seed: int = 0, clock=None,
                  failsafe_timeout: float = DEFAULT_FAILSAFE_TIMEOUT, evader=None,
-                 on_command: Callable[[int, int, float, float], None] | None = None):
+                 on_command: Callable[[int, int, float, float], None] | None = None,
+                 keys: Keyring | None = None):
         self.world = PoolWorld(config, batch_size=1, evader=evader)
         self.world.reset(seed)
         self.clock = clock or ManualClock()
         cfg = self.world.config
         profiles = [cfg.pursuer_profile] * cfg.n_pursuers + [cfg.evader_profile]
-        self.robots = [SimulatedFirmware(i, p.max_frequency, p.max_offset, failsafe_timeout, on_command=on_command)
-                       for i, p in enumerate(profiles)]
+        self.keys = keys or Keyring.generate(range(len(profiles)))
+        self.robots = [SimulatedFirmware(i, p.max_frequency, p.max_offset, self.keys, failsafe_timeout,
+                                         on_command=on_command) for i, p in enumerate(profiles)]
         self.time = 0.0  # s of simulated pool time
         self._devices: list[Callable[[float], None]] = []
         self._thread: threading.Thread | None = None

@@ -1,7 +1,10 @@
-"""Host side of the RF link on pyserial: commands out, telemetry in, reconnects.
+"""Host side of the RF link on pyserial: signed commands out, authenticated telemetry in, reconnects.
 
-`SerialLink(url)` takes a device path or a pyserial URL (socket://, loop://, …). A
-background thread (start()/close(), or call poll() yourself) reads and decodes frames,
+`SerialLink(url, keys)` takes a device path or a pyserial URL (socket://, loop://, …) and
+the pool's RF keyring: every frame it writes is signed (the robot's key; the broadcast key
+for STOP, the only broadcast it sends) with a fresh timestamp, and it keeps only telemetry
+that passes its FrameGuard (counted by reason in `rejected`). A background thread
+(start()/close(), or call poll() yourself) reads and decodes frames,
 keeps the latest telemetry per robot, repeats every robot's current command each
 `repeat_period` (docs/rf-protocol.md, "Command repeat policy") and, when the port fails
 or disappears, logs it and reopens it with exponential back-off.
@@ -16,7 +19,11 @@ from dataclasses import dataclass
 
 import serial
 
+from collections import Counter
+from pathlib import Path
+
 from . import frame as rf
+from .signing import ROBOT_RESERVE, FileStore, FrameGuard, Keyring, ReplayWindow, TimestampSource
 
 log = logging.getLogger(__name__)
 
@@ -31,14 +38,24 @@ class ReceivedTelemetry:
 
 
 class SerialLink:
-    """The host's radio port; thread-safe."""
+    """The host's radio port; thread-safe.
 
-    def __init__(self, url: str, baudrate: int = 115200, host_id: int = rf.HOST_ID, repeat_period: float = 0.1,
-                 backoff_initial: float = 0.05, backoff_max: float = 2.0, read_timeout: float = 0.01):
+    `state_path`: a file that keeps the reserved transmit timestamp and the robots' replay
+    windows across host restarts (docs/rf-protocol.md, "Timestamps"); without it the
+    timestamps still never repeat as long as the wall clock does not step back past them.
+    """
+
+    def __init__(self, url: str, keys: Keyring, baudrate: int = 115200, host_id: int = rf.HOST_ID,
+                 repeat_period: float = 0.1, backoff_initial: float = 0.05, backoff_max: float = 2.0,
+                 read_timeout: float = 0.01, link_id: int = 0, state_path: str | Path | None = None):
         self.url, self.baudrate, self.host_id = url, baudrate, host_id
+        self.keys, self.link_id = keys, link_id
         self.repeat_period = repeat_period
         self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
         self.read_timeout = read_timeout
+        store = FileStore(state_path) if state_path is not None else None
+        self.clock = TimestampSource(store, f"tx/{link_id}")
+        self.guard = FrameGuard(host_id, keys, ReplayWindow(store, reserve=ROBOT_RESERVE), host_id)
         self.decoder = rf.StreamDecoder()
         self.telemetry: dict[int, ReceivedTelemetry] = {}
         self.reconnects = 0  # successful opens after the first
@@ -59,7 +76,8 @@ class SerialLink:
     def set_command(self, robot_id: int, omega: float, offset: float) -> None:
         """Make (ω Hz, b rad) robot `robot_id`'s command: sent now and repeated every repeat_period."""
         msg = rf.SetCpg(omega, offset)
-        rf.encode(rf.Frame(robot_id, self.host_id, 0, msg))  # validate before storing
+        self._key(robot_id, msg)
+        rf.signed_bytes(rf.Frame(robot_id, self.host_id, 0, msg))  # validate before storing
         with self._lock:
             if not self._targets:  # the repetition schedule starts with the first command
                 self._next_repeat = time.monotonic() + self.repeat_period
@@ -81,10 +99,12 @@ class SerialLink:
         return self.send(robot_id, rf.Heartbeat())
 
     def send(self, dst: int, msg: rf.Message) -> int | None:
-        """Write one frame to `dst`; returns its sequence number, None if the port is down."""
+        """Write one signed frame to `dst`; returns its sequence number, None if the port is down."""
         with self._lock:
+            key = self._key(dst, msg)
             seq = self._seq = (self._seq + 1) & 0xFFFF
-            data = rf.encode(rf.Frame(dst, self.host_id, seq, msg))
+            frame = rf.Frame(dst, self.host_id, seq, msg, self.link_id, self.clock.next())
+            data = rf.encode(frame, key)
             if not self._ensure_open():
                 self.unsent += 1
                 return None
@@ -96,7 +116,23 @@ class SerialLink:
                 return None
             return seq
 
+    def _key(self, dst: int, msg: rf.Message) -> bytes:
+        if dst == rf.BROADCAST_ID:
+            if not isinstance(msg, rf.Stop):
+                raise ValueError(f"only STOP may be broadcast (robots reject a broadcast {type(msg).__name__})")
+            return self.keys.broadcast
+        key = self.keys.robot(dst)
+        if key is None:
+            raise ValueError(f"no RF key for robot {dst}: its frames could not be signed "
+                             f"(keys for {list(self.keys.robot_ids)})")
+        return key
+
     # ---- receiving ------------------------------------------------------------------
+    @property
+    def rejected(self) -> Counter:
+        """Received frames dropped, by reason (docs/rf-protocol.md): codec and authentication."""
+        return self.decoder.rejected + self.guard.rejected
+
     def poll(self) -> list[rf.Frame]:
         """One iteration: (re)open if due, repeat commands if due, read and decode what arrived."""
         with self._lock:
@@ -118,11 +154,11 @@ class SerialLink:
             with self._lock:
                 self._lost(err)
             return []
-        frames = self.decoder.feed(data) if data else []
+        with self._lock:
+            frames = [f for f in self.decoder.feed(data) if self.guard.admit(f)] if data else []
         now = time.monotonic()
         for f in frames:
-            if isinstance(f.msg, rf.Telemetry) and f.dst == self.host_id:
-                self.telemetry[f.src] = ReceivedTelemetry(now, f.seq, f.msg)
+            self.telemetry[f.src] = ReceivedTelemetry(now, f.seq, f.msg)
         return frames
 
     # ---- lifecycle ------------------------------------------------------------------

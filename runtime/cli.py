@@ -8,6 +8,8 @@
     shark-runtime replay RUNDIR [--speed X | --fast] [--start S] [--check]
     shark-runtime plot RUNDIR / render RUNDIR
     shark-runtime bench [--pursuers 6] [--frames 300]
+    shark-runtime keys init --config pool.toml [--force]
+    shark-runtime secure init --config pool.toml [--out DIR]
 
 Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
 printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
@@ -177,6 +179,23 @@ def _bench(args) -> None:
     print(report(bench(args.pursuers, args.frames, policy=args.policy or "")))
 
 
+def _keys_init(args) -> None:
+    from .config import load_config
+    from .security import keys_init
+
+    paths = keys_init(load_config(args.config), force=args.force)
+    print(f"RF keys for {len(paths)} robots → {paths[0].parent} (load robot-<id>.key into robot <id>'s firmware; "
+          "keep the folder on the pool computer only)")
+
+
+def _secure_init(args) -> None:
+    from .config import load_config
+    from .security import secure_init
+
+    out = secure_init(load_config(args.config), args.out)
+    print(f"bus CA, node certificates and ACL → {out} (docs/comms.md, \"Securing the bus\")")
+
+
 def _add_config_args(p, episodes: bool = False) -> None:
     p.add_argument("--config", help="pool TOML file (docs/runtime.md)")
     p.add_argument("--mock", action="store_true", help="the embedded mock pool: mock camera, radio and world")
@@ -252,6 +271,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--policy")
     p.set_defaults(func=_bench)
+
+    p = commands.add_parser("keys", help="RF link keys (docs/rf-protocol.md, \"Keys\")")
+    keys = p.add_subparsers(dest="action", required=True)
+    p = keys.add_parser("init", help="fresh per-robot keys into the config's radio.keys folder")
+    p.add_argument("--config", required=True)
+    p.add_argument("--force", action="store_true", help="replace existing keys (reload every robot)")
+    p.set_defaults(func=_keys_init)
+
+    p = commands.add_parser("secure", help="bus certificates and access control (docs/comms.md)")
+    secure = p.add_subparsers(dest="action", required=True)
+    p = secure.add_parser("init", help="CA, one certificate per node and the ACL from the pool config")
+    p.add_argument("--config", required=True)
+    p.add_argument("--out", help="folder (default: the config's bus.security_dir)")
+    p.set_defaults(func=_secure_init)
     return parser
 
 

@@ -81,6 +81,7 @@ class RadioSection:
     port: str = MOCK  # "mock" or a serial device / pyserial URL
     repeat_period: float = 0.1  # s between repeats of a robot's command
     failsafe_timeout: float = 1.0  # s: the mock firmware's failsafe
+    keys: str = "rf-keys"  # folder of RF key files (`shark-runtime keys init`); a real radio needs it
 
 
 @dataclass(frozen=True)

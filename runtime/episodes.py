@@ -71,7 +71,7 @@ class MockRun:
             self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
         else:
             self.frames = None
-        link = SerialLink(self.pool.radio.port, repeat_period=config.radio.repeat_period).start()
+        link = SerialLink(self.pool.radio.port, self.pool.pool.keys, repeat_period=config.radio.repeat_period).start()
         self.session = Session(config, policy, self.team, link, out)
         self.results: list[EpisodeResult] = []
         self.stop_requested: str | None = None  # set to a reason to end the run after this frame

@@ -16,12 +16,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
-from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import open_source
 
 from .agents import load_checked_policy
 from .config import ConfigError, RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
+from .security import open_radio_link
 from .session import Session
 from .team import Team, nearest_pursuer
 
@@ -54,7 +54,7 @@ class LiveRun:
         if out is not None:
             write_run_info(out, config, policy.path)
         self.frames: FrameRecorder | None = None  # opened at the first frame (its size)
-        link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
+        link = open_radio_link(config).start()
         self.session = Session(config, policy, self.team, link, out)
         self.stop_requested: str | None = None
         self.result: TrialResult | None = None

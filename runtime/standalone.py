@@ -6,13 +6,13 @@ import signal
 import threading
 
 from sharkswarm.comms.bus import Bus
-from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import open_source
 
 from .agents import EvaderAgent, PursuerAgent, PursuerBatch, load_pursuer_policy
 from .config import ConfigError, RuntimeConfig
 from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
+from .security import open_radio_link
 from .supervisor import Supervisor
 from .team import Team
 from .tracking import TrackerNode
@@ -34,7 +34,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None) -> None
     elif kind == "radio":
         if config.radio.port == "mock":
             raise ConfigError("radio.port: a standalone radio node needs a serial port, not the mock radio")
-        link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
+        link = open_radio_link(config).start()
         bus = Bus(bus_config, "radio")
         node = RadioNode(bus, RadioBridge(link, config, team, bus.publish))
     elif kind == "supervisor":

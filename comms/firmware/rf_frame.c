@@ -1,7 +1,10 @@
-/* RF frame codec for the robot firmware: CRC-32, COBS, frame encode/decode, stream decoder. */
+/* RF frame codec for the robot firmware: CRC-32, COBS, signed frame encode/decode, the robot's
+ * receiver (keys, replay window), key files, stream decoder. */
 #include "rf_frame.h"
 
 #include <string.h>
+
+#include "rf_sha256.h"
 
 uint32_t rf_crc32(const uint8_t *data, size_t len)
 {
@@ -17,6 +20,7 @@ uint32_t rf_crc32(const uint8_t *data, size_t len)
 
 static void put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
 static uint16_t get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint32_t get_u32(const uint8_t *p) { return get_u16(p) | ((uint32_t)get_u16(p + 2) << 16); }
 
 static size_t payload_size(uint8_t type)
 {
@@ -28,11 +32,15 @@ static size_t payload_size(uint8_t type)
     }
 }
 
-size_t rf_encode(const rf_frame *f, uint8_t *out, size_t cap)
+/* header | payload | link id | timestamp into `raw`: the bytes the MAC covers. 0 if a field is invalid. */
+static size_t signed_bytes(const rf_frame *f, uint8_t raw[RF_MAX_RAW_SIZE])
 {
-    uint8_t raw[RF_MAX_RAW_SIZE];
     size_t n = payload_size(f->type);
-    if (n == (size_t)-1 || cap < RF_MAX_WIRE_SIZE)
+    if (n == (size_t)-1 || f->version != RF_PROTOCOL_VERSION || f->timestamp > RF_MAX_TIMESTAMP)
+        return 0;
+    if ((f->type == RF_SET_CPG || f->type == RF_TELEMETRY) && f->offset_mrad == INT16_MIN)
+        return 0;
+    if (f->type == RF_TELEMETRY && f->failsafe > RF_TRIPPED)
         return 0;
     raw[0] = f->version; raw[1] = f->dst; raw[2] = f->src;
     put_u16(raw + 3, f->seq);
@@ -48,6 +56,37 @@ size_t rf_encode(const rf_frame *f, uint8_t *out, size_t cap)
         put_u16(p + 7, f->battery_mv);
     }
     n += RF_HEADER_SIZE;
+    raw[n++] = f->link_id;
+    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
+        raw[n++] = (uint8_t)(f->timestamp >> (8 * k));
+    return n;
+}
+
+enum rf_status rf_mac(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t mac[RF_MAC_SIZE])
+{
+    uint8_t raw[RF_MAX_RAW_SIZE], full[RF_SHA256_SIZE];
+    size_t n = signed_bytes(f, raw);
+    if (n == 0)
+        return RF_ERR_FIELD;
+    rf_hmac_sha256(key, RF_KEY_SIZE, raw, n, full);
+    memcpy(mac, full, RF_MAC_SIZE);
+    return RF_OK;
+}
+
+enum rf_status rf_encode(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t *out, size_t cap,
+                         size_t *written)
+{
+    uint8_t raw[RF_MAX_RAW_SIZE];
+    *written = 0;
+    if (cap < RF_MAX_WIRE_SIZE)
+        return RF_ERR_BUFFER;
+    size_t n = signed_bytes(f, raw);
+    if (n == 0)
+        return RF_ERR_FIELD;
+    uint8_t full[RF_SHA256_SIZE];
+    rf_hmac_sha256(key, RF_KEY_SIZE, raw, n, full);
+    memcpy(raw + n, full, RF_MAC_SIZE);
+    n += RF_MAC_SIZE;
     uint32_t crc = rf_crc32(raw, n);
     for (int k = 0; k < 4; k++)
         raw[n++] = (uint8_t)(crc >> (8 * k));
@@ -63,7 +102,8 @@ size_t rf_encode(const rf_frame *f, uint8_t *out, size_t cap)
     }
     out[code_at] = (uint8_t)(o - code_at);
     out[o++] = 0;
-    return o;
+    *written = o;
+    return RF_OK;
 }
 
 enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
@@ -89,16 +129,18 @@ enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
     if (n < RF_HEADER_SIZE + RF_CRC_SIZE || n > RF_MAX_RAW_SIZE)
         return RF_ERR_LENGTH;
     size_t body = n - RF_CRC_SIZE;
-    uint32_t crc = (uint32_t)raw[body] | ((uint32_t)raw[body + 1] << 8) | ((uint32_t)raw[body + 2] << 16) |
-                   ((uint32_t)raw[body + 3] << 24);
-    if (rf_crc32(raw, body) != crc)
+    if (rf_crc32(raw, body) != get_u32(raw + body))
         return RF_ERR_CRC;
+    if (raw[0] == RF_UNSIGNED_VERSION)
+        return RF_ERR_UNSIGNED;
     if (raw[0] != RF_PROTOCOL_VERSION)
         return RF_ERR_VERSION;
+    if (body < RF_HEADER_SIZE + RF_SIGNATURE_SIZE)
+        return RF_ERR_LENGTH;
     size_t want = payload_size(raw[5]);
     if (want == (size_t)-1)
         return RF_ERR_TYPE;
-    if (body - RF_HEADER_SIZE != want)
+    if (body - RF_HEADER_SIZE - RF_SIGNATURE_SIZE != want)
         return RF_ERR_PAYLOAD;
     memset(f, 0, sizeof *f);
     f->version = raw[0]; f->dst = raw[1]; f->src = raw[2];
@@ -118,9 +160,96 @@ enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
         if (f->failsafe > RF_TRIPPED)
             return RF_ERR_PAYLOAD;
     }
+    const uint8_t *sig = p + want;
+    f->link_id = sig[0];
+    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
+        f->timestamp |= (uint64_t)sig[1 + k] << (8 * k);
+    memcpy(f->mac, sig + 1 + RF_TIMESTAMP_SIZE, RF_MAC_SIZE);
     return RF_OK;
 }
 
+/* ---- the robot's receiver ---------------------------------------------------------------- */
+void rf_receiver_init(rf_receiver *rx, uint8_t own_id, const uint8_t key[RF_KEY_SIZE],
+                      const uint8_t broadcast_key[RF_KEY_SIZE], const uint64_t reserved[RF_MAX_LINKS])
+{
+    memset(rx, 0, sizeof *rx);
+    rx->own_id = own_id;
+    rx->host_id = RF_HOST_ID;
+    memcpy(rx->key, key, RF_KEY_SIZE);
+    memcpy(rx->broadcast_key, broadcast_key, RF_KEY_SIZE);
+    for (unsigned l = 0; l < RF_MAX_LINKS; l++)
+        rx->last[l] = rx->reserved[l] = reserved ? reserved[l] : 0;
+}
+
+static int mac_equal(const uint8_t *a, const uint8_t *b)
+{
+    uint8_t diff = 0; /* constant time */
+    for (unsigned i = 0; i < RF_MAC_SIZE; i++)
+        diff |= (uint8_t)(a[i] ^ b[i]);
+    return diff == 0;
+}
+
+static enum rf_status judge(rf_receiver *rx, const rf_frame *f)
+{
+    int broadcast = f->dst == RF_BROADCAST_ID;
+    if (f->dst != rx->own_id && !broadcast)
+        return RF_NOT_MINE;
+    if (f->link_id >= RF_MAX_LINKS || f->src != rx->host_id || f->type == RF_TELEMETRY)
+        return RF_ERR_SENDER;
+    if (broadcast && f->type != RF_STOP)
+        return RF_ERR_BROADCAST;
+    uint8_t mac[RF_MAC_SIZE];
+    if (rf_mac(f, broadcast ? rx->broadcast_key : rx->key, mac) != RF_OK || !mac_equal(mac, f->mac))
+        return RF_ERR_MAC;
+    unsigned l = f->link_id;
+    if (f->timestamp > rx->last[l])
+        return RF_OK;
+    for (unsigned k = 0; k < rx->n_recent[l]; k++)
+        if (rx->recent[l][k] == f->timestamp)
+            return RF_ERR_REPLAY;
+    return RF_ERR_STALE;
+}
+
+enum rf_status rf_receive(rf_receiver *rx, const rf_frame *f)
+{
+    enum rf_status st = judge(rx, f);
+    if (st != RF_OK) {
+        if (st != RF_NOT_MINE)
+            rx->counts[st]++;
+        return st;
+    }
+    unsigned l = f->link_id;
+    if (f->timestamp > rx->reserved[l]) {
+        uint64_t r = f->timestamp + RF_HOST_RESERVE;
+        rx->reserved[l] = r > RF_MAX_TIMESTAMP ? RF_MAX_TIMESTAMP : r;
+        rx->persist_due = 1;
+    }
+    rx->last[l] = f->timestamp;
+    rx->recent[l][rx->next_recent[l]] = f->timestamp;
+    rx->next_recent[l] = (uint8_t)((rx->next_recent[l] + 1) % RF_REPLAY_HISTORY);
+    if (rx->n_recent[l] < RF_REPLAY_HISTORY)
+        rx->n_recent[l]++;
+    rx->counts[RF_OK]++;
+    return RF_OK;
+}
+
+enum rf_status rf_keys_load(const uint8_t *file, size_t len, uint8_t *robot_id, uint8_t key[RF_KEY_SIZE],
+                            uint8_t broadcast_key[RF_KEY_SIZE])
+{
+    /* "SKEY" | format 1 | robot id | robot key (32) | broadcast key (32) | CRC-32 LE of the 70 bytes before */
+    if (len != RF_KEY_FILE_SIZE)
+        return RF_ERR_LENGTH;
+    if (rf_crc32(file, RF_KEY_FILE_SIZE - 4) != get_u32(file + RF_KEY_FILE_SIZE - 4))
+        return RF_ERR_CRC;
+    if (memcmp(file, "SKEY", 4) != 0 || file[4] != 1 || file[5] > RF_MAX_ROBOT_ID)
+        return RF_ERR_VERSION;
+    *robot_id = file[5];
+    memcpy(key, file + 6, RF_KEY_SIZE);
+    memcpy(broadcast_key, file + 6 + RF_KEY_SIZE, RF_KEY_SIZE);
+    return RF_OK;
+}
+
+/* ---- stream decoder ------------------------------------------------------------------------ */
 void rf_stream_init(rf_stream *s)
 {
     s->len = 0;

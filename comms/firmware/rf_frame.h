@@ -1,25 +1,37 @@
 /* RF frame codec for the robot firmware (C99, no dynamic memory).
- * Wire format: docs/rf-protocol.md. Mirrors sharkswarm/comms/frame.py; both are tested
- * against comms/firmware/rf_vectors.json. */
+ * Wire format: docs/rf-protocol.md (version 2, signed). Mirrors sharkswarm/comms/frame.py
+ * (codec) and signing.py (the robot's receiver); both are tested against
+ * comms/firmware/rf_vectors.json. The MAC is HMAC-SHA256 (rf_sha256.c) truncated to 48 bits. */
 #ifndef RF_FRAME_H
 #define RF_FRAME_H
 
 #include <stddef.h>
 #include <stdint.h>
 
-#define RF_PROTOCOL_VERSION 1u
+#define RF_PROTOCOL_VERSION 2u
+#define RF_UNSIGNED_VERSION 1u /* the unsigned protocol of before: rejected as RF_ERR_UNSIGNED */
 #define RF_BROADCAST_ID 0xFFu
 #define RF_HOST_ID 0xF0u
-#define RF_MAX_RAW_SIZE 32u
+#define RF_MAX_ROBOT_ID 0xEFu
+#define RF_MAX_RAW_SIZE 48u
 #define RF_MAX_WIRE_SIZE (RF_MAX_RAW_SIZE + 2u) /* COBS overhead + 0x00 delimiter */
 #define RF_HEADER_SIZE 6u
+#define RF_TIMESTAMP_SIZE 6u
+#define RF_MAC_SIZE 6u
+#define RF_SIGNATURE_SIZE (1u + RF_TIMESTAMP_SIZE + RF_MAC_SIZE) /* link id, timestamp, MAC */
 #define RF_CRC_SIZE 4u
+#define RF_KEY_SIZE 32u
+#define RF_MAX_TIMESTAMP 0xFFFFFFFFFFFFull
+#define RF_MAX_LINKS 4u       /* link ids 0-3: one replay window each */
+#define RF_REPLAY_HISTORY 16u /* accepted timestamps remembered per link ("replay" vs "stale") */
+#define RF_HOST_RESERVE 1000000ull /* host ticks (10 s) reserved per flash write of the window */
+#define RF_KEY_FILE_SIZE 74u
 
 enum rf_type { RF_SET_CPG = 0x01, RF_STOP = 0x02, RF_HEARTBEAT = 0x03, RF_TELEMETRY = 0x81 };
 enum rf_failsafe { RF_IDLE = 0, RF_ACTIVE = 1, RF_STOPPED = 2, RF_TRIPPED = 3 };
 
-/* Decode results; the order of the checks (and so which error a bad frame gets) matches
- * frame.py: length, cobs, length, crc, version, type, payload. */
+/* Results. Decode checks, in frame.py's order: length, cobs, length, crc, unsigned, version,
+ * length, type, payload; the receiver then: sender, broadcast, mac, replay/stale. */
 enum rf_status {
     RF_OK = 0,
     RF_ERR_COBS = 1,
@@ -27,7 +39,17 @@ enum rf_status {
     RF_ERR_CRC = 3,
     RF_ERR_VERSION = 4,
     RF_ERR_TYPE = 5,
-    RF_ERR_PAYLOAD = 6
+    RF_ERR_PAYLOAD = 6,
+    RF_ERR_UNSIGNED = 7,
+    RF_ERR_SENDER = 8,
+    RF_ERR_BROADCAST = 9,
+    RF_ERR_MAC = 10,
+    RF_ERR_REPLAY = 11,
+    RF_ERR_STALE = 12,
+    RF_NOT_MINE = 13,   /* receiver: addressed to another robot (not an error, not counted) */
+    RF_ERR_FIELD = 14,  /* encode: a field out of its wire range */
+    RF_ERR_BUFFER = 15, /* encode: output buffer smaller than RF_MAX_WIRE_SIZE */
+    RF_N_STATUS = 16
 };
 
 typedef struct {
@@ -35,19 +57,51 @@ typedef struct {
     uint16_t seq;
     /* SET_CPG and TELEMETRY */
     uint16_t omega_mhz;
-    int16_t offset_mrad;
+    int16_t offset_mrad; /* -32768 is invalid */
     /* TELEMETRY only */
     uint16_t last_seq;
-    uint8_t failsafe;
+    uint8_t failsafe; /* 0-3 */
     uint16_t battery_mv;
+    /* signature */
+    uint8_t link_id;
+    uint64_t timestamp; /* 48 bits */
+    uint8_t mac[RF_MAC_SIZE];
 } rf_frame;
 
 uint32_t rf_crc32(const uint8_t *data, size_t len);
-/* Encode `f` into `out` (capacity `cap`, RF_MAX_WIRE_SIZE is always enough), including the
- * trailing 0x00. Returns the number of bytes written, 0 if the type is unknown or cap too small. */
-size_t rf_encode(const rf_frame *f, uint8_t *out, size_t cap);
-/* Decode one frame's COBS bytes (without the delimiter). */
+/* The 48-bit MAC of `f` under `key`: HMAC-SHA256(key, header | payload | link id | timestamp)[:6]. */
+enum rf_status rf_mac(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t mac[RF_MAC_SIZE]);
+/* Sign `f` with `key` and encode it into `out` (capacity `cap` >= RF_MAX_WIRE_SIZE), including the
+ * trailing 0x00; *written gets the length. RF_ERR_FIELD if a field is out of range (version not 2,
+ * unknown type, offset -32768, failsafe > 3, timestamp > 48 bits), RF_ERR_BUFFER if cap is too small;
+ * nothing is written then. */
+enum rf_status rf_encode(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t *out, size_t cap,
+                         size_t *written);
+/* Decode one frame's COBS bytes (without the delimiter). The MAC is returned in f->mac, unverified. */
 enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f);
+
+/* A robot's receiver: its keys, one replay window per host link, rejections by status. */
+typedef struct {
+    uint8_t own_id, host_id;
+    uint8_t key[RF_KEY_SIZE], broadcast_key[RF_KEY_SIZE];
+    uint64_t last[RF_MAX_LINKS]; /* highest accepted timestamp (or the reserved floor after boot) */
+    uint64_t recent[RF_MAX_LINKS][RF_REPLAY_HISTORY];
+    uint8_t n_recent[RF_MAX_LINKS], next_recent[RF_MAX_LINKS];
+    /* Persist: `reserved[l]` must be in flash before the frame that raised it is acted on
+     * (`persist_due` is set then); pass it back to rf_receiver_init at boot. */
+    uint64_t reserved[RF_MAX_LINKS];
+    uint8_t persist_due;
+    uint32_t counts[RF_N_STATUS];
+} rf_receiver;
+
+/* `reserved`: the values persisted before the reboot (NULL at first boot: all 0). */
+void rf_receiver_init(rf_receiver *rx, uint8_t own_id, const uint8_t key[RF_KEY_SIZE],
+                      const uint8_t broadcast_key[RF_KEY_SIZE], const uint64_t reserved[RF_MAX_LINKS]);
+/* Decide on a decoded frame: RF_OK (act on it), RF_NOT_MINE, or the rejection (counted). */
+enum rf_status rf_receive(rf_receiver *rx, const rf_frame *f);
+/* Parse a key file of `shark-runtime keys init`: robot id, its key and the broadcast key. */
+enum rf_status rf_keys_load(const uint8_t *file, size_t len, uint8_t *robot_id, uint8_t key[RF_KEY_SIZE],
+                            uint8_t broadcast_key[RF_KEY_SIZE]);
 
 /* Stream decoder: feed received bytes one at a time. */
 typedef struct {
@@ -57,7 +111,7 @@ typedef struct {
 } rf_stream;
 
 void rf_stream_init(rf_stream *s);
-/* Returns RF_OK with *f filled when `byte` completes a valid frame; an rf_status error when
+/* Returns RF_OK with *f filled when `byte` completes a frame that decodes; an rf_status error when
  * it completes a rejected chunk; -1 when no chunk ended. */
 int rf_stream_feed(rf_stream *s, uint8_t byte, rf_frame *f);
 

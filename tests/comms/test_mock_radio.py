@@ -20,7 +20,7 @@ def rig(request):
     faults = getattr(request, "param", FaultModel())
     pool = SimulatedPool(seed=3)
     radio = MockRadio(pool, faults, seed=1)
-    link = SerialLink(radio.port, repeat_period=float("inf"))
+    link = SerialLink(radio.port, pool.keys, repeat_period=float("inf"))
     yield pool, radio, link
     link.close()
     radio.close()
@@ -121,7 +121,7 @@ def test_no_corrupted_command_is_applied_at_one_percent_ber():
     pool = SimulatedPool(seed=0, on_command=lambda robot, seq, w, b: applied.append((robot, seq, w, b)))
     radio = MockRadio(pool, FaultModel(bit_error_rate=0.01), seed=7)
     rng = np.random.default_rng(0)
-    with SerialLink(radio.port) as link:
+    with SerialLink(radio.port, pool.keys) as link:
         for k in range(3000):
             robot = k % len(pool.robots)
             w, b = round(rng.uniform(0, 2), 3), round(rng.uniform(-0.5, 0.5), 3)
@@ -130,7 +130,7 @@ def test_no_corrupted_command_is_applied_at_one_percent_ber():
             if k % 50 == 49:
                 drain(link, pool, 1)
     assert radio.down[0].corrupted > 100  # the channel really corrupted frames
-    assert 300 < len(applied) < 1500  # about 0.99^128 of the 16-byte frames arrive intact
+    assert 150 < len(applied) < 600  # about 0.99^232 ≈ 10 % of the 29-byte signed frames arrive intact
     assert all(sent[(robot, seq)] == (w, b) for robot, seq, w, b in applied)
 
 
@@ -150,7 +150,7 @@ def test_pool_and_link_run_in_real_time():
     radio = MockRadio(pool)
     pool.start(period=0.005)
     try:
-        with SerialLink(radio.port).start() as link:
+        with SerialLink(radio.port, pool.keys).start() as link:
             link.set_command(0, 1.0, 0.2)
             deadline = time.monotonic() + 5.0
             while 0 not in link.telemetry and time.monotonic() < deadline:

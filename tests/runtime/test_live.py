@@ -25,6 +25,7 @@ def test_live_run_on_a_recorded_video_and_a_serial_radio(tmp_path, policy_path, 
 
     firmware = SimulatedPool(Team.from_config(mock, run.dt).world, on_command=lambda *c: received.append(c))
     received = []
+    firmware.keys.save(tmp_path / "rf-keys")  # radio.keys: the pool's RF keys, next to the config
     radio = MockRadio(firmware)
     firmware.start()  # services the pty in real time; the robots do not move the recorded video
     robots = [{"id": 0, "role": "pursuer"}, {"id": 1, "role": "pursuer"}, {"id": 2, "role": "evader"}]
