@@ -5,17 +5,24 @@ Keys live under `<prefix>/<pool>/` (default prefix "sharkswarm"):
     tracks                      Tracks, every camera frame
     robots/<id>/command         Command for robot <id>
     robots/<id>/telemetry       RobotTelemetry of robot <id>
-    events                      Event (start, capture, stop, E-stop, safety)
+    events/<node>               Event (start, capture, stop, E-stop, safety) published by <node>
     nodes/<node>                liveliness token of each node
 
 By default a node is a peer with multicast scouting off, so it talks only to the
 endpoints in `listen`/`connect` (loopback in CI). The link lease is short (0.5 s) so a
 crashed node's token disappears well under a second after its death on loopback.
+
+Security (docs/comms.md, "Securing the bus"): whenever an endpoint is not loopback (or
+`secure = true`), every link is TLS with mutual authentication by the pool's certificates
+(`security_dir`, made by `shark-runtime secure init`) and a router enforces the access
+control generated with them (comms/bus_security.py): a node may publish only its own keys.
+A received Event's `source` is the node named by its key.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import json
 import logging
 import threading
@@ -25,6 +32,7 @@ from typing import Callable
 import zenoh
 
 from . import schemas
+from .bus_security import load_access_control, tls_config
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +53,9 @@ class BusConfig:
     # messages up to one batch (64 KB). Negotiated per link (a mixed pair still talks); it
     # lowers the loopback p99 when both ends use it (docs/benchmarks.md, "Comms").
     low_latency: bool = True
+    # TLS + mutual authentication + (router) access control; None: on when any endpoint is not loopback.
+    secure: bool | None = None
+    security_dir: str = ""  # ca.pem, <node>.pem/.key and acl.json from `shark-runtime secure init`
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -55,6 +66,24 @@ class BusConfig:
                 raise ValueError(f"bus {name} {value!r} is not a plain key expression chunk")
         object.__setattr__(self, "listen", tuple(self.listen))
         object.__setattr__(self, "connect", tuple(self.connect))
+        if self.is_secure:
+            bad = [e for e in self.listen + self.connect if e.split("/", 1)[0] not in ("tcp", "tls")]
+            if bad:
+                raise ValueError(f"secured bus: endpoints must be tcp/ or tls/ (they run as tls/), got {bad}")
+            if not self.security_dir:
+                raise ValueError("secured bus (an endpoint is not loopback): set bus.security_dir to the folder "
+                                 "of `shark-runtime secure init`, or secure = false to run it in the clear")
+
+    @property
+    def is_secure(self) -> bool:
+        """TLS + access control: `secure` if set, else whether any endpoint is not loopback."""
+        if self.secure is not None:
+            return self.secure
+        return any(not _is_loopback(e) for e in self.listen + self.connect)
+
+    def endpoints(self, which: tuple[str, ...]) -> list[str]:
+        """`which` as this node opens them: tcp/ becomes tls/ on a secured bus."""
+        return [("tls/" + e.split("/", 1)[1]) if self.is_secure else e for e in which]
 
     @classmethod
     def from_dict(cls, data: dict) -> "BusConfig":
@@ -63,17 +92,33 @@ class BusConfig:
             raise ValueError(f"bus config: unknown field(s) {sorted(set(data) - known)}; known: {sorted(known)}")
         return cls(**data)
 
-    def zenoh_config(self) -> zenoh.Config:
+    def zenoh_config(self, node: str = "") -> zenoh.Config:
+        """The Zenoh session config of `node` (its name picks its certificate on a secured bus)."""
         c = zenoh.Config()
         c.insert_json5("mode", json.dumps(self.mode))
-        c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        c.insert_json5("listen/endpoints", json.dumps(self.endpoints(self.listen)))
+        c.insert_json5("connect/endpoints", json.dumps(self.endpoints(self.connect)))
+        if self.is_secure:
+            c.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+            c.insert_json5("transport/link/tls", json.dumps(tls_config(self.security_dir, node)))
+            if self.mode == "router":
+                c.insert_json5("access_control", json.dumps(load_access_control(self.security_dir)))
         c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         c.insert_json5("transport/link/tx/lease", json.dumps(round(self.lease * 1000)))
         c.insert_json5("transport/link/tx/keep_alive", json.dumps(self.keep_alive))
         c.insert_json5("transport/unicast/lowlatency", json.dumps(self.low_latency))
         c.insert_json5("transport/unicast/qos/enabled", json.dumps(not self.low_latency))
         return c
+
+
+def _is_loopback(endpoint: str) -> bool:
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]").split("#")[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: assume it is reached over the network
 
 
 @dataclass(frozen=True)
@@ -92,7 +137,16 @@ class Keys:
 
     @property
     def events(self) -> str:
-        return f"{self.root}/events"
+        """Every node's events (subscribe here); a node publishes on event_source(its name)."""
+        return f"{self.root}/events/**"
+
+    def event_source(self, node: str) -> str:
+        return f"{self.root}/events/{node}"
+
+    def source_of_event(self, key: str) -> str:
+        """The publishing node named by an event's key ("unknown" for a key without one)."""
+        prefix = f"{self.root}/events/"
+        return key[len(prefix):] if key.startswith(prefix) and "/" not in key[len(prefix):] else "unknown"
 
     def command(self, robot_id: int | str = "*") -> str:
         return f"{self.root}/robots/{robot_id}/command"
@@ -113,7 +167,7 @@ class Bus:
     def __init__(self, config: BusConfig, node: str):
         self.config, self.node = config, node
         self.keys = Keys.of(config)
-        self.session = zenoh.open(config.zenoh_config())
+        self.session = zenoh.open(config.zenoh_config(node))
         self._closed = False
         self._lock = threading.Lock()
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -131,7 +185,7 @@ class Bus:
         elif isinstance(msg, schemas.RobotTelemetry):
             key = self.keys.telemetry(msg.robot_id)
         elif isinstance(msg, schemas.Event):
-            key = self.keys.events
+            key = self.keys.event_source(self.node)
         else:
             raise TypeError(f"not a bus message: {msg!r}")
         # Commands and events must not be lost (a stall would drop them from the recording);
@@ -162,6 +216,8 @@ class Bus:
         """Call `callback(msg)` for every valid `expected` message on `key`; returns the Receiver
         whose `dropped` counts the rejected payloads. Callbacks run on Zenoh's threads."""
         receiver = schemas.Receiver(expected, callback)
+        if expected is schemas.Event:
+            receiver.source_of = self.keys.source_of_event
         self._subscribers.append(self.session.declare_subscriber(
             key, lambda sample: receiver(sample.payload.to_bytes(), str(sample.key_expr))))
         self.receivers.append(receiver)

@@ -8,6 +8,7 @@ that into a counted, logged-once-per-source drop.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import struct
@@ -167,12 +168,17 @@ class RobotTelemetry:
 
 @dataclass(frozen=True)
 class Event:
-    """A run event; robot_id −1 when it concerns no single robot; `text` UTF-8, ≤ 255 bytes."""
+    """A run event; robot_id −1 when it concerns no single robot; `text` UTF-8, ≤ 255 bytes.
+
+    `source` is not on the wire: the bus fills it with the publishing node named by the key
+    the event arrived on (events/<node>, which the secured bus lets only that node use);
+    "" for an event handed over in-process."""
 
     stamp: float
     kind: EventKind
     robot_id: int = -1
     text: str = ""
+    source: str = dataclasses.field(default="", compare=False)
 
     KIND = Kind.EVENT
     LAYOUT = struct.Struct("<dBbB")
@@ -236,6 +242,7 @@ class Receiver:
 
     def __init__(self, expected: type, callback: Callable[[Message], None]):
         self.expected, self.callback = expected, callback
+        self.source_of: Callable[[str], str] | None = None  # key → publishing node, set into msg.source
         self.dropped: Counter[str] = Counter()
         self._logged: set[str] = set()
 
@@ -249,4 +256,6 @@ class Receiver:
                 log.warning("dropping bad %s payload from %s: %s (further drops from it are only counted)",
                             self.expected.__name__, source, err)
             return
+        if self.source_of is not None:
+            msg = dataclasses.replace(msg, source=self.source_of(source))
         self.callback(msg)

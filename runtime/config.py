@@ -133,7 +133,10 @@ class RuntimeConfig:
         return self.camera.source == MOCK
 
     def bus_config(self) -> BusConfig:
-        return BusConfig.from_dict({"pool": self.pool.name, **self.bus})
+        bus = dict(self.bus)
+        if bus.get("security_dir"):  # resolved next to the config, like every other path
+            bus["security_dir"] = str(self.path(bus["security_dir"]))
+        return BusConfig.from_dict({"pool": self.pool.name, **bus})
 
     def camera_spec(self) -> str:
         """camera.source for vision.open_source: an index or URL as is, a file or folder resolved next to the config."""

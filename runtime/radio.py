@@ -1,6 +1,8 @@
 """The radio bridge: bus commands → RF frames over the serial link, telemetry → bus.
 
-It is the last hop before the robots, so it enforces what the supervisor decides: a
+It is the last hop before the robots, so it enforces what the supervisor decides (control
+events from any other node are ignored and counted; the secured bus lets only the supervisor
+publish under its name): a
 robot stopped by a STOP/CAPTURE event (or everyone, robot −1; E-stop latches) gets RF
 STOP and no further commands until a START event. It also applies the command limits:
 ω and b are clamped to the robot's range and commands faster than the rate limit (in
@@ -24,6 +26,8 @@ from .supervisor import parse_start
 from .team import Team
 
 ALL = -1
+CONTROL_EVENTS = (EventKind.START, EventKind.STOP, EventKind.CAPTURE, EventKind.ESTOP)
+CONTROL_SOURCES = ("supervisor", "")  # the supervisor's key on the bus; "" handed over in-process
 
 
 class RadioBridge:
@@ -78,6 +82,9 @@ class RadioBridge:
     # ---- supervisor decisions ---------------------------------------------------------
     def on_event(self, event: schemas.Event) -> None:
         with self._lock:
+            if event.kind in CONTROL_EVENTS and event.source not in CONTROL_SOURCES:
+                self.counts[f"ignored {event.kind.name} (from {event.source})"] += 1
+                return
             if event.kind == EventKind.START:
                 if parse_start(event) is not None:
                     self.last_stamp.clear()  # a new episode's first command is not "too fast"

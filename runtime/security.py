@@ -9,6 +9,7 @@ logs or records a key: output names robot ids and paths only.
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 
 from sharkswarm.comms.serial_link import SerialLink
@@ -53,3 +54,25 @@ def keys_init(config: RuntimeConfig, force: bool = False) -> list[Path]:
             old.unlink()
         (folder / HOST_STATE).unlink(missing_ok=True)  # new keys: no frame signed before can verify
     return Keyring.generate(robot_addresses(config)).save(folder)
+
+
+def bus_nodes(config: RuntimeConfig) -> list[str]:
+    """Every node of the pool: the hub, recorder, tracker, radio, supervisor and one agent per robot."""
+    from .supervisor import agent_node_name
+
+    return ["runtime", "recorder", "tracker", "radio", "supervisor", *(agent_node_name(r.id) for r in config.robots)]
+
+
+def secure_init(config: RuntimeConfig, out: str | None = None) -> Path:
+    """CA, node certificates and the router's ACL for `config`'s pool (comms/bus_security.py)."""
+    from sharkswarm.comms.bus import Keys
+    from sharkswarm.comms.bus_security import SecurityError, write_security
+
+    bus = config.bus_config()
+    folder = Path(out) if out else Path(bus.security_dir or config.path("bus-security"))
+    hosts = sorted({e.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]") for e in bus.listen + bus.connect}
+                   - {"0.0.0.0", "::", ""} | {socket.gethostname()})
+    try:
+        return write_security(folder, Keys.of(bus).root, bus_nodes(config), hosts)
+    except SecurityError as err:
+        raise ConfigError(str(err)) from None

@@ -36,7 +36,8 @@ def hub_and_node_configs(config: RuntimeConfig) -> tuple[BusConfig, BusConfig]:
     """(the hub's router config, the nodes' client config) for a one-process run."""
     base = config.bus_config()
     listen = base.listen or (free_endpoint(),)
-    fields = {"pool": base.pool, "prefix": base.prefix, "lease": base.lease, "keep_alive": base.keep_alive}
+    fields = {"pool": base.pool, "prefix": base.prefix, "lease": base.lease, "keep_alive": base.keep_alive,
+              "secure": base.is_secure, "security_dir": base.security_dir}
     return (BusConfig(mode="router", listen=listen, connect=base.connect, **fields),
             BusConfig(mode="client", connect=tuple(e.replace("0.0.0.0", "127.0.0.1") for e in listen), **fields))
 

@@ -45,7 +45,7 @@ def test_keys_under_the_prefix():
     assert keys.tracks == "sharkswarm/lab/tracks"
     assert keys.command(3) == "sharkswarm/lab/robots/3/command"
     assert keys.telemetry() == "sharkswarm/lab/robots/*/telemetry"
-    assert keys.events == "sharkswarm/lab/events"
+    assert keys.events == "sharkswarm/lab/events/**" and keys.event_source("supervisor") == "sharkswarm/lab/events/supervisor"
     assert keys.node("tracker") == "sharkswarm/lab/nodes/tracker"
 
 
@@ -93,6 +93,7 @@ def test_every_message_crosses_the_bus(pair):
     expected = [s.decode(s.encode(m)) for m in sent if not (isinstance(m, s.Command) and m.robot_id == 3)]
     arrived = lambda: [m for m in got if m not in warm_ups]  # noqa: E731
     assert wait_for(lambda: len(arrived()) >= len(expected))
+    assert [m.source for m in arrived() if isinstance(m, s.Event)] == ["b"]  # the publishing node, from its key
     assert sorted(arrived(), key=repr) == sorted(expected, key=repr)  # no order across keys is promised
 
 
