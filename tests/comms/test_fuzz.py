@@ -1,0 +1,50 @@
+"""Fuzzing the signed RF format: mutated frames whose CRC is recomputed must fail on the MAC."""
+
+import random
+import shutil
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sharkswarm.comms import frame as rf
+from sharkswarm.comms.signing import FrameGuard
+from sharkswarm.comms.vectors import key_for, sealed
+from sharkswarm.tools import fuzz_rf
+
+needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32), st.lists(st.tuples(st.integers(0, 40), st.integers(1, 255)), min_size=1, max_size=4))
+def test_no_edit_of_a_signed_frame_passes_the_receiver(seed, edits):
+    f = fuzz_rf.random_frame(random.Random(seed))
+    raw = bytearray(rf.cobs_decode(rf.encode(f, key_for(fuzz_rf.KEYS, f))[:-1]))
+    body = raw[:-rf.CRC.size]
+    for pos, xor in edits:
+        body[pos % len(body)] ^= xor
+    guard, decoder = FrameGuard(0, fuzz_rf.KEYS.only(0)), rf.StreamDecoder()
+    admitted = [g for g in decoder.feed(sealed(bytes(body))) if guard.admit(g)]
+    assert admitted == [] or bytes(body) == bytes(raw[:-rf.CRC.size])
+
+
+def check(report):
+    assert report["false_accepts"] == 0
+    assert report["verdicts"].get("ok", 0) <= report["unchanged"]  # only unchanged frames get through
+    assert report["verdicts"]["mac"] > report["frames"] // 5  # the first check to fail, for many
+    # and every changed frame that still decodes fails the MAC, whichever check rejected it first
+    assert report["decodable_changed"] > report["frames"] // 3 and report["mac_valid_changed"] == 0
+    if "c_disagreements" in report:
+        assert report["c_disagreements"] == 0 and report["c_false_accepts"] == 0
+
+
+@needs_gcc
+def test_two_thousand_mutated_frames_python_and_c_agree_and_none_is_accepted(tmp_path):
+    check(fuzz_rf.run(2000, seed=1, c_verdicts=fuzz_rf.c_judge(fuzz_rf.build_harness(tmp_path))))
+
+
+@pytest.mark.slow
+@needs_gcc
+def test_one_hundred_thousand_mutated_frames(tmp_path):
+    """The figures in docs/rf-protocol.md, "Fuzzing" (python -m sharkswarm.tools.fuzz_rf --c)."""
+    check(fuzz_rf.run(100_000, seed=0, c_verdicts=fuzz_rf.c_judge(fuzz_rf.build_harness(tmp_path))))
