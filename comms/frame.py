@@ -12,7 +12,6 @@ quantise on encode.
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import math
 import struct
@@ -218,7 +217,7 @@ def frame_mac(key: bytes, frame: Frame) -> bytes:
     """The frame's 48-bit MAC under `key`: HMAC-SHA256(key, signed_bytes)[:6]."""
     if len(key) != KEY_SIZE:
         raise ValueError(f"an RF key is {KEY_SIZE} bytes, got {len(key)}")
-    return hmac.new(key, signed_bytes(frame), hashlib.sha256).digest()[:MAC_SIZE]
+    return hmac.digest(key, signed_bytes(frame), "sha256")[:MAC_SIZE]
 
 
 def mac_matches(key: bytes, frame: Frame) -> bool:

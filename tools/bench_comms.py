@@ -2,6 +2,11 @@
 
     python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000] [--bus-only]
     python tools/bench_comms.py --bus-trace ROUNDS [--bus-seconds 30] [--bus-rate 30]
+    python tools/bench_comms.py --signing-overhead [--before REV]
+
+`--signing-overhead`: bytes per frame and the frame → serial-write latency (SerialLink.send
+on a loop:// port: sign, encode, write) of this checkout against the unsigned protocol of git
+revision REV (its comms/frame.py and serial_link.py, default the last version-1 commit).
 
 Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
 """
@@ -10,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import importlib
 import json
 import platform
 import signal
@@ -17,9 +23,11 @@ import socket
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import timeit
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -30,7 +38,10 @@ from sharkswarm.comms.bus import Bus, BusConfig, Keys
 from sharkswarm.comms.mock_firmware import SimulatedPool
 from sharkswarm.comms.mock_radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
+from sharkswarm.comms.signing import Keyring
 from sharkswarm.sim.world import WorldConfig
+
+UNSIGNED_REV = "0eead96"  # the last commit of protocol version 1 (unsigned frames)
 
 
 def _free_port() -> int:
@@ -177,20 +188,72 @@ def bench_liveliness(how: str, trials: int = 5) -> dict:
 
 
 def bench_codec(number: int = 20000) -> dict:
-    """Encode + decode of one frame (SET_CPG and TELEMETRY), µs per frame."""
+    """Sign + encode and decode + verify of one frame (SET_CPG and TELEMETRY), µs per frame."""
     out = {}
+    key = bytes(range(32))
     for name, msg in (("set_cpg", rf.SetCpg(1.234, -0.321)),
                       ("telemetry", rf.Telemetry(1.234, -0.321, 77, rf.Failsafe.ACTIVE, 7.4))):
-        f = rf.Frame(3, rf.HOST_ID, 1234, msg)
-        wire = rf.encode(f)
-        enc = min(timeit.repeat(lambda: rf.encode(f), number=number, repeat=3)) / number
-        dec = min(timeit.repeat(lambda: rf.decode(wire), number=number, repeat=3)) / number
-        out[name] = {"encode_us": enc * 1e6, "decode_us": dec * 1e6, "wire_bytes": len(wire)}
+        f = rf.Frame(3, rf.HOST_ID, 1234, msg, 0, 123_456_789_012)
+        wire = rf.encode(f, key)
+        enc = min(timeit.repeat(lambda: rf.encode(f, key), number=number, repeat=3)) / number
+        dec = min(timeit.repeat(lambda: rf.mac_matches(key, rf.decode(wire)), number=number, repeat=3)) / number
+        out[name] = {"encode_us": enc * 1e6, "decode_verify_us": dec * 1e6, "wire_bytes": len(wire)}
     bus = schemas.Tracks(0.0, 0, tuple(schemas.RobotPose(i, 0.1, 0.2, 0.3) for i in range(6)))
     payload = schemas.encode(bus)
     t = min(timeit.repeat(lambda: schemas.decode(schemas.encode(bus), schemas.Tracks), number=number, repeat=3))
     out["bus_tracks_6"] = {"encode_decode_us": t / number * 1e6, "payload_bytes": len(payload)}
     return out
+
+
+def unsigned_package(rev: str, folder: Path):
+    """comms/frame.py and serial_link.py of git revision `rev` as an importable package."""
+    pkg = folder / "comms_before"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    for name in ("frame.py", "serial_link.py"):
+        (pkg / name).write_text(subprocess.run(["git", "show", f"{rev}:comms/{name}"], capture_output=True,
+                                               text=True, check=True).stdout)
+    sys.path.insert(0, str(folder))
+    try:
+        return importlib.import_module("comms_before.frame"), importlib.import_module("comms_before.serial_link")
+    finally:
+        sys.path.pop(0)
+
+
+def _send_latency(link, msg, n: int) -> dict:
+    """SerialLink.send on loop://: from the call to the port write's return; the echo is drained."""
+    times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        link.send(3, msg)
+        times.append(time.perf_counter() - t0)
+        if k % 100 == 99:
+            link._port.reset_input_buffer()
+    a = np.asarray(times) * 1e6
+    return {"n": n, "p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99))}
+
+
+def bench_signing_overhead(rev: str = UNSIGNED_REV, n: int = 20000, rounds: int = 3) -> dict:
+    """Bytes per frame and frame → serial-write latency, unsigned (revision `rev`) vs signed (this checkout)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        old_rf, old_link = unsigned_package(rev, Path(tmp))
+    examples = {"SET_CPG": (rf.SetCpg(1.234, -0.321), old_rf.SetCpg(1.234, -0.321)),
+                "STOP": (rf.Stop(), old_rf.Stop()), "HEARTBEAT": (rf.Heartbeat(), old_rf.Heartbeat()),
+                "TELEMETRY": (rf.Telemetry(1.2, -0.3, 7, rf.Failsafe.ACTIVE, 7.4),
+                              old_rf.Telemetry(1.2, -0.3, 7, old_rf.Failsafe.ACTIVE, 7.4))}
+    key = bytes(range(32))
+    sizes = {name: {"before": len(old_rf.encode(old_rf.Frame(3, 0xF0, 1234, old))),
+                    "after": len(rf.encode(rf.Frame(3, rf.HOST_ID, 1234, new, 0, 1 << 40), key))}
+             for name, (new, old) in examples.items()}
+    latency = {"before": [], "after": []}
+    keys = Keyring.generate(range(8))
+    with old_link.SerialLink("loop://") as before, SerialLink("loop://", keys) as after:
+        before._ensure_open()
+        after._ensure_open()
+        for _ in range(rounds):  # alternated, so both see the same machine load
+            latency["before"].append(_send_latency(before, old_rf.SetCpg(1.234, -0.321), n))
+            latency["after"].append(_send_latency(after, rf.SetCpg(1.234, -0.321), n))
+    return {"unsigned_rev": rev, "wire_bytes": sizes, "set_cpg_send": latency}
 
 
 def bench_serial_round_trip(n: int = 2000) -> dict:
@@ -200,7 +263,7 @@ def bench_serial_round_trip(n: int = 2000) -> dict:
     pool.start(period=0.001)
     rtts = []
     try:
-        with SerialLink(radio.port) as link:
+        with SerialLink(radio.port, pool.keys) as link:
             for _ in range(n):
                 t0 = time.perf_counter()
                 link.heartbeat(1)
@@ -225,7 +288,7 @@ def bench_ber(frames: int, ber: float = 0.01) -> dict:
     rng = np.random.default_rng(5)
     robots = len(pool.robots)
     n_applied = wrong = 0
-    with SerialLink(radio.port) as link:
+    with SerialLink(radio.port, pool.keys) as link:
         for k in range(frames):
             robot = k % robots
             w, b = round(float(rng.uniform(0, 2)), 3), round(float(rng.uniform(-0.5, 0.5)), 3)
@@ -238,7 +301,7 @@ def bench_ber(frames: int, ber: float = 0.01) -> dict:
                 sent.clear()
                 applied.clear()
     radio.close()
-    rejected = sum((fw.decoder.rejected for fw in pool.robots), start=collections.Counter())
+    rejected = sum((fw.rejected for fw in pool.robots), start=collections.Counter())
     return {"frames_sent": frames, "bit_error_rate": ber, "receptions": frames * robots,
             "corrupted_receptions": sum(c.corrupted for c in radio.down), "commands_applied": n_applied,
             "rejected_by_reason": dict(rejected), "corrupted_commands_applied": wrong}
@@ -252,6 +315,8 @@ def main() -> None:
     ap.add_argument("--bus-trace", type=int, metavar="ROUNDS",
                     help="only the bus trace: raw zenoh-python → bus session → full bus, alternated ROUNDS times")
     ap.add_argument("--bus-rate", type=float, default=30.0, help="Tracks per second of the bus trace")
+    ap.add_argument("--signing-overhead", action="store_true", help="only bytes and send latency, unsigned vs signed")
+    ap.add_argument("--before", default=UNSIGNED_REV, help="git revision of the unsigned protocol")
     ap.add_argument("--bus-subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
     ap.add_argument("--layer", choices=LAYERS, default="bus", help=argparse.SUPPRESS)
     ap.add_argument("--batched", action="store_true", help=argparse.SUPPRESS)
@@ -260,6 +325,9 @@ def main() -> None:
         return bus_subscriber(args.bus_subscriber, low_latency=not args.batched, layer=args.layer)
     result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
               f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
+    if args.signing_overhead:
+        result["signing_overhead"] = bench_signing_overhead(args.before)
+        return print(json.dumps(result, indent=1))
     if args.bus_trace:
         result["bus_trace"] = bench_bus_trace(args.bus_seconds, args.bus_trace, args.bus_rate)
         return print(json.dumps(result, indent=1))
