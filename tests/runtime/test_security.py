@@ -75,3 +75,25 @@ def test_secure_init_makes_a_certificate_per_node_and_the_acl(tmp_path, capsys):
     assert config.is_secure and config.security_dir == str(folder)
     router = BusConfig(mode="router", listen=config.listen, secure=True, security_dir=config.security_dir)
     assert '"default_permission":"deny"' in str(router.zenoh_config("runtime"))
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, policy_path):
+    """Every node of the run on mutual TLS through the ACL'd hub: the same commands as without security."""
+    from sharkswarm.runtime.episodes import MockRun
+    from sharkswarm.runtime.security import bus_nodes, secure_init
+
+    sections = {"policy": {"pursuer": str(policy_path)}, "pool": {"horizon_s": 2.0}}
+    plain = mock_config(2, **sections)
+    secured = mock_config(2, bus={"secure": True, "security_dir": str(tmp_path / "certs")}, **sections)
+    secure_init(secured)
+    assert {p.stem for p in (tmp_path / "certs").glob("*.pem")} == {"ca", *bus_nodes(secured)}
+    counts = []
+    for config in (plain, secured):
+        run = MockRun(config, None, print_fn=lambda s: None)
+        try:
+            run.run(1)
+        finally:
+            run.close()
+        counts.append(dict(run.session.radio.bridge.counts))
+    assert counts[1] == counts[0] and counts[1]["forwarded"] > 5
