@@ -24,6 +24,7 @@ from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
 from .mock import MockPool
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
+from .security import rejections
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays
 
@@ -150,7 +151,8 @@ class MockRun:
                          "evader_policy": self.config.policy.evader},
                 "dt": self.dt, "stopped_early": self.stop_requested,
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(self.session.radio.bridge.counts)}
+                "radio": dict(self.session.radio.bridge.counts), "radio_estopped": self.session.radio.bridge.estopped,
+                "rejected": rejections(self.session)}
 
     def _write_results(self) -> None:
         if self.out is None:

@@ -21,7 +21,7 @@ from sharkswarm.vision import open_source
 from .agents import load_checked_policy
 from .config import ConfigError, RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
-from .security import open_radio_link
+from .security import open_radio_link, rejections
 from .session import Session
 from .team import Team, nearest_pursuer
 
@@ -107,7 +107,8 @@ class LiveRun:
                 "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
                          "evader_policy": self.config.policy.evader},
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(self.session.radio.bridge.counts)}
+                "radio": dict(self.session.radio.bridge.counts), "radio_estopped": self.session.radio.bridge.estopped,
+                "rejected": rejections(self.session)}
 
     def close(self) -> dict:
         """Stop every robot, close nodes, source and recordings; returns (and writes) the summary."""

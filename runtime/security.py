@@ -10,6 +10,7 @@ logs or records a key: output names robot ids and paths only.
 from __future__ import annotations
 
 import socket
+from collections import Counter
 from pathlib import Path
 
 from sharkswarm.comms.serial_link import SerialLink
@@ -54,6 +55,17 @@ def keys_init(config: RuntimeConfig, force: bool = False) -> list[Path]:
             old.unlink()
         (folder / HOST_STATE).unlink(missing_ok=True)  # new keys: no frame signed before can verify
     return Keyring.generate(robot_addresses(config)).save(folder)
+
+
+def rejections(session) -> dict:
+    """What a run refused, by reason: RF frames the host dropped, bus payloads every node dropped,
+    control events the radio bridge ignored (not from the supervisor). For summary.json."""
+    buses = [session.hub, *(n.bus for n in (session.supervisor, session.radio, session.tracker, *session.agents))]
+    if session.recorder is not None:
+        buses.append(session.recorder.bus)
+    bus = sum((r.dropped for b in buses for r in b.receivers), start=Counter())
+    ignored = {k: v for k, v in session.radio.bridge.counts.items() if k.startswith("ignored")}
+    return {"rf_frames": dict(session.link.rejected), "bus_messages": dict(bus), "control_events_ignored": ignored}
 
 
 def bus_nodes(config: RuntimeConfig) -> list[str]:

@@ -19,7 +19,7 @@ import termios
 import threading
 import time
 import tty
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, TextIO
 
 import numpy as np
@@ -49,8 +49,9 @@ class StatusSnapshot:
     camera_s: float  # latest camera stamp
     fps: float  # tracked frames per second of wall time
     robots: tuple[RobotStatus, ...]
-    estopped: bool
+    estopped: bool  # latched by the supervisor or at the radio bridge
     interventions: dict[str, int]
+    rejected: dict[str, int] = field(default_factory=dict)  # RF frames by reason, ignored control events
 
 
 def _num(value: float | None, fmt: str) -> str:
@@ -72,6 +73,8 @@ def render_table(s: StatusSnapshot) -> str:
                     f"{latency:>11}  {r.stopped or ''}")
     if s.interventions:
         rows.append("interventions: " + ", ".join(f"{k} {v}" for k, v in sorted(s.interventions.items())))
+    if s.rejected:
+        rows.append("rejected: " + ", ".join(f"{k} {v}" for k, v in sorted(s.rejected.items())))
     return "\n".join(rows)
 
 
@@ -136,8 +139,10 @@ class StatusBoard:
                 None if heard is None else now - heard.received,
                 None if heard is None else heard.telemetry.failsafe.name,
                 latency[i]))
+        rejected = {f"rf {k}": v for k, v in bridge.link.rejected.items()}
+        rejected.update((k, v) for k, v in bridge.counts.items() if k.startswith("ignored"))
         return StatusSnapshot(0.0 if tracks is None else tracks.stamp, self.fps(), tuple(robots),
-                              supervisor.estopped, dict(supervisor.interventions))
+                              supervisor.estopped or bridge.estopped, dict(supervisor.interventions), rejected)
 
 
 class StatusDisplay:

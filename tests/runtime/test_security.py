@@ -94,6 +94,29 @@ def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, po
         try:
             run.run(1)
         finally:
-            run.close()
+            summary = run.close()
         counts.append(dict(run.session.radio.bridge.counts))
+        assert summary["rejected"] == {"rf_frames": {}, "bus_messages": {}, "control_events_ignored": {}}
+        assert summary["radio_estopped"] is False
     assert counts[1] == counts[0] and counts[1]["forwarded"] > 5
+
+
+def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
+    """The forged E-stop of the issue: a node other than the supervisor publishes one mid-episode."""
+    from sharkswarm.runtime.episodes import MockRun
+
+    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0}), None,
+                  print_fn=lambda s: None)
+    sent = []
+
+    def forge(r):
+        if not sent and r.pool.time >= 0.5:
+            r.session.tracker.bus.publish(schemas.Event(r.pool.time, EventKind.ESTOP, ALL, "forged"))
+            sent.append(r.pool.time)
+    run.frame_hooks.append(forge)
+    try:
+        run.run(1)
+    finally:
+        summary = run.close()
+    assert sent and summary["radio_estopped"] is False and summary["supervisor"]["estopped"] is False
+    assert summary["rejected"]["control_events_ignored"] == {"ignored ESTOP (from tracker)": 1}

@@ -42,14 +42,17 @@ def test_board_measures_capture_to_serial_write_latency():
         stamp = 0.05 * k
         board.tracked(schemas.Tracks(stamp, k, (schemas.RobotPose(0, 0.1, 0.2, 0.0, 0.0, 0.0, True),)), 100.0 + k)
         board.written(schemas.Command(stamp, 0, k, 1.0, 0.0), 100.0 + k + 0.008)
-    bridge = type("Bridge", (), {"link": type("Link", (), {"telemetry": {}})(), "address": {0: 0, 1: 1},
-                                 "last_command": {0: (1.0, 0.0)}, "stopped": {}, "estopped": False})()
+    bridge = type("Bridge", (), {"link": type("Link", (), {"telemetry": {}, "rejected": {"mac": 2}})(),
+                                 "address": {0: 0, 1: 1}, "last_command": {0: (1.0, 0.0)}, "stopped": {},
+                                 "estopped": False, "counts": {"forwarded": 9, "ignored ESTOP (from agent-1)": 1}})()
     supervisor = type("Supervisor", (), {"estopped": False, "interventions": {}})()
     snap = board.snapshot(bridge, supervisor)
     r0, r1 = snap.robots
     assert r0.track == "tracking" and r0.command == (1.0, 0.0) and abs(r0.latency_ms[1] - 8.0) < 1e-6
     assert r1.track == "lost" and r1.latency_ms is None and r1.link_age_s is None
     assert snap.camera_s == 0.45
+    assert snap.rejected == {"rf mac": 2, "ignored ESTOP (from agent-1)": 1}
+    assert "rejected: ignored ESTOP (from agent-1) 1, rf mac 2" in render_table(snap)
 
 
 class _Terminal(io.StringIO):
