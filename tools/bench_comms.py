@@ -5,8 +5,9 @@
     python tools/bench_comms.py --signing-overhead [--before REV]
 
 `--signing-overhead`: bytes per frame and the frame → serial-write latency (SerialLink.send
-on a loop:// port: sign, encode, write) of this checkout against the unsigned protocol of git
-revision REV (its comms/frame.py and serial_link.py, default the last version-1 commit).
+to a pty, as to the mock radio: sign, encode, write) of this checkout against the unsigned
+protocol of git revision REV (its comms/frame.py and serial_link.py, default the last
+version-1 commit), alternated in one run.
 
 Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
 """
@@ -17,6 +18,7 @@ import argparse
 import collections
 import importlib
 import json
+import os
 import platform
 import signal
 import socket
@@ -27,6 +29,7 @@ import tempfile
 import threading
 import time
 import timeit
+import tty
 from pathlib import Path
 
 import numpy as np
@@ -220,20 +223,33 @@ def unsigned_package(rev: str, folder: Path):
         sys.path.pop(0)
 
 
-def _send_latency(link, msg, n: int) -> dict:
-    """SerialLink.send on loop://: from the call to the port write's return; the echo is drained."""
+def _send_latency(link, msg, n: int, drain: int) -> dict:
+    """SerialLink.send to a pty: from the call to the port write's return (the far end drained every 50)."""
     times = []
     for k in range(n):
         t0 = time.perf_counter()
         link.send(3, msg)
         times.append(time.perf_counter() - t0)
-        if k % 100 == 99:
-            link._port.reset_input_buffer()
+        if k % 50 == 49:
+            try:
+                while os.read(drain, 65536):
+                    pass
+            except BlockingIOError:
+                pass
     a = np.asarray(times) * 1e6
     return {"n": n, "p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99))}
 
 
-def bench_signing_overhead(rev: str = UNSIGNED_REV, n: int = 20000, rounds: int = 3) -> dict:
+def _pty() -> tuple[int, str]:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    name = os.ttyname(slave)
+    os.close(slave)
+    os.set_blocking(master, False)
+    return master, name
+
+
+def bench_signing_overhead(rev: str = UNSIGNED_REV, n: int = 20000, rounds: int = 5) -> dict:
     """Bytes per frame and frame → serial-write latency, unsigned (revision `rev`) vs signed (this checkout)."""
     with tempfile.TemporaryDirectory() as tmp:
         old_rf, old_link = unsigned_package(rev, Path(tmp))
@@ -246,14 +262,20 @@ def bench_signing_overhead(rev: str = UNSIGNED_REV, n: int = 20000, rounds: int 
                     "after": len(rf.encode(rf.Frame(3, rf.HOST_ID, 1234, new, 0, 1 << 40), key))}
              for name, (new, old) in examples.items()}
     latency = {"before": [], "after": []}
-    keys = Keyring.generate(range(8))
-    with old_link.SerialLink("loop://") as before, SerialLink("loop://", keys) as after:
-        before._ensure_open()
-        after._ensure_open()
-        for _ in range(rounds):  # alternated, so both see the same machine load
-            latency["before"].append(_send_latency(before, old_rf.SetCpg(1.234, -0.321), n))
-            latency["after"].append(_send_latency(after, rf.SetCpg(1.234, -0.321), n))
-    return {"unsigned_rev": rev, "wire_bytes": sizes, "set_cpg_send": latency}
+    (m_before, p_before), (m_after, p_after) = _pty(), _pty()
+    try:
+        with old_link.SerialLink(p_before) as before, SerialLink(p_after, Keyring.generate(range(8))) as after:
+            before._ensure_open()
+            after._ensure_open()
+            for _ in range(rounds):  # alternated, so both see the same machine load
+                latency["before"].append(_send_latency(before, old_rf.SetCpg(1.234, -0.321), n, m_before))
+                latency["after"].append(_send_latency(after, rf.SetCpg(1.234, -0.321), n, m_after))
+    finally:
+        os.close(m_before)
+        os.close(m_after)
+    p50 = {k: float(np.median([r["p50_us"] for r in v])) for k, v in latency.items()}
+    return {"unsigned_rev": rev, "wire_bytes": sizes, "set_cpg_send_to_pty": latency,
+            "median_p50_us": p50, "p50_ratio": p50["after"] / p50["before"]}
 
 
 def bench_serial_round_trip(n: int = 2000) -> dict:
