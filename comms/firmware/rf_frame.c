@@ -90,7 +90,13 @@ enum rf_status rf_encode(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint
     uint32_t crc = rf_crc32(raw, n);
     for (int k = 0; k < 4; k++)
         raw[n++] = (uint8_t)(crc >> (8 * k));
-    /* COBS: raw is < 254 bytes, so every block ends at a zero or at the end. */
+    *written = rf_cobs_encode(raw, n, out);
+    return RF_OK;
+}
+
+size_t rf_cobs_encode(const uint8_t *raw, size_t n, uint8_t *out)
+{
+    /* n < 254, so every block ends at a zero or at the end. */
     size_t code_at = 0, o = 1;
     for (size_t i = 0; i < n; i++) {
         if (raw[i] == 0) {
@@ -102,16 +108,13 @@ enum rf_status rf_encode(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint
     }
     out[code_at] = (uint8_t)(o - code_at);
     out[o++] = 0;
-    *written = o;
-    return RF_OK;
+    return o;
 }
 
-enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
+enum rf_status rf_cobs_decode(const uint8_t *data, size_t len, uint8_t *raw, size_t *n)
 {
-    uint8_t raw[RF_MAX_WIRE_SIZE];
-    size_t n = 0, i = 0;
-    if (len == 0 || len > RF_MAX_WIRE_SIZE - 1)
-        return RF_ERR_LENGTH;
+    size_t i = 0;
+    *n = 0;
     while (i < len) {
         uint8_t code = data[i];
         size_t end = i + code;
@@ -120,12 +123,23 @@ enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
         for (size_t k = i + 1; k < end; k++) {
             if (data[k] == 0)
                 return RF_ERR_COBS;
-            raw[n++] = data[k];
+            raw[(*n)++] = data[k];
         }
         i = end;
         if (i < len)
-            raw[n++] = 0;
+            raw[(*n)++] = 0;
     }
+    return RF_OK;
+}
+
+enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
+{
+    uint8_t raw[RF_MAX_WIRE_SIZE];
+    size_t n;
+    if (len == 0 || len > RF_MAX_WIRE_SIZE - 1)
+        return RF_ERR_LENGTH;
+    if (rf_cobs_decode(data, len, raw, &n) != RF_OK)
+        return RF_ERR_COBS;
     if (n < RF_HEADER_SIZE + RF_CRC_SIZE || n > RF_MAX_RAW_SIZE)
         return RF_ERR_LENGTH;
     size_t body = n - RF_CRC_SIZE;

@@ -77,6 +77,10 @@ enum rf_status rf_mac(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t
  * nothing is written then. */
 enum rf_status rf_encode(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t *out, size_t cap,
                          size_t *written);
+/* COBS: encode `n` < 254 bytes into `out` (n + 2 bytes, with the trailing 0x00), returns its length;
+ * decode `len` bytes without the delimiter into `raw` (capacity >= len), *n its length, or RF_ERR_COBS. */
+size_t rf_cobs_encode(const uint8_t *raw, size_t n, uint8_t *out);
+enum rf_status rf_cobs_decode(const uint8_t *data, size_t len, uint8_t *raw, size_t *n);
 /* Decode one frame's COBS bytes (without the delimiter). The MAC is returned in f->mac, unverified. */
 enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f);
 

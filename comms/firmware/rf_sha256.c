@@ -80,28 +80,32 @@ void rf_sha256_final(rf_sha256 *s, uint8_t digest[RF_SHA256_SIZE])
             digest[4 * i + j] = (uint8_t)(s->h[i] >> (24 - 8 * j));
 }
 
+/* H((K0 ^ pad) || msg), the inner (pad 0x36) and outer (0x5c) hash of HMAC. */
+static void padded_hash(const uint8_t k0[RF_SHA256_BLOCK], uint8_t pad, const uint8_t *msg, size_t len,
+                        uint8_t digest[RF_SHA256_SIZE])
+{
+    uint8_t block[RF_SHA256_BLOCK];
+    rf_sha256 s;
+    for (size_t i = 0; i < RF_SHA256_BLOCK; i++)
+        block[i] = k0[i] ^ pad;
+    rf_sha256_init(&s);
+    rf_sha256_update(&s, block, RF_SHA256_BLOCK);
+    rf_sha256_update(&s, msg, len);
+    rf_sha256_final(&s, digest);
+}
+
 void rf_hmac_sha256(const uint8_t *key, size_t key_len, const uint8_t *msg, size_t msg_len,
                     uint8_t mac[RF_SHA256_SIZE])
 {
-    uint8_t k0[RF_SHA256_BLOCK] = {0}, pad[RF_SHA256_BLOCK], inner[RF_SHA256_SIZE];
-    rf_sha256 s;
+    uint8_t k0[RF_SHA256_BLOCK] = {0}, inner[RF_SHA256_SIZE];
     if (key_len > RF_SHA256_BLOCK) {
+        rf_sha256 s;
         rf_sha256_init(&s);
         rf_sha256_update(&s, key, key_len);
         rf_sha256_final(&s, k0);
     } else {
         memcpy(k0, key, key_len);
     }
-    for (size_t i = 0; i < RF_SHA256_BLOCK; i++)
-        pad[i] = k0[i] ^ 0x36u;
-    rf_sha256_init(&s);
-    rf_sha256_update(&s, pad, RF_SHA256_BLOCK);
-    rf_sha256_update(&s, msg, msg_len);
-    rf_sha256_final(&s, inner);
-    for (size_t i = 0; i < RF_SHA256_BLOCK; i++)
-        pad[i] = k0[i] ^ 0x5cu;
-    rf_sha256_init(&s);
-    rf_sha256_update(&s, pad, RF_SHA256_BLOCK);
-    rf_sha256_update(&s, inner, RF_SHA256_SIZE);
-    rf_sha256_final(&s, mac);
+    padded_hash(k0, 0x36u, msg, msg_len, inner);
+    padded_hash(k0, 0x5cu, inner, RF_SHA256_SIZE, mac);
 }

@@ -16,36 +16,6 @@
 static const uint8_t KEY[RF_KEY_SIZE] = "sharkswarm fuzz key, robot 0 ..";
 static const uint8_t BKEY[RF_KEY_SIZE] = "sharkswarm fuzz broadcast key .";
 
-static size_t cobs_encode(const uint8_t *raw, size_t n, uint8_t *out)
-{
-    size_t code_at = 0, o = 1;
-    for (size_t i = 0; i < n; i++) {
-        if (raw[i] == 0) {
-            out[code_at] = (uint8_t)(o - code_at);
-            code_at = o++;
-        } else {
-            out[o++] = raw[i];
-        }
-    }
-    out[code_at] = (uint8_t)(o - code_at);
-    out[o++] = 0;
-    return o;
-}
-
-static size_t cobs_decode(const uint8_t *in, size_t n, uint8_t *raw)
-{
-    size_t o = 0, i = 0;
-    while (i < n) {
-        uint8_t code = in[i];
-        for (size_t k = i + 1; k < i + code; k++)
-            raw[o++] = in[k];
-        i += code;
-        if (i < n)
-            raw[o++] = 0;
-    }
-    return o;
-}
-
 static int feed(const uint8_t *data, size_t n, rf_receiver *rx)
 {
     rf_stream s;
@@ -84,7 +54,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     size_t n;
     if (rf_encode(&f, f.dst == RF_BROADCAST_ID ? BKEY : KEY, wire, sizeof wire, &n) != RF_OK)
         abort(); /* a valid frame must encode */
-    size_t body = cobs_decode(wire, n - 1, raw) - RF_CRC_SIZE;
+    size_t body;
+    if (rf_cobs_decode(wire, n - 1, raw, &body) != RF_OK)
+        abort();
+    body -= RF_CRC_SIZE;
     memcpy(orig, raw, body);
     size_t orig_body = body;
     /* edits: (op, position, value) triples */
@@ -100,7 +73,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     uint32_t crc = rf_crc32(raw, body);
     for (int k = 0; k < 4; k++)
         raw[body + k] = (uint8_t)(crc >> (8 * k));
-    size_t m = cobs_encode(raw, body + RF_CRC_SIZE, out);
+    size_t m = rf_cobs_encode(raw, body + RF_CRC_SIZE, out);
     int changed = body != orig_body || memcmp(raw, orig, body) != 0;
     if (feed(out, m, &rx) && changed)
         abort(); /* a false accept */
