@@ -1,5 +1,6 @@
 """`shark-runtime keys init` / `secure init`, and the radio bridge obeying only the supervisor."""
 
+import logging
 import shutil
 
 import pytest
@@ -120,3 +121,21 @@ def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
         summary = run.close()
     assert sent and summary["radio_estopped"] is False and summary["supervisor"]["estopped"] is False
     assert summary["rejected"]["control_events_ignored"] == {"ignored ESTOP (from tracker)": 1}
+
+
+def test_no_rf_key_reaches_the_run_folder_or_the_log(tmp_path, policy_path, caplog):
+    from sharkswarm.runtime.episodes import MockRun
+
+    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 1.0}), tmp_path / "run",
+                  print_fn=lambda s: None)
+    keys = run.pool.pool.keys
+    with caplog.at_level(logging.DEBUG):
+        try:
+            run.run(1)
+        finally:
+            run.close()
+    secrets = [keys.broadcast, *map(keys.robot, keys.robot_ids)]
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert files
+    for data in [p.read_bytes() for p in files] + [caplog.text.encode()]:
+        assert not any(k in data or k.hex().encode() in data for k in secrets)
