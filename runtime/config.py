@@ -93,6 +93,7 @@ class RadioSection:
     failsafe_timeout: float = 1.0  # s: the mock firmware's failsafe
     connect_timeout_s: float = 2.0  # s: a live run refuses to start if the port is not open by then
     telemetry_stale_s: float = 0.5  # s without a reply from a robot → its telemetry is stale
+    keys: str = "rf-keys"  # folder of RF key files (`shark-runtime keys init`); a real radio needs it
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,10 @@ class RuntimeConfig:
         return self.camera.source == MOCK
 
     def bus_config(self) -> BusConfig:
-        return BusConfig.from_dict({"pool": self.pool.name, **self.bus})
+        bus = dict(self.bus)
+        if bus.get("security_dir"):  # resolved next to the config, like every other path
+            bus["security_dir"] = str(self.path(bus["security_dir"]))
+        return BusConfig.from_dict({"pool": self.pool.name, **bus})
 
     def hub_bus_config(self) -> BusConfig:
         """The bus router (the one-process runtime, or `node supervisor`): listens on bus.listen."""

@@ -25,6 +25,7 @@ from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
 from .mock import MockPool
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
+from .security import rejections
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays, tracked_capture
 
@@ -81,7 +82,7 @@ class MockRun:
             if out is not None:
                 write_run_info(out, config, policy.path)
                 self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
-            link = SerialLink(self.pool.radio.port, repeat_period=config.radio.repeat_period).start()
+            link = SerialLink(self.pool.radio.port, self.pool.pool.keys, repeat_period=config.radio.repeat_period).start()
             self.session = Session(config, policy, self.team, link, out, clock=lambda: self.pool.time)
         except BaseException:
             self._close_devices()
@@ -163,7 +164,8 @@ class MockRun:
                 "dt": self.dt, "stopped_early": self.stop_requested,
                 "link_lost_episodes": [r.episode for r in self.results if r.link_lost],
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(self.session.radio.bridge.counts)}
+                "radio": dict(self.session.radio.bridge.counts), "radio_estopped": self.session.radio.bridge.estopped,
+                "rejected": rejections(self.session)}
 
     def _write_results(self) -> None:
         if self.out is None:

@@ -20,12 +20,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
-from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import open_source
 
 from .agents import load_checked_policy
 from .config import ConfigError, RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
+from .security import open_radio_link, rejections
 from .session import Session
 from .team import Team, nearest_pursuer, tracked_capture
 from .tracking import Pacer
@@ -60,7 +60,7 @@ class TrialResult:
 def open_radio(config: RuntimeConfig, without_radio: bool = False) -> SerialLink:
     """The started serial link; RadioLinkError if its port does not open within radio.connect_timeout_s
     (unless `without_radio`)."""
-    link = SerialLink(config.radio_url(), repeat_period=config.radio.repeat_period).start()
+    link = open_radio_link(config).start()
     deadline = time.monotonic() + config.radio.connect_timeout_s
     while not link.connected and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -150,7 +150,8 @@ class LiveRun:
                 "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
                          "evader_policy": self.config.policy.evader},
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(self.session.radio.bridge.counts)}
+                "radio": dict(self.session.radio.bridge.counts), "radio_estopped": self.session.radio.bridge.estopped,
+                "rejected": rejections(self.session)}
 
     def close(self) -> dict:
         """Stop every robot, close nodes, source and recordings; returns (and writes) the summary."""

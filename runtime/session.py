@@ -39,6 +39,7 @@ def hub_and_node_configs(config: RuntimeConfig) -> tuple[BusConfig, BusConfig]:
     hub = config.hub_bus_config()
     if not hub.listen:
         hub = dataclasses.replace(hub, listen=(free_endpoint(),))
+    hub = dataclasses.replace(hub, secure=hub.is_secure)  # the in-process clients are secured as the hub is
     return hub, dataclasses.replace(hub, mode="client", listen=(),
                                     connect=tuple(e.replace("0.0.0.0", "127.0.0.1") for e in hub.listen))
 

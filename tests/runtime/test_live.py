@@ -7,6 +7,7 @@ import pytest
 import tomli_w
 
 from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.comms.signing import Keyring
 from sharkswarm.comms.mock_radio import MockRadio
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
@@ -25,6 +26,7 @@ def recorded(tmp_path_factory, policy_path):
     with MockRun(mock, folder / "recorded", print_fn=lambda s: None) as run:
         run.run(1)
     mock_calibration(mock_rig(mock)).save(folder / "pool.json")
+    Keyring.generate([0, 1, 2]).save(folder / "rf-keys")  # radio.keys (the live test's firmware replaces them)
     return folder
 
 
@@ -44,6 +46,7 @@ def test_live_run_on_a_recorded_video_and_a_serial_radio(recorded, tmp_path, pol
 
     firmware = SimulatedPool(Team.from_config(mock, run_dt).world, on_command=lambda *c: received.append(c))
     received = []
+    firmware.keys.save(recorded / "rf-keys")  # radio.keys: the pool's RF keys, next to the config
     radio = MockRadio(firmware)
     firmware.start()  # services the pty in real time; the robots do not move the recorded video
     config = _live_config(recorded, policy_path, radio.port)

@@ -10,7 +10,7 @@ ROBOTS = [{"id": 0, "role": "pursuer"}, {"id": 1, "role": "pursuer"}, {"id": 2, 
 
 def test_tracker_table_sets_the_trackers_settings_and_round_trips(tmp_path):
     config = mock_config(2, tracker={"gate_chi2": 20.0, "reacquire_after": 2, "corner_refinement": "subpix"},
-                         pool={"half_size": 1.5})
+                         pool={"half_size": 1.5}, safety={"geofence_m": 1.65})
     path = tmp_path / "pool.toml"
     path.write_text(config.to_toml())
     assert "[tracker]" in path.read_text() and load_config(path) == config
