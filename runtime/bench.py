@@ -14,6 +14,7 @@ from __future__ import annotations
 import platform
 import threading
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -21,11 +22,19 @@ from .config import mock_config
 from .episodes import MockRun
 
 
-def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str = "", fps: float = 20.0) -> dict:
-    """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader."""
+def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str = "", fps: float = 20.0,
+          on_session: Callable[[object], None] | None = None) -> dict:
+    """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader;
+    `on_session(session)` runs before the first frame (tools/bench_foxglove.py serves Foxglove there)."""
     config = mock_config(n_pursuers, policy={"pursuer": policy} if policy else {},
                          camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0, "camera_timeout_s": 1e6})
     run = MockRun(config, None, print_fn=lambda s: None)
+    if on_session is not None:
+        try:
+            on_session(run.session)
+        except BaseException:
+            run.close()
+            raise
     run.dt = 1.0 / fps
     for node in run.session.agents:
         node.agent.ticks.dt = run.dt

@@ -3,9 +3,10 @@
     shark-runtime calibrate intrinsics --images DIR_OR_VIDEO --out FILE
     shark-runtime calibrate pool --video FILE [--intrinsics FILE] --out FILE
     shark-runtime track --video FILE --calibration FILE --tracks-out tracks.csv [--annotated-out out.mp4]
-    shark-runtime run (--mock | --config pool.toml) [--episodes N] [--out RUNDIR] [--realtime]
+    shark-runtime run (--mock | --config pool.toml) [--episodes N] [--out RUNDIR] [--realtime] [--foxglove [HOST:PORT]]
     shark-runtime check pool.toml
     shark-runtime replay RUNDIR [--speed X | --fast] [--start S] [--check]
+    shark-runtime recover RUNDIR
     shark-runtime plot RUNDIR / render RUNDIR
     shark-runtime bench [--pursuers 6] [--frames 300]
 
@@ -94,6 +95,15 @@ def _run(args) -> None:
 
     run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
     session, supervisor = run.session, run.session.supervisor.supervisor
+    if args.foxglove is not None:
+        from .foxglove import parse_address
+
+        try:
+            live = session.serve_foxglove(*parse_address(args.foxglove))
+        except Exception:
+            run.close()
+            raise
+        print(f"Foxglove: ws://{live.host}:{live.port} (Open connection → Foxglove WebSocket)")
     if config.is_mock:
         print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
               f"{config.camera.fps:g} fps {config.camera.width}x{config.camera.height}, "
@@ -159,6 +169,19 @@ def _replay(args) -> None:
         raise SystemExit(1)
 
 
+def _recover(args) -> None:
+    from pathlib import Path
+
+    from .recording import BUS_FILE, recover
+
+    path = Path(args.run_dir) / BUS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no recording in this run folder")
+    done = recover(path)
+    print(f"{path}: complete, nothing to recover" if done is None else
+          f"{path}: rewritten with the {done[0]} messages before the cut; the cut file is kept as {done[1].name}")
+
+
 def _plot(args) -> None:
     from .plots import plot
 
@@ -219,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
     p.add_argument("--realtime", action="store_true",
                    help="pace the mock pool (or a recorded camera video) to the wall clock")
+    p.add_argument("--foxglove", nargs="?", const="", metavar="HOST:PORT",
+                   help="serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765)")
     p.set_defaults(func=_run)
 
     p = commands.add_parser("node", help="run one node alone (nodes on other computers join over Zenoh)")
@@ -239,6 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=float, default=0.0, help="pace from this camera time (s)")
     p.add_argument("--check", action="store_true", help="exit 1 on the first differing command")
     p.set_defaults(func=_replay)
+
+    p = commands.add_parser("recover", help="rewrite a killed run's bus.mcap as a complete MCAP")
+    p.add_argument("run_dir")
+    p.set_defaults(func=_recover)
 
     for name, func, what in (("plot", _plot, "positions and distances (PNG)"),
                              ("render", _render, "annotated video (MP4)")):

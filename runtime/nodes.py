@@ -129,6 +129,7 @@ class TrackerBusNode:
         self.frames = 0
         self.last_stamp: float | None = None  # of the latest Tracks published
         self.on_tracks: Callable[[schemas.Tracks, float], None] | None = None  # (tracks, capture time): status
+        self.on_published: Callable[[object, schemas.Tracks], None] | None = None  # (frame, tracks): Foxglove
         self._lock = threading.Lock()
         bus.on_events(self._event)
 
@@ -149,6 +150,8 @@ class TrackerBusNode:
             self.on_tracks(tracks, captured)
         self.bus.publish(tracks)
         self.last_stamp = tracks.stamp
+        if self.on_published is not None:
+            self.on_published(frame, tracks)
         return tracks
 
     def run(self, source: FrameSource, stop: threading.Event,

@@ -17,7 +17,7 @@ import threading
 import time
 from enum import IntEnum
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import cv2
 from mcap.exceptions import McapError
@@ -33,6 +33,8 @@ from sharkswarm.vision.frames import to_gray
 from .config import RuntimeConfig
 
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
+CHUNK_SIZE = 256 * 1024
+UNFINISHED_SUFFIX = ".unfinished"  # a killed run's cut recording, kept by recover()
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
 TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
@@ -81,14 +83,21 @@ def _from_json(type_name: str, data: bytes) -> schemas.Message:
     return cls(**d)
 
 
+def subscribe_pool(bus: Bus, callback: Callable[[schemas.Message], None]) -> None:
+    """`callback` for every Tracks, Command, RobotTelemetry and Event of the bus's pool."""
+    keys = bus.keys
+    for key, cls in ((keys.tracks, schemas.Tracks), (keys.command(), schemas.Command),
+                     (keys.telemetry(), schemas.RobotTelemetry), (keys.events, schemas.Event)):
+        bus.subscribe(key, cls, callback)
+
+
 class BusRecorder:
     """Subscribes to every key of a pool and writes each message to an MCAP file."""
 
     def __init__(self, bus: Bus, path: str | Path):
         self.bus, self.path = bus, Path(path)
         self._stream = open(self.path, "wb")
-        self._writer = Writer(self._stream, compression=CompressionType.NONE, chunk_size=256 * 1024)
-        self._writer.start(profile="", library="sharkswarm-runtime")
+        self._writer = _start_writer(self._stream)
         self._schemas = {name: self._writer.register_schema(f"sharkswarm.{name}", "jsonschema",
                                                             json.dumps(_json_schema(cls)).encode())
                          for name, cls in TYPES.items()}
@@ -99,11 +108,10 @@ class BusRecorder:
         self.count = 0
         self.tracks_stamp: float | None = None  # of the latest Tracks written
         self.command_stamp: dict[int, float] = {}  # robot → stamp of its latest command written
-        keys = bus.keys
-        for key, cls in ((keys.tracks, schemas.Tracks), (keys.command(), schemas.Command),
-                         (keys.telemetry(), schemas.RobotTelemetry), (keys.events, schemas.Event)):
-            bus.subscribe(key, cls, self.write)
-        self.topic_root = keys.root
+        self._foxglove_channels: dict[str, int] = {}
+        self.on_message: Callable[[schemas.Message], None] | None = None  # after each write: the Foxglove view
+        subscribe_pool(bus, self.write)
+        self.topic_root = bus.keys.root
 
     def write(self, msg: schemas.Message) -> None:
         name = type(msg).__name__
@@ -117,15 +125,36 @@ class BusRecorder:
             if channel is None:
                 channel = self._channels[topic] = self._writer.register_channel(
                     f"{self.topic_root}/{topic}", "json", self._schemas[name], {"key": topic})
-            self._writer.add_message(channel, now, _to_json(msg), int(msg.stamp * 1e9), self.count)
-            self.count += 1
+            self._add(channel, now, _to_json(msg), int(msg.stamp * 1e9))
             if name == "Tracks":
                 self.tracks_stamp = msg.stamp
             elif name == "Command":
                 self.command_stamp[msg.robot_id] = msg.stamp
-            if time.monotonic() - self._last_flush > FLUSH_PERIOD:
-                self._writer.flush()
-                self._last_flush = time.monotonic()
+        if self.on_message is not None:
+            self.on_message(msg)
+
+    # ---- the Foxglove channels (runtime/foxglove.py's sink) ---------------------------
+    def wants(self, topic: str) -> bool:
+        return True
+
+    def write_record(self, spec, data: bytes, log_time: int) -> None:
+        """One message of a Foxglove channel (a foxglove.ChannelSpec), beside the project's own."""
+        with self._lock:
+            if self._closed:
+                return
+            channel = self._foxglove_channels.get(spec.topic)
+            if channel is None:
+                schema = self._writer.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
+                channel = self._foxglove_channels[spec.topic] = self._writer.register_channel(
+                    spec.topic, spec.message_encoding, schema, {"view": "foxglove"})
+            self._add(channel, log_time, data, log_time)
+
+    def _add(self, channel: int, log_time: int, data: bytes, publish_time: int) -> None:
+        self._writer.add_message(channel, log_time, data, publish_time, self.count)
+        self.count += 1
+        if time.monotonic() - self._last_flush > FLUSH_PERIOD:
+            self._writer.flush()
+            self._last_flush = time.monotonic()
 
     def close(self) -> None:
         with self._lock:
@@ -136,6 +165,54 @@ class BusRecorder:
         with self._lock:
             self._writer.finish()
             self._stream.close()
+
+
+def _start_writer(stream, library: str = "sharkswarm-runtime") -> Writer:
+    writer = Writer(stream, compression=CompressionType.NONE, chunk_size=CHUNK_SIZE)
+    writer.start(profile="", library=library)
+    return writer
+
+
+def is_complete(path: str | Path) -> bool:
+    """Whether a recording ends with its summary and footer, so that every MCAP reader opens it."""
+    with open(path, "rb") as stream:
+        try:
+            return make_reader(stream).get_summary() is not None
+        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
+            return False
+
+
+def recover(path: str | Path) -> tuple[int, Path] | None:
+    """Rewrite a recording cut short by a killed process as a complete MCAP (as `mcap recover` does):
+    every message up to the cut, with its schema and channel. The cut file is kept beside it as
+    `<name>.unfinished`. Returns (messages, that path), or None when the file was complete."""
+    path = Path(path)
+    if is_complete(path):
+        return None
+    cut = path.with_name(path.name + UNFINISHED_SUFFIX)
+    path.replace(cut)
+    partial = path.with_name(path.name + ".recovering")
+    count = 0
+    with open(cut, "rb") as source, open(partial, "wb") as target:
+        writer = _start_writer(target, library="sharkswarm-runtime (recovered)")
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        try:
+            for schema, channel, message in NonSeekingReader(source).iter_messages(log_time_order=False):
+                if schema is not None and schema.id not in schema_ids:
+                    schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                if channel.id not in channel_ids:
+                    channel_ids[channel.id] = writer.register_channel(
+                        channel.topic, channel.message_encoding, schema_ids.get(channel.schema_id, 0),
+                        channel.metadata)
+                writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time,
+                                   message.sequence)
+                count += 1
+        except Exception:  # noqa: BLE001 - the truncated tail: everything before it is kept
+            pass
+        writer.finish()
+    partial.replace(path)
+    return count, cut
 
 
 def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
@@ -156,7 +233,8 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
             except Exception:  # noqa: BLE001 - the truncated tail of a killed recording
                 pass
     for schema, channel, message in records:
-        yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
+        if "key" in channel.metadata:  # the Foxglove channels have none
+            yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
 
 
 class FrameRecorder:

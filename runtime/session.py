@@ -18,9 +18,10 @@ from sharkswarm.models.onnx_policy import OnnxPolicy
 
 from .agents import make_agents
 from .config import RuntimeConfig
+from .foxglove import FoxglovePublisher, FoxgloveView, LiveServer
 from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
-from .recording import BUS_FILE, BusRecorder
+from .recording import BUS_FILE, BusRecorder, subscribe_pool
 from .supervisor import Supervisor
 from .team import Team
 from .tracking import TrackerNode
@@ -57,6 +58,31 @@ class Session:
         self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"),
                                       TrackerNode.from_config(config))
         self.agents = [AgentNode.open(self.node_config, agent) for agent in make_agents(config, policy, team)]
+        self.foxglove: FoxglovePublisher | None = None  # the Foxglove view: recorded with `out`, live if served
+        self.live: LiveServer | None = None
+        self._foxglove_bus: Bus | None = None
+        if self.recorder is not None:
+            self._foxglove_view().add_sink(self.recorder)
+
+    def _foxglove_view(self) -> FoxglovePublisher:
+        if self.foxglove is None:
+            config = self.config
+            self.foxglove = FoxglovePublisher(FoxgloveView(self.team, self.tracker.tracker.calibration,
+                                                           config.pool.capture_radius, config.pool.half_size))
+            if self.recorder is not None:
+                self.recorder.on_message = self.foxglove.put_message
+            else:
+                self._foxglove_bus = Bus(self.node_config, "foxglove")
+                subscribe_pool(self._foxglove_bus, self.foxglove.put_message)
+            self.tracker.on_published = self.foxglove.put_frame
+        return self.foxglove
+
+    def serve_foxglove(self, host: str = "127.0.0.1", port: int = 8765) -> LiveServer:
+        """Serve the Foxglove channels live over the Foxglove WebSocket protocol until close()."""
+        view = self._foxglove_view()
+        self.live = LiveServer(view.view.topics, host, port)
+        view.add_sink(self.live)
+        return self.live
 
     def _publisher(self, name: str):
         # Late-bound: the node's Bus exists once its constructor returns.
@@ -101,6 +127,14 @@ class Session:
         self.supervisor.close()
         time.sleep(0.05)  # let the shutdown STOP reach the recorder
         self.radio.close()
+        if self._foxglove_bus is not None:
+            self._foxglove_bus.close()
+        if self.recorder is not None:
+            self.recorder.bus.close()  # no more messages: the Foxglove view writes what it holds, then both close
+        if self.foxglove is not None:
+            self.foxglove.close()
+        if self.live is not None:
+            self.live.close()
         if self.recorder is not None:
             self.recorder.close()
         self.link.close()
