@@ -138,6 +138,9 @@ class FoxgloveView:
 
     def __init__(self, team: Team, calibration: Calibration, capture_radius: float, half_size: float):
         self.team, self.calibration = team, calibration
+        self.layout_json = layout(team.ids, team.evader_id).to_json()
+        self._circle = [fm.Point3(x=capture_radius * math.cos(a), y=capture_radius * math.sin(a), z=0.0)
+                        for a in np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)]  # about its centre
         self.capture_radius, self.half_size = capture_radius, half_size
         self.topics = [IMAGE, TF, SCENE, LOG, *(t for i in team.ids for t in robot_topics(i))]
         pose = camera_pose(calibration)
@@ -232,11 +235,38 @@ class FoxgloveView:
             color = _color(1.0, 0.85, 0.1)
         else:
             color = _color(0.3, 0.9, 0.4, 0.6)
-        r = self.capture_radius
-        points = [fm.Point3(x=p.x + r * math.cos(a), y=p.y + r * math.sin(a), z=0.01)
-                  for a in np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)]
+        pose = fm.Pose(position=fm.Vector3(x=p.x, y=p.y, z=0.01), orientation=_yaw(0.0))
         return fm.SceneEntity(timestamp=ts, frame_id=POOL_FRAME, id=f"capture_{p.robot_id}", lines=[
-            fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, thickness=0.02, points=points, color=color)])
+            fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, pose=pose, thickness=0.02,
+                             points=self._circle, color=color)])
+
+
+def layout(robot_ids, evader_id: int):
+    """The Foxglove layout of docs/foxglove-layout.json for these robots (`foxglove.layouts`): the pool from
+    above (3D), the camera, commanded ω and b per robot, the supervisor's log."""
+    from foxglove import layouts as fl
+
+    def plot(field: str, label: str):
+        return fl.PlotPanel(title=label, config=fl.PlotConfig(show_legend=True, paths=[
+            fl.PlotSeries(value=f"{robot_topics(i)[0]}.{field}",
+                          label=f"{'evader' if i == evader_id else 'pursuer'} {i}") for i in robot_ids]))
+
+    pool = fl.ThreeDeePanel(title="pool (from above)", config=fl.ThreeDeeConfig(
+        follow_tf=POOL_FRAME,
+        topics={SCENE: fl.BaseRendererSceneUpdateTopicSettings(visible=True)},
+        camera_state=fl.ThreeDeeCameraState(distance=6.5, perspective=False, phi=0.0, theta_offset=90.0,
+                                            target=(0.0, 0.0, 0.0))))
+    camera = fl.ImagePanel(title="camera", config=fl.ImageConfig(image_mode=fl.ImageModeConfig(
+        image_topic=IMAGE, calibration_topic=CALIBRATION)))
+    events = fl.LogPanel(title="supervisor events", config=fl.LogConfig(topic_to_render=LOG))
+    return fl.Layout(content=fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(proportion=3, content=pool), fl.SplitItem(proportion=1, content=events)])),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(content=camera),
+            fl.SplitItem(content=plot("omega_hz", "commanded ω (Hz)")),
+            fl.SplitItem(content=plot("offset_rad", "commanded b (rad)"))])),
+    ]))
 
 
 class Sink(Protocol):
@@ -361,3 +391,10 @@ def _lower_priority() -> None:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
     except (AttributeError, OSError):
         pass
+
+
+if __name__ == "__main__":  # python -m sharkswarm.runtime.foxglove > docs/foxglove-layout.json
+    from .config import mock_config
+
+    mock = mock_config(2)
+    print(json.dumps(json.loads(layout([r.id for r in mock.team], mock.evader.id).to_json()), indent=1))

@@ -34,6 +34,7 @@ from .config import RuntimeConfig
 
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 CHUNK_SIZE = 256 * 1024
+LAYOUT_METADATA = "foxglove.layout"
 UNFINISHED_SUFFIX = ".unfinished"  # a killed run's cut recording, kept by recover()
 BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
@@ -136,6 +137,11 @@ class BusRecorder:
     # ---- the Foxglove channels (runtime/foxglove.py's sink) ---------------------------
     def wants(self, topic: str) -> bool:
         return True
+
+    def write_layout(self, layout_json: str) -> None:
+        """Store a Foxglove layout in the file (metadata `foxglove.layout`): Foxglove opens the recording with it."""
+        with self._lock:
+            self._writer.add_metadata(LAYOUT_METADATA, {"": layout_json})
 
     def write_record(self, spec, data: bytes, log_time: int) -> None:
         """One message of a Foxglove channel (a foxglove.ChannelSpec), beside the project's own."""

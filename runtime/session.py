@@ -63,6 +63,7 @@ class Session:
         self._foxglove_bus: Bus | None = None
         if self.recorder is not None:
             self._foxglove_view().add_sink(self.recorder)
+            self.recorder.write_layout(self.foxglove.view.layout_json)
 
     def _foxglove_view(self) -> FoxglovePublisher:
         if self.foxglove is None:

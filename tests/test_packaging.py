@@ -3,6 +3,8 @@
 import subprocess
 import sys
 import tomllib
+
+import pytest
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,3 +98,102 @@ def test_no_import_cycles_between_packages():
     for pkg in sorted(folders):
         visit(pkg, [])
     assert not uses["sim"], "sim/ is the foundation and imports no other package"
+
+
+# Where each third-party import belongs: its distribution and the install that provides it.
+MODULE_DISTRIBUTION = {
+    "numpy": "numpy", "onnxruntime": "onnxruntime", "cv2": "opencv-python-headless", "zenoh": "eclipse-zenoh",
+    "filterpy": "filterpy", "serial": "pyserial", "mcap": "mcap", "matplotlib": "matplotlib", "tomli_w": "tomli-w",
+    "foxglove": "foxglove-sdk", "pettingzoo": "pettingzoo", "gymnasium": "gymnasium", "torch": "torch",
+    "onnx": "onnx", "tqdm": "tqdm", "websockets": "websockets",
+}
+# The files that may import an extra's modules (everything else runs on the base install).
+EXTRA_USERS = {
+    "env": {"sim/env.py"},
+    "train": {"models/magrpo.py", "models/mamba2.py", "models/policy.py", "models/export.py", "models/cli.py",
+              "tools/bench_policy_step.py"},
+    "dev": {"tools/bench_foxglove.py"},
+}
+
+
+def _distribution(requirement: str) -> str:
+    import re
+
+    return re.split(r"[<>=!~\[ ;]", requirement, maxsplit=1)[0].lower()
+
+
+def _third_party_imports() -> dict[str, set[str]]:
+    """file (relative to the root) → top-level modules it imports (lazily too) that are neither stdlib nor ours."""
+    import re
+
+    setup = _pyproject()["tool"]["setuptools"]
+    pattern = re.compile(r"^\s*(?:from|import)\s+([A-Za-z_]\w*)", re.M)
+    found = {}
+    for folder in set(setup["package-dir"].values()):
+        for path in (ROOT / folder).rglob("*.py"):
+            modules = set(pattern.findall(path.read_text())) - set(sys.stdlib_module_names) - {"sharkswarm"}
+            if modules:
+                found[str(path.relative_to(ROOT))] = modules
+    return found
+
+
+def test_every_import_is_declared_in_the_install_that_runs_it():
+    """Each package file's third-party imports come from the base dependencies, or from the extra it is listed
+    under; and every base dependency is imported by some file (no unused ones)."""
+    project = _pyproject()["project"]
+    base = {_distribution(d) for d in project["dependencies"]}
+    extras = {name: {_distribution(d) for d in deps} for name, deps in project["optional-dependencies"].items()}
+    used = set()
+    for file, modules in sorted(_third_party_imports().items()):
+        allowed = base.union(*(extras[e] for e, files in EXTRA_USERS.items() if file in files))
+        for module in modules:
+            assert module in MODULE_DISTRIBUTION, f"{file} imports {module}: declare its distribution"
+            dist = MODULE_DISTRIBUTION[module]
+            assert dist in allowed, f"{file} imports {module} ({dist}), which its install does not provide"
+            used.add(dist)
+    assert base <= used, f"base dependencies nothing imports: {sorted(base - used)}"
+    for requirement in project["dependencies"] + [d for deps in project["optional-dependencies"].values()
+                                                  for d in deps if not d.startswith("sharkswarm")]:
+        assert ">=" in requirement and "<" in requirement, f"{requirement}: give a tested floor and an upper bound"
+
+
+MIN_VERSIONS = ROOT / "tests" / "min-versions.txt"
+
+
+def test_floors_are_the_tested_minimum_versions():
+    """Every floor of the base, env and dev installs is the version tests/min-versions.txt pins (and was tested);
+    the train extra's floors (torch, onnx, tqdm) are not tested at their floor."""
+    from packaging.version import Version
+
+    project = _pyproject()["project"]
+    pinned = dict(line.split("==") for line in MIN_VERSIONS.read_text().splitlines() if "==" in line)
+    extras = project["optional-dependencies"]
+    for requirement in project["dependencies"] + extras["env"] + [d for d in extras["dev"] if "[" not in d]:
+        name, floor = _distribution(requirement), requirement.split(">=")[1].split(",")[0]
+        assert name in pinned, f"{name} has no tested minimum version in {MIN_VERSIONS.name}"
+        assert Version(pinned[name]) == Version(floor), f"{requirement}: the tested floor is {pinned[name]}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("versions", ["newest", "floors"])
+def test_the_base_install_runs_the_mock_pool_without_torch(tmp_path, versions):
+    """`pip install .` into a fresh venv without system site-packages (the newest versions the bounds allow,
+    or the floors): no torch, no RL or training extras, and `shark-runtime run --mock` runs and records
+    the Foxglove channels."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    assert "include-system-site-packages = false" in (venv / "pyvenv.cfg").read_text()
+    python = venv / "bin" / "python"
+    constraints = ["-c", str(MIN_VERSIONS)] if versions == "floors" else []
+    subprocess.run([python, "-m", "pip", "install", "-q", *constraints, str(ROOT)], check=True, cwd=tmp_path)
+    for module in ("torch", "onnx", "tqdm", "pettingzoo", "gymnasium"):
+        probe = subprocess.run([python, "-c", f"import {module}"], capture_output=True, cwd=tmp_path)
+        assert probe.returncode != 0, f"{module} is importable from the base install"
+    out = tmp_path / "run"
+    run = subprocess.run([venv / "bin" / "shark-runtime", "run", "--mock", "--episodes", "1", "--out", str(out)],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert run.returncode == 0 and "success:" in run.stdout, run.stdout + run.stderr
+    topics = subprocess.run([python, "-c", "import sys; from mcap.reader import make_reader; "
+                             "print(sorted({c.topic for _, c, _ in make_reader(open(sys.argv[1], 'rb')).iter_messages()}))",
+                             str(out / "bus.mcap")], capture_output=True, text=True, check=True).stdout
+    assert "/scene" in topics and "/camera/image" in topics, topics

@@ -12,6 +12,7 @@ import struct
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -25,7 +26,7 @@ from sharkswarm.runtime import foxglove as fx
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.episodes import MockRun
-from sharkswarm.runtime.recording import BUS_FILE, UNFINISHED_SUFFIX, is_complete, read_messages
+from sharkswarm.runtime.recording import BUS_FILE, LAYOUT_METADATA, UNFINISHED_SUFFIX, is_complete, read_messages
 from sharkswarm.runtime.team import Team
 from sharkswarm.runtime.tracking import mock_calibration, mock_rig
 
@@ -89,8 +90,9 @@ def test_capture_circles_and_robots_in_the_pool_frame():
     entities = {e.id: e for e in update.entities}
     red, yellow = entities["capture_0"].lines[0].color, entities["capture_1"].lines[0].color
     assert (red.r, red.g) == pytest.approx((1.0, 0.1)) and (yellow.r, yellow.g) == pytest.approx((1.0, 0.85))
-    points = entities["capture_0"].lines[0].points
-    assert [math.hypot(p.x - 0.2, p.y) for p in points] == pytest.approx([0.3] * fx.CIRCLE_POINTS)
+    circle = entities["capture_0"].lines[0]
+    assert (circle.pose.position.x, circle.pose.position.y) == pytest.approx((0.2, 0.0))
+    assert [math.hypot(p.x, p.y) for p in circle.points] == pytest.approx([0.3] * fx.CIRCLE_POINTS)
     assert entities["robot_1"].arrows[0].color.a < 1.0  # coasting
     assert entities["robot_0"].arrows[0].pose.orientation.z == pytest.approx(math.sin(0.25))
     assert update.entities[0].timestamp.seconds == 1 and update.entities[0].timestamp.nanos == 500_000_000
@@ -125,6 +127,14 @@ def test_a_recording_decodes_on_every_channel_with_the_standard_reader(tmp_path,
     tracks = [m for _, m in read_messages(tmp_path / BUS_FILE) if isinstance(m, schemas.Tracks)]
     assert len(by_topic[fx.IMAGE]) == len(by_topic[fx.SCENE]) == len(tracks) and own > len(tracks)
     assert run.session.foxglove.dropped_frames == 0 and run.session.foxglove.errors == 0
+    # The layout travels in the file (Foxglove opens the recording with it) and is the one docs/ ships.
+    with open(tmp_path / BUS_FILE, "rb") as stream:
+        metadata = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    shipped = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
+    assert json.loads(metadata[LAYOUT_METADATA][""]) == shipped, \
+        "docs/foxglove-layout.json is stale: python -m sharkswarm.runtime.foxglove > docs/foxglove-layout.json"
+    panels = json.dumps(shipped)
+    assert all(topic in panels for topic in (fx.SCENE, fx.IMAGE, fx.CALIBRATION, fx.LOG, "/robots/2/command"))
 
 
 def _free_port() -> int:
