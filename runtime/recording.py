@@ -1,8 +1,10 @@
 """The run folder's recordings: every bus message in MCAP, camera frames as lossless video.
 
-    bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type (Foxglove
-                 and the `mcap` CLI open it); chunks are closed every FLUSH_PERIOD s, so a killed
-                 process loses at most that much and leaves a file `read_messages` can read.
+    bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type (what replay
+                 reads), beside them the Foxglove channels of runtime/foxglove.py and its layout
+                 (metadata `foxglove.layout`); chunks are closed every FLUSH_PERIOD s, so a killed
+                 process loses at most that much and leaves a file `read_messages` reads as it is
+                 and `recover` rewrites as a complete MCAP for every other reader.
     camera.mkv   FFV1 gray frames (lossless: replay feeds the tracker the very same pixels)
     frames.csv   frame_index, timestamp_s, episode — one row per recorded frame, flushed each frame
     config.toml  the config used (policy and calibration paths made absolute); version.txt: the code's
@@ -82,6 +84,12 @@ def _from_json(type_name: str, data: bytes) -> schemas.Message:
     if cls is schemas.Event:
         return schemas.Event(d["stamp"], schemas.EventKind(d["kind"]), d["robot_id"], d["text"])
     return cls(**d)
+
+
+def _start_writer(stream, library: str = "sharkswarm-runtime") -> Writer:
+    writer = Writer(stream, compression=CompressionType.NONE, chunk_size=CHUNK_SIZE)
+    writer.start(profile="", library=library)
+    return writer
 
 
 def subscribe_pool(bus: Bus, callback: Callable[[schemas.Message], None]) -> None:
@@ -171,12 +179,6 @@ class BusRecorder:
         with self._lock:
             self._writer.finish()
             self._stream.close()
-
-
-def _start_writer(stream, library: str = "sharkswarm-runtime") -> Writer:
-    writer = Writer(stream, compression=CompressionType.NONE, chunk_size=CHUNK_SIZE)
-    writer.start(profile="", library=library)
-    return writer
 
 
 def is_complete(path: str | Path) -> bool:

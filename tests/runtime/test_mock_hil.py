@@ -109,7 +109,7 @@ def test_sigkilled_runtime_leaves_a_readable_recording(tmp_path, policy_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
-        while not ((out / BUS_FILE).exists() and (out / BUS_FILE).stat().st_size > 50_000):
+        while not ((out / BUS_FILE).exists() and (out / BUS_FILE).stat().st_size > 1_000_000):
             assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.1)
         time.sleep(1.0)
