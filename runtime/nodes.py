@@ -147,6 +147,7 @@ class TrackerBusNode(EpisodeFollower):
         self.frames = 0
         self.last_stamp: float | None = None  # of the latest Tracks published
         self.on_tracks: Callable[[schemas.Tracks, float], None] | None = None  # (tracks, capture time): status
+        self.on_published: Callable[[object, schemas.Tracks], None] | None = None  # (frame, tracks): Foxglove
         self._lock = threading.Lock()
         bus.on_events(self._event)
 
@@ -163,6 +164,8 @@ class TrackerBusNode(EpisodeFollower):
             self.on_tracks(tracks, captured)
         self.bus.publish(tracks)
         self.last_stamp = tracks.stamp
+        if self.on_published is not None:
+            self.on_published(frame, tracks)
         return tracks
 
     def run(self, source: FrameSource, stop: threading.Event,

@@ -20,9 +20,10 @@ from sharkswarm.models.onnx_policy import OnnxPolicy
 
 from .agents import make_agents
 from .config import RuntimeConfig
+from .foxglove import FoxglovePublisher, FoxgloveView, LiveServer
 from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
 from .radio import RadioBridge
-from .recording import BUS_FILE, BusRecorder
+from .recording import BUS_FILE, BusRecorder, subscribe_pool
 from .supervisor import Supervisor
 from .team import Team
 from .tracking import TrackerNode
@@ -53,6 +54,9 @@ class Session:
         self.config, self.team, self.link = config, team, link
         self.hub = self.recorder = self.supervisor = self.radio = self.tracker = None
         self.agents: list[AgentNode] = []
+        self.foxglove: FoxglovePublisher | None = None  # the Foxglove view: recorded with `out`, live if served
+        self.live: LiveServer | None = None
+        self._foxglove_bus: Bus | None = None
         tracker, agents = TrackerNode.from_config(config), make_agents(config, policy, team)
         try:
             hub_config, self.node_config = hub_and_node_configs(config)
@@ -65,9 +69,32 @@ class Session:
             self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"), tracker)
             for agent in agents:
                 self.agents.append(AgentNode.open(self.node_config, agent))
+            if self.recorder is not None:
+                self._foxglove_view().add_sink(self.recorder)
+                self.recorder.write_layout(self.foxglove.view.layout_json)
         except BaseException:
             self.close()
             raise
+
+    def _foxglove_view(self) -> FoxglovePublisher:
+        if self.foxglove is None:
+            config = self.config
+            self.foxglove = FoxglovePublisher(FoxgloveView(self.team, self.tracker.tracker.calibration,
+                                                           config.pool.capture_radius, config.pool.half_size))
+            if self.recorder is not None:
+                self.recorder.on_message = self.foxglove.put_message
+            else:
+                self._foxglove_bus = Bus(self.node_config, "foxglove")
+                subscribe_pool(self._foxglove_bus, self.foxglove.put_message)
+            self.tracker.on_published = self.foxglove.put_frame
+        return self.foxglove
+
+    def serve_foxglove(self, host: str = "127.0.0.1", port: int = 8765) -> LiveServer:
+        """Serve the Foxglove channels live over the Foxglove WebSocket protocol until close()."""
+        view = self._foxglove_view()
+        self.live = LiveServer(view.view.topics, host, port)
+        view.add_sink(self.live)
+        return self.live
 
     def _publisher(self, name: str):
         # Late-bound: the node's Bus exists once its constructor returns.
@@ -113,9 +140,18 @@ class Session:
             if node is not None:
                 node.close()
         time.sleep(0.05)  # let the shutdown STOP reach the recorder
-        for node in (self.radio, self.recorder):
-            if node is not None:
-                node.close()
+        if self.radio is not None:
+            self.radio.close()
+        if self._foxglove_bus is not None:
+            self._foxglove_bus.close()
+        if self.recorder is not None:
+            self.recorder.bus.close()  # no more messages: the Foxglove view writes what it holds, then both close
+        if self.foxglove is not None:
+            self.foxglove.close()
+        if self.live is not None:
+            self.live.close()
+        if self.recorder is not None:
+            self.recorder.close()
         self.link.close()
         if self.hub is not None:
             self.hub.close()
