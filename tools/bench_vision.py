@@ -18,8 +18,9 @@ coverage of (frame, robot) pairs, identity switches and ghost tracks.
 
 Speed: 6 robots at 1920×1080 (the swing-and-walls footage); written to an MJPG video and
 read back, each frame timed per stage: decode (VideoCapture.read + grayscale), detect
-(markers), track (pool mapping + filters). One core: run with `taskset -c 0` and
-OMP_NUM_THREADS=1.
+(markers), track (pool mapping + filters), and, as a yardstick measured on the same frames
+in the same run, one plain full-frame `detectMarkers` with ArUco's default parameters.
+One core: run with `taskset -c 0` and OMP_NUM_THREADS=1.
 
     OMP_NUM_THREADS=1 taskset -c 0 python tools/bench_vision.py [--frames 300] [--robots 4]
         [--conditions NAME ...] [--speed-frames 300] [--no-speed]
@@ -155,8 +156,9 @@ def speed(n_frames: int = 300, fps: float = 30.0, seed: int = 5) -> dict:
             writer.write(camera.read().image)
         writer.release()
         tracker = Tracker(calibration, TrackerConfig(), camera.markers)
+        plain = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(camera.markers.dictionary))
         source = VideoSource(path)
-        stages = {"decode": [], "detect": [], "track": []}
+        stages = {"decode": [], "detect": [], "track": [], "plain_detect": []}
         clock = time.perf_counter
         while True:
             t0 = clock()
@@ -171,6 +173,8 @@ def speed(n_frames: int = 300, fps: float = 30.0, seed: int = 5) -> dict:
             t3 = clock()
             tracker.correct(frame, sightings)
             t4 = clock()
+            plain.detectMarkers(gray)
+            stages["plain_detect"].append(clock() - t4)
             stages["decode"].append(t1 - t0)
             stages["detect"].append(t3 - t2)
             stages["track"].append((t2 - t1) + (t4 - t3))
@@ -182,6 +186,7 @@ def speed(n_frames: int = 300, fps: float = 30.0, seed: int = 5) -> dict:
             **{f"{k}_p95_ms": float(np.percentile(v, 95)) for k, v in ms.items()},
             "detect_track_p50_ms": float(np.median(detect_track)),
             "detect_track_p95_ms": float(np.percentile(detect_track, 95)),
+            "detect_track_over_plain_p50": float(np.median(detect_track) / np.median(ms["plain_detect"])),
             "full_searches": tracker.stats.full_searches}
 
 

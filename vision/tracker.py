@@ -16,10 +16,9 @@ innovation taken on the circle.
 Gating: a sighting is rejected when its Mahalanobis distance exceeds the gate or it jumps
 further than `max_speed_mps` allows. Marker ids are unique, so `reacquire_after`
 consecutive rejected sightings of one robot that agree with each other restart its
-filter there (no lockout). Predictions are held inside the pool walls
-(`pool_half_size_m`): a robot that swims into a wall stops there; the velocity into the
-wall is dropped and that axis's velocity made uncertain again, so the robot turning off
-the wall is followed at once. A robot not seen coasts on its prediction for up to
+filter there (no lockout: a prediction held at a wall cannot stay pinned there while the
+robot turns off it). Predictions are held inside the pool walls (`pool_half_size_m`): a
+robot that swims into a wall stops there and the velocity into the wall is dropped. A robot not seen coasts on its prediction for up to
 `coast_time_s`, then is lost; a lost robot's next sighting starts a fresh filter. Marker
 ids that are neither robots nor references are ignored and counted.
 """
@@ -52,7 +51,7 @@ class TrackerConfig:
     heading_std_rad: float = 0.012  # measurement noise of a marker heading
     accel_std: float = 0.5  # m/s², white-noise acceleration
     yaw_accel_std: float = 3.0  # rad/s², white-noise body yaw acceleration
-    initial_speed_std: float = 0.3  # m/s, velocity uncertainty of a new track (and at a wall)
+    initial_speed_std: float = 0.3  # m/s, velocity uncertainty of a new track
     initial_yaw_rate_std: float = 1.0  # rad/s
     # Head swing with the tail beat: a harmonic oscillator whose frequency is estimated in
     # [tail_beat_min_hz, tail_beat_hz], starting at tail_beat_hz (the profile's highest CPG
@@ -304,27 +303,22 @@ class Tracker:
         if c.tail_beat_hz is not None:
             kf.x[8, 0] = min(max(kf.x[8, 0], 2 * np.pi * c.tail_beat_min_hz), 2 * np.pi * c.tail_beat_hz)
         if c.pool_half_size_m is not None:
-            self._hold_inside(kf, c.pool_half_size_m, c.initial_speed_std)
+            self._hold_inside(kf.x, c.pool_half_size_m)
         f.time_s = t
 
     @staticmethod
-    def _hold_inside(kf: KalmanFilter, half_size: float, speed_std: float) -> None:
-        """A predicted state past a wall: back onto the wall, its velocity into it dropped.
+    def _hold_inside(x: np.ndarray, half_size: float) -> None:
+        """A predicted state (N_STATE, 1) past a wall: back onto the wall, its velocity into it dropped.
 
         The robot stops at the wall while a constant-velocity prediction would carry on
-        through it. The dropped velocity says nothing about where the robot goes next (it
-        may turn off the wall): that axis's velocity becomes uncertain again (speed_std,
-        uncorrelated), or a filter certain of "stopped" would gate out the robot leaving.
+        through it; left alone, the next sightings fail the gate and the track coasts away.
         """
-        x, P = kf.x, kf.P
         for i in (0, 1):
             if abs(x[i, 0]) > half_size:
                 side = np.sign(x[i, 0])
                 x[i, 0] = side * half_size
                 if x[i + 3, 0] * side > 0:
                     x[i + 3, 0] = 0.0
-                P[i + 3, :] = P[:, i + 3] = 0.0
-                P[i + 3, i + 3] = speed_std ** 2
 
     def _update(self, robot_id: int, z: np.ndarray, t: float) -> bool:
         """Feed a measurement; False when the gate or the jump limit rejects it."""

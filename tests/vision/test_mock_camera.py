@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 from sharkswarm.vision.frames import to_gray
@@ -46,3 +47,28 @@ def test_noise_is_seeded():
     def render(seed):
         return MockCamera(lambda t: [], CameraRig(image_size=(1920, 1080)), noise_std=5.0, seed=seed).read().image
     assert np.array_equal(render(1), render(1)) and not np.array_equal(render(1), render(2))
+
+
+def test_tail_beat_swings_the_heads_and_last_poses_hold_the_truth():
+    from sharkswarm.vision.mock_camera import TailBeat
+    beat = TailBeat(20.0, 2.0)
+    cam = MockCamera(lambda t: [RobotPose(0, 0.0, 0.0, 0.5), RobotPose(1, 1.0, 0.5, -0.5)], CameraRig(),
+                     tail_beat=beat, color=False)
+    swings = []
+    for _ in range(8):  # 8 frames at 30 fps: half a 2 Hz beat
+        frame = cam.read()
+        found = {s.marker_id: s for s in MarkerDetector().detect(frame.image)}
+        for pose in cam.last_poses:
+            truth = CameraRig().pool_to_image(square_corners(np.array([pose.x, pose.y]), pose.heading, 0.12))
+            assert np.linalg.norm(found[pose.robot_id].corners - truth, axis=1).max() < 1.0  # drawn swung
+        swings.append([np.degrees(p.heading - h) for p, h in zip(cam.last_poses, (0.5, -0.5))])
+        assert cam.last_poses[0].heading == pytest.approx(0.5 + beat.yaw(0, frame.timestamp))
+    swings = np.array(swings)
+    assert np.abs(swings).max() <= 20.0 + 1e-9 and np.ptp(swings[:, 0]) > 30  # ±20°, most of it reached
+    assert not np.allclose(swings[:, 0], swings[:, 1])  # robots do not swing in step
+
+
+def test_gain_darkens_the_image():
+    bright = MockCamera(lambda t: [], CameraRig(image_size=(320, 180)), color=False).read().image
+    dark = MockCamera(lambda t: [], CameraRig(image_size=(320, 180)), color=False, gain=0.45).read().image
+    assert dark.mean() == pytest.approx(0.45 * bright.mean(), rel=0.02)

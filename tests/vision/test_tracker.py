@@ -99,3 +99,104 @@ def test_refuses_a_frame_of_another_size(calibration):
 def test_refuses_a_calibration_without_pool_mapping():
     with pytest.raises(CalibrationError, match="pool mapping"):
         Tracker(Calibration((1920, 1080)))
+
+
+def swinging_heading(t, body=0.4, body_rate=0.8, amplitude_deg=20.0, hz=2.0, phase=0.3):
+    """A head swinging ±amplitude at the tail beat about a body turning at the profile's limit."""
+    return body + body_rate * t + np.radians(amplitude_deg) * np.sin(2 * np.pi * hz * t + phase)
+
+
+@pytest.mark.parametrize("hz", [2.0, 1.0])
+def test_heading_follows_the_tail_beat_swing_through_dropouts(calibration, hz):
+    """A nearly stopped robot turning at 0.8 rad/s, its head swinging ±20°, 30 % of sightings
+    missing: no sighting rejected and the head's yaw within 2° RMS (the old constant-rate
+    model rejected them, coasted and drifted 156° off)."""
+    rng = np.random.default_rng(1)
+    tracker = Tracker(calibration, markers=MarkerConfig(robot_of_marker={0: 0}))
+    errors = []
+    for k in range(150):
+        t = k / 30
+        heading = swinging_heading(t, hz=hz)
+        seen = k < 3 or rng.random() > 0.3
+        corners = calibration.pool_to_image(square_corners(np.array([0.3 + 0.01 * t, -0.2]), heading, 0.12))
+        corners = corners + rng.normal(0, 0.05, corners.shape)
+        (track,) = feed(tracker, k, t, [MarkerSighting(0, corners)] if seen else []).values()
+        if k >= 45:  # after 1.5 s: the tail-beat frequency has been estimated
+            errors.append(np.angle(np.exp(1j * (track.heading - heading))))
+    assert tracker.stats.rejected == 0
+    assert np.degrees(np.sqrt(np.mean(np.square(errors)))) < 2.0
+    assert abs(track.yaw_rate - np.gradient([swinging_heading(t - 1e-3, hz=hz), swinging_heading(t, hz=hz)],
+                                            1e-3)[1]) < 0.5  # the head's rate, swing included
+
+
+def test_a_marker_rejected_again_and_again_restarts_its_track(calibration):
+    """Marker ids are unique: consistent sightings the gate rejects re-acquire the robot."""
+    tracker = Tracker(calibration, TrackerConfig(reacquire_after=3))
+    for k in range(10):
+        feed(tracker, k, k / 30, [sighting(calibration, 0, 0.0, 0.0, 0.0)])
+    statuses = [feed(tracker, k, k / 30, [sighting(calibration, 0, 0.4, 0.0, 2.0)])[0] for k in range(10, 14)]
+    assert [s.status for s in statuses] == [COASTING, COASTING, TRACKING, TRACKING]
+    assert tracker.stats.rejected == 3 and tracker.stats.reacquired == 1
+    assert abs(statuses[-1].x - 0.4) < 0.003 and abs(statuses[-1].heading - 2.0) < 0.02
+
+
+def test_isolated_wild_sightings_do_not_restart_a_track(calibration):
+    tracker = Tracker(calibration, TrackerConfig(reacquire_after=3))
+    for k in range(30):
+        x = 0.01 * k
+        wild = k in (10, 11, 20, 21)  # pairs of jumps, each pair elsewhere: never three agreeing
+        z = (x + (0.5 if k < 15 else -0.6), 0.4) if wild else (x, 0.0)
+        feed(tracker, k, k / 30, [sighting(calibration, 0, *z, 0.0)])
+    assert tracker.stats.rejected == 4 and tracker.stats.reacquired == 0
+
+
+def test_a_robot_turning_off_the_wall_is_followed_at_once(calibration):
+    """Swimming into the right wall at 0.2 m/s, held there while it turns at 0.8 rad/s, then
+    off it, its head swinging ±20° at 2 Hz: every sighting accepted (the gate locked out the
+    swinging heading and the prediction stayed held at the wall, 59 rows > 30 cm off)."""
+    tracker = Tracker(calibration)
+    x, y, heading, dt = 1.8, 0.5, 0.0, 1 / 30
+    rows = []
+    for k in range(180):
+        t = k * dt
+        head = heading + np.radians(20) * np.sin(4 * np.pi * t)
+        rows.append((feed(tracker, k, t, [sighting(calibration, 0, x, y, head)])[0], x, y))
+        if t >= 1.5:
+            heading = min(heading + 0.8 * dt, 2.6)
+        x = min(x + 0.2 * np.cos(heading) * dt, 2.0)
+        y += 0.2 * np.sin(heading) * dt
+    assert rows[40][1] == 2.0 and rows[-1][1] < 1.8  # it was held at the wall, then left it
+    assert tracker.stats.rejected == 0
+    assert all(tr.status == TRACKING and np.hypot(tr.x - x, tr.y - y) < 0.005 for tr, x, y in rows[1:])
+
+
+def test_a_robot_coming_into_view_is_found_at_once(rig, calibration):
+    """Robots 0 and 1 tracked, robot 2 enters at frame 4: tracked in that frame, not at the
+    next periodic full-frame search (frame 15)."""
+    markers = MarkerConfig(robot_of_marker={0: 0, 1: 1, 2: 2})
+    poses = lambda t: [RobotPose(0, -1.0, 0.5, 0.0), RobotPose(1, 1.0, -0.5, 1.0)] + (
+        [RobotPose(2, 0.2, 0.2, 2.0)] if t >= 4 / 30 - 1e-9 else [])
+    cam = MockCamera(poses, rig, markers=markers, color=False)
+    tracker = Tracker(calibration, markers=markers)
+    for k in range(6):
+        tracks = {t.robot_id: t for t in tracker.update(cam.read())}
+        assert (2 in tracks) == (k >= 4) and all(t.status == TRACKING for t in tracks.values())
+
+
+def test_a_dark_noisy_blurred_marker_is_found_by_the_deblurred_retry(rig, calibration):
+    markers = MarkerConfig(robot_of_marker={0: 0})
+    cam = MockCamera(lambda t: [RobotPose(0, 0.4, -0.3, 0.7)], rig, markers=markers, gain=0.45, noise_std=12.0,
+                     blur_sigma_px=2.0, seed=2, color=False)
+    tracker = Tracker(calibration, markers=markers)
+    frame = cam.read()
+    tracker.correct(frame, [sighting(calibration, 0, 0.4, -0.3, 0.7)])  # a track to search around
+    found = {0: 0, "sharpened": 0}
+    for _ in range(6):
+        frame = cam.read()
+        gray = frame.image
+        plain = tracker.detector.detect_regions(gray, [tracker._region(tracker._filters[0])])
+        found[0] += any(s.marker_id == 0 for s in plain)
+        (track,) = tracker.update(frame)
+        found["sharpened"] += track.status == TRACKING
+    assert found["sharpened"] >= 5 and found["sharpened"] > found[0]
+    assert abs(track.x - 0.4) < 0.005 and abs(track.heading - 0.7) < np.radians(2)
