@@ -20,7 +20,9 @@ Speed: 6 robots at 1920×1080 (the swing-and-walls footage); written to an MJPG 
 read back, each frame timed per stage: decode (VideoCapture.read + grayscale), detect
 (markers), track (pool mapping + filters), and, as a yardstick measured on the same frames
 in the same run, one plain full-frame `detectMarkers` with ArUco's default parameters.
-One core: run with `taskset -c 0` and OMP_NUM_THREADS=1.
+Each stage by the wall clock and by the process's CPU time (`time.process_time`: on a
+shared machine the wall clock also counts the time other jobs held the core). One core:
+run with `taskset -c 0` and OMP_NUM_THREADS=1.
 
     OMP_NUM_THREADS=1 taskset -c 0 python tools/bench_vision.py [--frames 300] [--robots 4]
         [--conditions NAME ...] [--speed-frames 300] [--no-speed]
@@ -158,36 +160,34 @@ def speed(n_frames: int = 300, fps: float = 30.0, seed: int = 5) -> dict:
         tracker = Tracker(calibration, TrackerConfig(), camera.markers)
         plain = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(camera.markers.dictionary))
         source = VideoSource(path)
-        stages = {"decode": [], "detect": [], "track": [], "plain_detect": []}
-        clock = time.perf_counter
+        wall, cpu = {}, {}  # stage → per-frame seconds, by the wall clock and by this process's CPU time
         while True:
-            t0 = clock()
+            marks = [(time.perf_counter(), time.process_time())]
             frame = source.read()
             if frame is None:
                 break
             gray = to_gray(frame.image)
-            t1 = clock()
+            marks.append((time.perf_counter(), time.process_time()))
             tracker.predict(frame)
-            t2 = clock()
+            marks.append((time.perf_counter(), time.process_time()))
             sightings = tracker.detect(gray, frame.index)
-            t3 = clock()
+            marks.append((time.perf_counter(), time.process_time()))
             tracker.correct(frame, sightings)
-            t4 = clock()
+            marks.append((time.perf_counter(), time.process_time()))
             plain.detectMarkers(gray)
-            stages["plain_detect"].append(clock() - t4)
-            stages["decode"].append(t1 - t0)
-            stages["detect"].append(t3 - t2)
-            stages["track"].append((t2 - t1) + (t4 - t3))
+            marks.append((time.perf_counter(), time.process_time()))
+            for clock, out in ((0, wall), (1, cpu)):
+                d = np.diff([m[clock] for m in marks]) * 1000
+                for stage, ms in (("decode", d[0]), ("detect", d[2]), ("track", d[1] + d[3]),
+                                  ("detect_track", d[1] + d[2] + d[3]), ("plain_detect", d[4])):
+                    out.setdefault(stage, []).append(ms)
         source.close()
-    ms = {k: np.array(v) * 1000 for k, v in stages.items()}
-    detect_track = ms["detect"] + ms["track"]
-    return {"frames": len(ms["decode"]), "robots": 6,
-            **{f"{k}_p50_ms": float(np.median(v)) for k, v in ms.items()},
-            **{f"{k}_p95_ms": float(np.percentile(v, 95)) for k, v in ms.items()},
-            "detect_track_p50_ms": float(np.median(detect_track)),
-            "detect_track_p95_ms": float(np.percentile(detect_track, 95)),
-            "detect_track_over_plain_p50": float(np.median(detect_track) / np.median(ms["plain_detect"])),
-            "full_searches": tracker.stats.full_searches}
+    result = {"frames": len(wall["decode"]), "robots": 6, "full_searches": tracker.stats.full_searches}
+    for suffix, ms in (("", wall), ("_cpu", cpu)):
+        result.update({f"{k}{suffix}_p50_ms": float(np.median(v)) for k, v in ms.items()})
+        result.update({f"{k}{suffix}_p95_ms": float(np.percentile(v, 95)) for k, v in ms.items()})
+        result[f"detect_track_over_plain{suffix}_p50"] = float(np.median(ms["detect_track"]) / np.median(ms["plain_detect"]))
+    return result
 
 
 def main() -> None:

@@ -103,6 +103,21 @@ def sharpen(gray: np.ndarray) -> np.ndarray:
     return cv2.addWeighted(smooth, 1 + SHARPEN_AMOUNT, background, -SHARPEN_AMOUNT, 0)
 
 
+def detector_parameters(corner_refinement: str, min_perimeter_rate: float) -> cv2.aruco.DetectorParameters:
+    """ArUco parameters of MarkerDetector (min_perimeter_rate: of the image's larger side)."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = CORNER_REFINEMENT[corner_refinement]
+    params.cornerRefinementWinSize = 3
+    params.relativeCornerRefinmentWinSize = 0.6  # of a marker cell (the default 0.3 is ~1.5 px here)
+    params.cornerRefinementMinAccuracy = 0.01
+    params.cornerRefinementMaxIterations = 50
+    params.minMarkerPerimeterRate = min_perimeter_rate
+    # read each cell's bits from its middle 40 % only (default: 74 %): blurred cell
+    # edges bleed into their neighbours (dark footage: 26 % → 34 % of markers decoded)
+    params.perspectiveRemoveIgnoredMarginPerCell = 0.3
+    return params
+
+
 class MarkerDetector:
     """ArUco detection with sub-pixel corners, on the whole image or on regions of it.
 
@@ -118,28 +133,14 @@ class MarkerDetector:
         dictionary = cv2.aruco.getPredefinedDictionary(self.config.dictionary)
         # minMarkerPerimeterRate is relative to the larger image side: ~40 px in a full
         # 1920 px frame; a search region is only a few marker sides wide.
-        self._full = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.02))
+        self._full = cv2.aruco.ArucoDetector(dictionary, detector_parameters(corner_refinement, 0.02))
         # A region's first pass thresholds with one window (ArUco's default: 3, 13 and 23 px),
         # a third of the time for the same sightings on the mock (docs/vision.md); the
         # retries of regions whose marker was not found use all three.
-        fast = self._params(corner_refinement, 0.2)
+        fast = detector_parameters(corner_refinement, 0.2)
         fast.adaptiveThreshWinSizeMin = fast.adaptiveThreshWinSizeMax = ROI_THRESHOLD_WINDOW_PX
         self._roi = cv2.aruco.ArucoDetector(dictionary, fast)
-        self._roi_retry = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.2))
-
-    @staticmethod
-    def _params(corner_refinement: str, min_perimeter_rate: float):
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = CORNER_REFINEMENT[corner_refinement]
-        params.cornerRefinementWinSize = 3
-        params.relativeCornerRefinmentWinSize = 0.6  # of a marker cell (the default 0.3 is ~1.5 px here)
-        params.cornerRefinementMinAccuracy = 0.01
-        params.cornerRefinementMaxIterations = 50
-        params.minMarkerPerimeterRate = min_perimeter_rate
-        # read each cell's bits from its middle 40 % only (default: 74 %): blurred cell
-        # edges bleed into their neighbours (dark footage: 26 % → 34 % of markers decoded)
-        params.perspectiveRemoveIgnoredMarginPerCell = 0.3
-        return params
+        self._roi_retry = cv2.aruco.ArucoDetector(dictionary, detector_parameters(corner_refinement, 0.2))
 
     def detect(self, gray: np.ndarray) -> list[MarkerSighting]:
         """All markers in a grayscale image (padded: markers at its edges are found too)."""
