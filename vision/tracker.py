@@ -3,7 +3,7 @@
 Per frame: detect the robots' markers (in regions of interest around the predicted
 positions; the full frame while any robot of the marker map has no active track, so a
 robot coming into view is found at once, and every `full_search_period` frames; the
-region of a known robot not found is searched again enlarged 2×), map their corners
+region of a known robot not found is searched again enlarged 2×, then deblurred), map their corners
 through the calibration into the pool, and update one filterpy KalmanFilter per robot.
 
 Motion model, state [x, y, θb, vx, vy, ωb, s, ṡ]: constant velocity in position; the
@@ -147,8 +147,8 @@ class TrackerStats:
     sightings: int = 0
     rejected: int = 0  # robot sightings that failed the gate or the jump limit
     reacquired: int = 0  # filters restarted after `reacquire_after` agreeing rejected sightings
-    sharpened_searches: int = 0  # regions of robots not found searched again deblurred
-    upscaled_searches: int = 0  # regions of robots still not found searched again at 2×
+    upscaled_searches: int = 0  # regions of robots not found searched again at 2×
+    sharpened_searches: int = 0  # regions of robots still not found searched again deblurred
     unknown_markers: Counter = field(default_factory=Counter)  # marker id → sightings
 
 
@@ -211,11 +211,11 @@ class Tracker:
             found = self.detector.detect(gray)
         else:
             found = self.detector.detect_regions(gray, [self._region(f) for f in active])
-        # Retry the region of every known robot not found: deblurred (dark, noisy, blurred
-        # footage: a marker found 26 % of the time as it is, 98 % sharpened), then enlarged 2×
-        # (a small marker, cells of ~2.5 px, fails to decode at some poses; a robot held still
-        # at a wall in such a pose stayed unseen for as long as it stayed).
-        for retry, counter in (({"sharpened": True}, "sharpened_searches"), ({"scale": 2}, "upscaled_searches")):
+        # Retry the region of every known robot not found: enlarged 2× (a small marker, cells
+        # of ~2.5 px, fails to decode at some poses; a robot held still at a wall in such a pose
+        # stayed unseen for as long as it stayed), then deblurred (dark, noisy, blurred
+        # footage: 26 % of markers found as they are or 2×, 98 % deblurred; tools/bench_detector.py).
+        for retry, counter in (({"scale": 2}, "upscaled_searches"), ({"sharpened": True}, "sharpened_searches")):
             seen = {s.marker_id for s in found}
             missing = {self.markers.marker_of_robot(robot_id): f for robot_id, f in self._filters.items()
                        if self.markers.marker_of_robot(robot_id) not in seen}

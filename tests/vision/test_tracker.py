@@ -198,5 +198,5 @@ def test_a_dark_noisy_blurred_marker_is_found_by_the_deblurred_retry(rig, calibr
         found[0] += any(s.marker_id == 0 for s in plain)
         (track,) = tracker.update(frame)
         found["sharpened"] += track.status == TRACKING
-    assert found["sharpened"] >= 5 and found["sharpened"] > found[0]
+    assert found["sharpened"] >= 5 and found["sharpened"] > found[0] and tracker.stats.sharpened_searches >= 1
     assert abs(track.x - 0.4) < 0.005 and abs(track.heading - 0.7) < np.radians(2)
