@@ -67,7 +67,8 @@ def _track(args) -> None:
                               check=None if args.max_calibration_error_px <= 0 else (CHECK_FRAMES, check))
     s = tracker.stats
     unknown = ", ".join(f"{m}: {n}" for m, n in sorted(s.unknown_markers.items())) or "none"
-    print(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate, "
+    print(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate "
+          f"({s.reacquired} tracks re-acquired), "
           f"unknown marker ids (sightings): {unknown} → {args.tracks_out}")
 
 
