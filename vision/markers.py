@@ -90,8 +90,9 @@ CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.ar
 
 # Deblurring for regions whose marker was not found as they are (dark, noisy, blurred
 # footage): smooth σ 1.3 px, then subtract 8× the σ 3 px background (an unsharp mask).
-# Chosen by measurement on the dark mock footage (docs/vision.md: 26 % of sightings found
-# as they are, 98 % sharpened); in good light it costs accuracy, so it is a retry only.
+# Chosen by measurement on the dark mock footage (tools/bench_detector.py, docs/vision.md:
+# 26 % of sightings found as they are, 98 % sharpened); in good light it finds fewer and
+# less accurately, so it is a retry only.
 SHARPEN_SIGMA_PX, SHARPEN_BACKGROUND_PX, SHARPEN_AMOUNT = 1.3, 3.0, 8.0
 ROI_THRESHOLD_WINDOW_PX = 7  # adaptive-threshold window of a region's first pass
 
@@ -101,6 +102,21 @@ def sharpen(gray: np.ndarray) -> np.ndarray:
     smooth = cv2.GaussianBlur(gray, (0, 0), SHARPEN_SIGMA_PX)
     background = cv2.GaussianBlur(gray, (0, 0), SHARPEN_BACKGROUND_PX)
     return cv2.addWeighted(smooth, 1 + SHARPEN_AMOUNT, background, -SHARPEN_AMOUNT, 0)
+
+
+def detector_parameters(corner_refinement: str, min_perimeter_rate: float) -> cv2.aruco.DetectorParameters:
+    """ArUco parameters of MarkerDetector (min_perimeter_rate: of the image's larger side)."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = CORNER_REFINEMENT[corner_refinement]
+    params.cornerRefinementWinSize = 3
+    params.relativeCornerRefinmentWinSize = 0.6  # of a marker cell (the default 0.3 is ~1.5 px here)
+    params.cornerRefinementMinAccuracy = 0.01
+    params.cornerRefinementMaxIterations = 50
+    params.minMarkerPerimeterRate = min_perimeter_rate
+    # read each cell's bits from its middle 40 % only (default: 74 %), where blurred cell
+    # edges bleed in less (tools/bench_detector.py, dark: heading p95 1.77° → 1.56°, as many found)
+    params.perspectiveRemoveIgnoredMarginPerCell = 0.3
+    return params
 
 
 class MarkerDetector:
@@ -118,28 +134,14 @@ class MarkerDetector:
         dictionary = cv2.aruco.getPredefinedDictionary(self.config.dictionary)
         # minMarkerPerimeterRate is relative to the larger image side: ~40 px in a full
         # 1920 px frame; a search region is only a few marker sides wide.
-        self._full = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.02))
+        self._full = cv2.aruco.ArucoDetector(dictionary, detector_parameters(corner_refinement, 0.02))
         # A region's first pass thresholds with one window (ArUco's default: 3, 13 and 23 px),
         # a third of the time for the same sightings on the mock (docs/vision.md); the
         # retries of regions whose marker was not found use all three.
-        fast = self._params(corner_refinement, 0.2)
+        fast = detector_parameters(corner_refinement, 0.2)
         fast.adaptiveThreshWinSizeMin = fast.adaptiveThreshWinSizeMax = ROI_THRESHOLD_WINDOW_PX
         self._roi = cv2.aruco.ArucoDetector(dictionary, fast)
-        self._roi_retry = cv2.aruco.ArucoDetector(dictionary, self._params(corner_refinement, 0.2))
-
-    @staticmethod
-    def _params(corner_refinement: str, min_perimeter_rate: float):
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = CORNER_REFINEMENT[corner_refinement]
-        params.cornerRefinementWinSize = 3
-        params.relativeCornerRefinmentWinSize = 0.6  # of a marker cell (the default 0.3 is ~1.5 px here)
-        params.cornerRefinementMinAccuracy = 0.01
-        params.cornerRefinementMaxIterations = 50
-        params.minMarkerPerimeterRate = min_perimeter_rate
-        # read each cell's bits from its middle 40 % only (default: 74 %): blurred cell
-        # edges bleed into their neighbours (dark footage: 26 % → 34 % of markers decoded)
-        params.perspectiveRemoveIgnoredMarginPerCell = 0.3
-        return params
+        self._roi_retry = cv2.aruco.ArucoDetector(dictionary, detector_parameters(corner_refinement, 0.2))
 
     def detect(self, gray: np.ndarray) -> list[MarkerSighting]:
         """All markers in a grayscale image (padded: markers at its edges are found too)."""
