@@ -124,10 +124,9 @@ class StepGraph(nn.Module):
             reg("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
             reg("t_A", -torch.exp(_f(m.A_log)))
             reg("t_D", _f(m.D).repeat_interleave(m.headdim))
-            reg("t_norm", _f(m.norm.weight))
             self.t_eps = m.norm.eps
-            # current = W_out n; k, v = W_k current + b_k, ...; kv row = [k | 1 | v]
-            w_out = _f(m.out_proj.weight)  # (h, di)
+            # current = W_out (norm weight ∘ n); k, v = W_k current + b_k, …; kv row = [k | 1 | v]
+            w_out = _f(m.out_proj.weight) * _f(m.norm.weight)  # (h, di)
             att = net.fusion
             d = h // att.heads
             cols = [_f(att.k.weight) @ w_out, torch.zeros(1, di, dtype=torch.float64), _f(att.v.weight) @ w_out]
@@ -148,23 +147,31 @@ class StepGraph(nn.Module):
         reg = lambda name, t: self.register_buffer(name, t.contiguous(), persistent=False)
         c = self.config
         h = c.hidden
-        ti, tn = net.token_in, net.token_norm
-        reg("se_w", torch.block_diag(_f(ti["self_"].weight), _f(ti["evader"].weight)))
-        reg("se_b", torch.cat([_f(ti["self_"].bias), _f(ti["evader"].bias)]))
-        reg("mate_w", _f(ti["teammate"].weight).T); reg("mate_b", _f(ti["teammate"].bias))
-        n_tok = 2 + self.slots
-        gamma = torch.stack([_f(tn["self_"].weight), _f(tn["evader"].weight)] + [_f(tn["teammate"].weight)] * self.slots)
-        beta = torch.stack([_f(tn["self_"].bias), _f(tn["evader"].bias)] + [_f(tn["teammate"].bias)] * self.slots)
-        self.ln_eps = tn["self_"].eps
-        reg("tok_gamma", gamma); reg("tok_beta", beta)
         fwd, bwd = net.relational, net.relational_reversed
         self.rm = dict(d_inner=fwd.d_inner, conv_dim=fwd.conv_dim, nheads=fwd.nheads, headdim=fwd.headdim,
                        d_state=fwd.d_state, d_conv=fwd.d_conv)
         di, cd, nh, k = fwd.d_inner, fwd.conv_dim, fwd.nheads, fwd.d_conv
-        # token-major: (M, 2 directions, T tokens, channels)
-        reg("r_in", torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)]))  # (2·(di+cd+nh), h)
-        zero = torch.zeros(di + cd, dtype=torch.float64)
-        reg("r_in_b", torch.cat([torch.cat([zero, _f(m.dt_bias)]) for m in (fwd, bwd)]))
+        n_tok = 2 + self.slots
+        # Token t = LayerNorm(W x + b)·γ + β, then both directions' in_proj W_in (bias-free). With the
+        # centred u = C (W x + b), C = I − 11ᵀ/h, LayerNorm(W x + b) = u / s, s = sqrt(mean u² + eps), so
+        #     in_proj(token) = (W_in diag(γ) C W x + W_in diag(γ) C b) / s + W_in β:
+        # the projection acts on the 6, 9 or 4 raw inputs, not on the h-wide tokens.
+        w_in = torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)])  # (2·(di+cd+nh), h)
+        dt_bias = torch.cat([torch.cat([torch.zeros(di + cd, dtype=torch.float64), _f(m.dt_bias)]) for m in (fwd, bwd)])
+        centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
+        weights, biases, after = [], [], []
+        for kind in ("self_", "evader", "teammate"):
+            w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
+            norm = net.token_norm[kind]
+            g = w_in * _f(norm.weight)
+            weights.append(torch.cat([g @ w, w]))  # [projection numerator | u]
+            biases.append(torch.cat([g @ b, b]))
+            after.append(w_in @ _f(norm.bias) + dt_bias)
+        self.ln_eps = net.token_norm["self_"].eps
+        self.proj_width = w_in.shape[0]
+        reg("se_w", torch.block_diag(weights[0], weights[1])); reg("se_b", torch.cat(biases[:2]))
+        reg("mate_w", weights[2].T); reg("mate_b", biases[2])
+        reg("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
         # the depthwise conv over tokens as k shifted copies in one product: forward causal
         # (tap j reads token i − (k − 1 − j)), backward anti-causal (token i + (k − 1 − j))
         shifts = torch.zeros(2, k, n_tok, n_tok, dtype=torch.float64)
@@ -184,8 +191,8 @@ class StepGraph(nn.Module):
         mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
         reg("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
         self.r_eps = fwd.norm.eps
-        reg("r_norm", torch.stack([_f(m.norm.weight) for m in (fwd, bwd)])[:, None, :])
-        w_rel = torch.cat([_f(fwd.out_proj.weight), _f(bwd.out_proj.weight)], 1)  # F_rel = W_rel [pool_f; pool_b]
+        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight folded into its out_proj
+        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1)
         if self.has_temporal:
             att = net.fusion
             d = h // att.heads
@@ -224,7 +231,7 @@ class StepGraph(nn.Module):
             ssm = (ssm.reshape(-1, nh, p, ds) * decay.reshape(-1, nh, 1, 1)
                    + (x.reshape(-1, nh, p, 1) * dt.reshape(-1, nh, 1, 1)) * b.reshape(-1, 1, 1, ds))
             y = torch.matmul(ssm.reshape(-1, di, ds), cc.unsqueeze(-1)).reshape(-1, di) + x * self.t_D
-            y = self._rms(y * self._silu(z), self.t_eps) * self.t_norm
+            y = self._rms(y * self._silu(z), self.t_eps)
             row = F.linear(y, self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
@@ -262,10 +269,11 @@ class StepGraph(nn.Module):
         r = self.rm
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
         n_tok, h = 2 + self.slots, self.config.hidden
-        tok = torch.cat([F.linear(se, self.se_w, self.se_b).reshape(-1, 2, h),
-                         torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, h)
-        tok = F.layer_norm(tok, (h,), eps=self.ln_eps) * self.tok_gamma + self.tok_beta
-        proj = F.linear(tok.reshape(-1, h), self.r_in, self.r_in_b).reshape(-1, n_tok, 2, di + cd + nh)
+        raw = torch.cat([F.linear(se, self.se_w, self.se_b).reshape(-1, 2, self.proj_width + h),
+                         torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, ·)
+        numerator, centred = torch.split(raw, [self.proj_width, h], -1)
+        spread = torch.sqrt((centred * centred).mean(-1, keepdim=True) + self.ln_eps)
+        proj = (numerator / spread + self.proj_b).reshape(-1, n_tok, 2, di + cd + nh)
         proj = proj.transpose(1, 2)  # (M, 2, T, ·)
         z, xbc, dt = torch.split(proj, [di, cd, nh], -1)
         present = F.pad(w, (2, 0), value=1.0).reshape(-1, 1, n_tok, 1)  # self, evader, real teammates
@@ -279,9 +287,11 @@ class StepGraph(nn.Module):
         gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2)
         xs = x.reshape(-1, 2, n_tok, nh, p).transpose(2, 3)  # (M, 2, H, T, P)
         y = (torch.matmul(gain, xs) + xs * self.r_D).transpose(2, 3).reshape(-1, 2, n_tok, di)
-        y = self._rms(y * self._silu(z), self.r_eps) * self.r_norm
-        share = (present / (count.reshape(-1, 1, 1, 1) + 2)).transpose(-1, -2)  # (M, 1, 1, T)
-        return torch.matmul(share, y).reshape(-1, 2 * di)
+        gated = y * self._silu(z)
+        rms = torch.sqrt((gated * gated).mean(-1, keepdim=True) + self.r_eps)  # (M, 2, T, 1)
+        # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
+        share = (present / ((count.reshape(-1, 1, 1, 1) + 2) * rms)).transpose(-1, -2)  # (M, 2, 1, T)
+        return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 
 def policy_variant(net: MambaPolicy) -> str:
