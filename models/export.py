@@ -90,25 +90,28 @@ class StepGraph(nn.Module):
         self.has_temporal = net.temporal is not None
         self.has_relational = net.relational is not None
         self.mlp = c.backbone == "mlp"
-        reg = lambda name, t: self.register_buffer(name, t.contiguous(), persistent=False)
         trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
         head_w = torch.cat([_f(net.mu.weight), _f(net.sigma.weight)])  # (4, h)
-        reg("head_w", head_w)
-        reg("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
+        self._keep("head_w", head_w)
+        self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
         self.alpha, self.eta = c.alpha, c.eta
         self.kv_width = 2 * h + 1
         sizes = []
         if self.mlp:
             l1, l2 = net.mlp[0], net.mlp[2]
-            reg("mlp1_w", _f(l1.weight)); reg("mlp1_b", _f(l1.bias))
-            reg("mlp2_w", _f(l2.weight)); reg("mlp2_b", _f(l2.bias))
-            reg("trunk_w", trunk_w); reg("trunk_b", trunk_b)
+            self._keep("mlp1_w", _f(l1.weight))
+            self._keep("mlp1_b", _f(l1.bias))
+            self._keep("mlp2_w", _f(l2.weight))
+            self._keep("mlp2_b", _f(l2.bias))
+            self._keep("trunk_w", trunk_w)
+            self._keep("trunk_b", trunk_b)
         if self.has_temporal:
             m = net.temporal
             self.tm = dict(d_inner=m.d_inner, conv_dim=m.conv_dim, d_conv=m.d_conv, nheads=m.nheads,
                            headdim=m.headdim, d_state=m.d_state)
             di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
-            assert m.ngroups == 1
+            if m.ngroups != 1:
+                raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
             # u = W_tin x + b_tin; [z, xbc, dt] = W_in u
             w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
             w_in = _f(m.in_proj.weight)
@@ -120,10 +123,11 @@ class StepGraph(nn.Module):
             # their taps to the conv pre-activation
             W = torch.cat([wz, wx, conv_w[:, -1:] * wx, wdt]) @ w_tin
             b = torch.cat([wz @ b_tin, wx @ b_tin, conv_w[:, -1] * (wx @ b_tin) + conv_b, wdt @ b_tin + _f(m.dt_bias)])
-            reg("tin_w", W); reg("tin_b", b)
-            reg("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
-            reg("t_A", -torch.exp(_f(m.A_log)))
-            reg("t_D", _f(m.D).repeat_interleave(m.headdim))
+            self._keep("tin_w", W)
+            self._keep("tin_b", b)
+            self._keep("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
+            self._keep("t_A", -torch.exp(_f(m.A_log)))
+            self._keep("t_D", _f(m.D).repeat_interleave(m.headdim))
             self.t_eps = m.norm.eps
             # current = W_out (norm weight ∘ n); k, v = W_k current + b_k, …; kv row = [k | 1 | v]
             w_out = _f(m.out_proj.weight) * _f(m.norm.weight)  # (h, di)
@@ -134,17 +138,20 @@ class StepGraph(nn.Module):
             if not self.has_relational:  # the query and the trunk read the current temporal feature
                 cols += [_f(att.q.weight) @ w_out / math.sqrt(d), trunk_w @ w_out]
                 bias += [_f(att.q.bias) / math.sqrt(d), trunk_b + trunk_w @ _f(att.out.bias)]
-            reg("kv_w", torch.cat(cols)); reg("kv_b", torch.cat(bias))
+            self._keep("kv_w", torch.cat(cols))
+            self._keep("kv_b", torch.cat(bias))
             head_of = torch.arange(h) // d
-            reg("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
-            reg("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
+            self._keep("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
+            self._keep("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
             sizes = [self.kv_width, (lw - 1) * self.kv_width, cd, (k - 2) * cd, nh * m.headdim * ds]
         self.state_sizes = sizes
         if self.has_relational:
             self._fold_relational(net, trunk_w, trunk_b)
 
-    def _fold_relational(self, net, trunk_w, trunk_b):
-        reg = lambda name, t: self.register_buffer(name, t.contiguous(), persistent=False)
+    def _keep(self, name: str, tensor: torch.Tensor) -> None:
+        self.register_buffer(name, tensor.contiguous(), persistent=False)
+
+    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor) -> None:
         c = self.config
         h = c.hidden
         fwd, bwd = net.relational, net.relational_reversed
@@ -169,9 +176,11 @@ class StepGraph(nn.Module):
             after.append(w_in @ _f(norm.bias) + dt_bias)
         self.ln_eps = net.token_norm["self_"].eps
         self.proj_width = w_in.shape[0]
-        reg("se_w", torch.block_diag(weights[0], weights[1])); reg("se_b", torch.cat(biases[:2]))
-        reg("mate_w", weights[2].T); reg("mate_b", biases[2])
-        reg("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
+        self._keep("se_w", torch.block_diag(weights[0], weights[1]))
+        self._keep("se_b", torch.cat(biases[:2]))
+        self._keep("mate_w", weights[2].T)
+        self._keep("mate_b", biases[2])
+        self._keep("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
         # the depthwise conv over tokens as k shifted copies in one product: forward causal
         # (tap j reads token i − (k − 1 − j)), backward anti-causal (token i + (k − 1 − j))
         shifts = torch.zeros(2, k, n_tok, n_tok, dtype=torch.float64)
@@ -180,27 +189,30 @@ class StepGraph(nn.Module):
             shifts[0, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), -s)
             shifts[1, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), s)
         self.r_taps = k
-        reg("r_shift", shifts.permute(0, 2, 1, 3).reshape(2, n_tok, k * n_tok))  # [d, i, (tap, j)]
-        reg("r_conv_w", torch.stack([_f(m.conv1d.weight)[:, 0].T for m in (fwd, bwd)])[:, :, None, :])  # (2,k,1,cd)
-        reg("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
-        reg("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
-        reg("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
+        self._keep("r_shift", shifts.permute(0, 2, 1, 3).reshape(2, n_tok, k * n_tok))  # [d, i, (tap, j)]
+        taps = torch.stack([_f(m.conv1d.weight)[:, 0].T for m in (fwd, bwd)])
+        self._keep("r_conv_w", taps[:, :, None, :])  # (2, k, 1, cd)
+        self._keep("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
+        self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
+        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
         lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
-        reg("r_cum", torch.stack([lower.T, lower]))  # cum = a @ r_cum: (2,T,T)
+        self._keep("r_cum", torch.stack([lower.T, lower]))  # cum = a @ r_cum: (2,T,T)
         inf = torch.tensor(-math.inf, dtype=torch.float64)
         mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
-        reg("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
+        self._keep("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
         self.r_eps = fwd.norm.eps
         # F_rel = W_rel [pool_f; pool_b], each direction's norm weight folded into its out_proj
         w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1)
         if self.has_temporal:
             att = net.fusion
             d = h // att.heads
-            reg("q_w", _f(att.q.weight) @ w_rel / math.sqrt(d)); reg("q_b", _f(att.q.bias) / math.sqrt(d))
-            reg("trunk_w", torch.cat([trunk_w @ w_rel, _f(self.att_out_w)], 1))
-            reg("trunk_b", trunk_b + trunk_w @ _f(att.out.bias))
+            self._keep("q_w", _f(att.q.weight) @ w_rel / math.sqrt(d))
+            self._keep("q_b", _f(att.q.bias) / math.sqrt(d))
+            self._keep("trunk_w", torch.cat([trunk_w @ w_rel, _f(self.att_out_w)], 1))
+            self._keep("trunk_b", trunk_b + trunk_w @ _f(att.out.bias))
         else:
-            reg("trunk_w", trunk_w @ w_rel); reg("trunk_b", trunk_b)
+            self._keep("trunk_w", trunk_w @ w_rel)
+            self._keep("trunk_b", trunk_b)
 
     # ---- the graph ------------------------------------------------------------------
     @staticmethod
@@ -360,7 +372,8 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
     out.parent.mkdir(parents=True, exist_ok=True)
     graph = StepGraph(net.eval()).float().eval()
     m, k = 2, graph.slots
-    example = (torch.zeros(m, 6), torch.zeros(m, 9), torch.zeros(m, k, TEAMMATE_DIM), torch.ones(m, k, dtype=torch.bool),
+    example = (torch.zeros(m, 6), torch.zeros(m, 9), torch.zeros(m, k, TEAMMATE_DIM),
+               torch.ones(m, k, dtype=torch.bool),
                torch.zeros(m, sum(graph.state_sizes)))
     dynamic = {name: {0: "batch"} for name in OBS_INPUTS + STATE_NAMES + OUTPUTS}
     with torch.no_grad(), warnings.catch_warnings():
@@ -374,7 +387,8 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
     if "example" in observation:
         ex = dict(observation["example"])
         session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-        feed = {"self_obs": np.array([ex["self_obs"]], np.float32), "evader_obs": np.array([ex["evader_obs"]], np.float32),
+        feed = {"self_obs": np.array([ex["self_obs"]], np.float32),
+                "evader_obs": np.array([ex["evader_obs"]], np.float32),
                 "teammates": np.array([ex["teammates"]], np.float32), "teammate_mask": np.array([ex["teammate_mask"]]),
                 "state": np.zeros((1, sum(graph.state_sizes)), np.float32)}
         ex["mu_first_step"] = session.run(["mu"], feed)[0][0].tolist()

@@ -90,7 +90,8 @@ class OnnxPolicy:
         inputs = {i.name: i for i in self.session.get_inputs()}
         expected = set(OBS_INPUTS + STATE_NAMES)
         if set(inputs) != expected or {o.name for o in self.session.get_outputs()} != set(OUTPUTS):
-            raise ValueError(f"{str(path)!r} does not have the step-graph interface of this code (inputs {sorted(inputs)}); "
+            raise ValueError(f"{str(path)!r} does not have the step-graph interface of this code "
+                             f"(inputs {sorted(inputs)}); "
                              "re-export it with `shark-policy export`")
         # State shapes after the batch axis, read off the graph itself.
         self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}

@@ -179,7 +179,7 @@ class MambaPolicy(nn.Module):
 
     # ---- the two paths --------------------------------------------------------------
     def forward(self, obs: Tensor, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """Parallel pass over trajectories obs (M, T, D), each starting at its episode's first step → μ, σ (M, T, 2).
+        """Parallel pass over trajectories obs (M, T, D), each from its episode's first step → μ, σ (M, T, 2).
 
         teammate_mask (M, N − 1) or (M, T, N − 1) bool, real teammates first: lets trajectories of
         smaller teams, padded to a common width, share a batch (None: every slot is a teammate).

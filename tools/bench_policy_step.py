@@ -169,7 +169,8 @@ def main() -> None:
             fns = {f"{name}, session.run": RawStep(path, obs) for name, path in graphs.items()}
             fns["step graph, OnnxPolicy.step (checks included)"] = wrapped
             hist, hist_t = full[:batch], torch.as_tensor(full[:batch])
-            fns[f"recompute from {args.horizon}-step history, onnxruntime"] = lambda: recompute.run(None, {"history": hist})
+            fns[f"recompute from {args.horizon}-step history, onnxruntime"] = lambda: recompute.run(
+                None, {"history": hist})
             fns[f"recompute from {args.horizon}-step history, torch eager"] = lambda: LastOutput(net)(hist_t)
             with torch.no_grad():
                 for name, value in percentiles(fns, args.steps).items():

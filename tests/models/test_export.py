@@ -78,7 +78,8 @@ def test_masked_teammates_change_nothing(exported):
         np.testing.assert_allclose(a, b, atol=1e-6)
     # …and equal the policy run on the 3-pursuer observation without padding.
     team, _ = exported
-    obs = torch.as_tensor(np.concatenate([feed["self_obs"], feed["evader_obs"], feed["teammates"][:, :2].reshape(3, 8)], 1))
+    obs = torch.as_tensor(np.concatenate([feed["self_obs"], feed["evader_obs"],
+                                          feed["teammates"][:, :2].reshape(3, 8)], 1))
     with torch.no_grad():
         mu, sigma, *_ = team.nets[0].step(obs, *team.nets[0].init_state(3))
     np.testing.assert_allclose(padded[0], mu.numpy(), atol=1e-5)
