@@ -76,18 +76,22 @@ def _fault_run(policy_path, fault, at_s=1.5, horizon_s=4.0, **sections):
     state = {}
 
     def hook(r):
-        if "fault" not in state and r.pool.time >= at_s:
-            assert all(fw.state == Failsafe.ACTIVE for fw in r.pool.pool.robots), "robots not running before the fault"
-            state["fault"] = time.monotonic()
+        # the fault comes at the first frame from at_s on with every robot running (on a loaded machine a
+        # stall can trip the camera watchdog just before at_s: the robots run again a frame later)
+        if "fault" not in state and r.pool.time >= at_s and all(fw.state == Failsafe.ACTIVE
+                                                                for fw in r.pool.pool.robots):
+            state["fault"], state["fault_sim"] = time.monotonic(), r.pool.time
             fault(r)
         for i, fw in enumerate(r.pool.pool.robots):
             if "fault" in state and fw.state in (Failsafe.STOPPED, Failsafe.TRIPPED):
-                state.setdefault(i, (time.monotonic() - state["fault"], r.pool.time - at_s, fw.state))
+                state.setdefault(i, (time.monotonic() - state["fault"], r.pool.time - state["fault_sim"], fw.state))
     run.frame_hooks.append(hook)
     try:
         run.run(1)
     finally:
         run.close()
+    assert "fault" in state, "robots never all running from at_s on: " + "; ".join(
+        e.text for e in run.session.supervisor.supervisor.log[-8:])
     return state
 
 
