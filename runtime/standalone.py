@@ -8,8 +8,8 @@ supervisor computer's address; on one machine the same loopback endpoint) and wa
 The supervisor runs the episodes: it announces each START and waits (printing whom for)
 until every node has answered READY, then ends it on a tracked capture, after
 `pool.horizon_s` of camera time, or on E-stop, and starts the next, `run.episodes` in all;
-then it stops every robot and exits. The tracker tracks its camera paced to the frames'
-clock. Every node prints what it does; SIGINT or SIGTERM ends it (the supervisor's first
+then it stops every robot and exits; an episode whose tracker leaves the bus (its video
+ended) ends then. The tracker tracks its camera paced to the frames' clock. Every node prints what it does; SIGINT or SIGTERM ends it (the supervisor's first
 stops every robot, as an E-stop) and it exits within a second.
 """
 
@@ -164,6 +164,8 @@ def _run_episodes(supervisor: Supervisor, config: RuntimeConfig, stop: threading
                 ended = "E-stop"
             elif supervisor.captured:
                 ended = "capture"
+            elif "tracker" in supervisor.gone:
+                ended = "tracker gone (no more camera time)"
             elif supervisor.episode_t0 is not None and \
                     supervisor.stamp - supervisor.episode_t0 >= config.pool.horizon_s - 1e-9:
                 ended = "horizon"
