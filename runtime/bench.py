@@ -23,9 +23,12 @@ from .episodes import MockRun
 
 
 def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str = "", fps: float = 20.0,
-          on_session: Callable[[object], None] | None = None) -> dict:
-    """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader;
-    `on_session(session)` runs before the first frame (tools/bench_foxglove.py serves Foxglove there)."""
+          on_session: Callable[[object], None] | None = None, paced: bool = False,
+          on_frame: Callable[[int], None] | None = None) -> dict:
+    """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader, as fast as
+    possible or `paced` at `fps` (a frame every 1/fps s of wall time, as a live camera gives them);
+    `on_session(session)` runs before the first frame, `on_frame(k)` before frame k (tools/bench_foxglove.py
+    serves Foxglove there, and switches it on and off); "samples" holds (k, capture → serial write ms)."""
     config = mock_config(n_pursuers, policy={"pursuer": policy} if policy else {},
                          camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0, "camera_timeout_s": 1e6})
     run = MockRun(config, None, print_fn=lambda s: None)
@@ -61,8 +64,13 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
     for node in run.session.agents:
         node.on_command = commanded
     pool, session = run.pool, run.session
-    rows = []
+    rows, samples = [], []
+    start = time.monotonic()
     for k in range(frames + warmup):
+        if on_frame is not None:
+            on_frame(k)
+        if paced:
+            time.sleep(max(0.0, start + k / fps - time.monotonic()))
         if k % 100 == 0:
             pool.reset(k)
             session.supervisor.supervisor.start_episode(k // 100, k)
@@ -79,6 +87,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
             m = marks.pop(frame.timestamp)
         if ok and k >= warmup:
             rows.append((t_tracks - t_capture, max(m["commanded"]) - t_capture, max(m["written"]) - t_capture))
+            samples.append((k, 1000.0 * rows[-1][2]))
         pool.step()
     run.close()
     ms = np.array(rows) * 1000.0
@@ -87,7 +96,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
             "machine": f"{platform.machine()} {platform.processor() or ''} {_cpu()}".strip(),
             "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"),
             "stages": {name: {"p50": float(np.percentile(ms[:, i], 50)), "p99": float(np.percentile(ms[:, i], 99))}
-                       for i, name in enumerate(stages)}}
+                       for i, name in enumerate(stages)}, "samples": samples}
 
 
 def _cpu() -> str:

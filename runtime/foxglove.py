@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import queue
 import threading
 import time
@@ -50,6 +49,8 @@ DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
 JPEG_QUALITY = 80
 CIRCLE_POINTS = 48
 QUEUE_SIZE = 256  # enqueued messages and frames; beyond it a frame is dropped (and counted)
+DEFER_S = 0.015  # the view handles an item this long after it came: after the control path's p99 budget,
+                 # so that encoding runs between camera frames, not beside the agents' step
 IMAGE, CALIBRATION, TF, SCENE, LOG = "/camera/image", "/camera/calibration", "/tf", "/scene", "/log"
 POOL_FRAME, CAMERA_FRAME = "pool", "camera"
 
@@ -338,9 +339,13 @@ class FoxglovePublisher:
         with self._lock:
             self.sinks = [*self.sinks, sink]
 
+    def remove_sink(self, sink: Sink) -> None:
+        with self._lock:
+            self.sinks = [s for s in self.sinks if s is not sink]
+
     def put_message(self, msg: schemas.Message) -> None:
         """Enqueue a bus message (a bus callback: returns at once unless the worker is QUEUE_SIZE behind)."""
-        self._queue.put((msg, self.clock()))
+        self._queue.put((msg, self.clock(), time.monotonic() + DEFER_S))
 
     def put_frame(self, frame: Frame, *_) -> None:
         """Enqueue a camera frame (the camera loop: returns at once); dropped, and counted, while the worker
@@ -348,15 +353,16 @@ class FoxglovePublisher:
         if self._queue.qsize() > QUEUE_SIZE // 2:
             self.dropped_frames += 1
             return
-        self._queue.put((frame, self.clock()))
+        self._queue.put((frame, self.clock(), time.monotonic() + DEFER_S))
 
     def _work(self) -> None:
-        _lower_priority()
+        # Not niced: a lower-priority thread preempted while it holds the GIL would stall the agents.
         while True:
             item = self._queue.get()
             if item is None:
                 return
-            what, log_time = item
+            what, log_time, due = item
+            time.sleep(max(0.0, due - time.monotonic()))
             sinks = self.sinks
             try:
                 records = self._records(what, log_time, sinks)
@@ -383,14 +389,6 @@ class FoxglovePublisher:
         """Write what is queued, then stop the worker (the sinks stay open: their owners close them)."""
         self._queue.put(None)
         self._thread.join(timeout=10.0)
-
-
-def _lower_priority() -> None:
-    """Nice the calling thread (Linux: threads have their own nice value) so the control loop's threads win."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
-    except (AttributeError, OSError):
-        pass
 
 
 if __name__ == "__main__":  # python -m sharkswarm.runtime.foxglove > docs/foxglove-layout.json
