@@ -171,6 +171,14 @@ class FoxgloveView:
         return out
 
     # ---- bus messages -----------------------------------------------------------------
+    def topics_of(self, msg: schemas.Message) -> tuple[str, ...]:
+        """The Foxglove topics `message(msg)` writes."""
+        if isinstance(msg, schemas.Tracks):
+            return TF, SCENE
+        if isinstance(msg, schemas.Event):
+            return (LOG,)
+        return (robot_topics(msg.robot_id)[isinstance(msg, schemas.RobotTelemetry)],)
+
     def message(self, msg: schemas.Message, log_time: int) -> list[tuple[str, bytes]]:
         if isinstance(msg, schemas.Tracks):
             return self.tracks(msg, log_time)
@@ -381,8 +389,8 @@ class FoxglovePublisher:
             if not any(s.wants(IMAGE) for s in sinks):
                 return []  # nobody records or watches the camera: no JPEG encode
             return self.view.frame(what, log_time)
-        if not sinks:
-            return []
+        if not any(s.wants(t) for s in sinks for t in self.view.topics_of(what)):
+            return []  # e.g. the live server alone, no client subscribed: no conversion
         return self.view.message(what, log_time)
 
     def close(self) -> None:

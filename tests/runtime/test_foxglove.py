@@ -228,7 +228,7 @@ def test_a_sigkilled_run_recovers_into_a_file_the_standard_reader_opens(tmp_path
     assert main(["recover", str(out)]) == 0  # complete now: nothing to do
 
 
-def test_foxglove_addresses():
+def test_foxglove_addresses_and_topics():
     assert fx.parse_address("") == ("127.0.0.1", 8765)
     assert fx.parse_address(":9000") == ("127.0.0.1", 9000)
     assert fx.parse_address("0.0.0.0:9000") == ("0.0.0.0", 9000)
@@ -237,6 +237,13 @@ def test_foxglove_addresses():
         fx.parse_address("127.0.0.1:http")
     with pytest.raises(ValueError, match="out of range"):
         fx.parse_address(":70000")
+    config = mock_config(2)
+    view = fx.FoxgloveView(Team.from_config(config, 0.1), mock_calibration(mock_rig(config)), 0.3, 2.0)
+    assert view.topics_of(schemas.Command(0.0, 1, 0, 1.0, 0.0)) == ("/robots/1/command",)
+    assert view.topics_of(schemas.RobotTelemetry(0.0, 2, 1.0, 0.0, 0, 1, 7.4)) == ("/robots/2/telemetry",)
+    for msg in (schemas.Command(0.0, 1, 0, 1.0, 0.0), schemas.RobotTelemetry(0.0, 2, 1.0, 0.0, 0, 1, 7.4),
+                schemas.Event(0.0, schemas.EventKind.STOP, -1, "x"), schemas.Tracks(0.0, 0, ())):
+        assert [t for t, _ in view.message(msg, 0)] == list(view.topics_of(msg))
     server = fx.LiveServer([fx.LOG], port=0)
     try:
         with pytest.raises(OSError, match=f"127.0.0.1:{server.port}"):
