@@ -93,13 +93,15 @@ def _run(args) -> None:
     def say(text: str) -> None:
         (display.print if display is not None else print)(text)
 
-    run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
-    session, supervisor = run.session, run.session.supervisor.supervisor
     if args.foxglove is not None:
         from .foxglove import parse_address
 
+        foxglove_address = parse_address(args.foxglove)  # a bad address fails before anything starts
+    run = MockRun(config, out, print_fn=say) if config.is_mock else LiveRun(config, out, print_fn=say)
+    session, supervisor = run.session, run.session.supervisor.supervisor
+    if args.foxglove is not None:
         try:
-            live = session.serve_foxglove(*parse_address(args.foxglove))
+            live = session.serve_foxglove(*foxglove_address)
         except Exception:
             run.close()
             raise

@@ -237,6 +237,7 @@ def test_foxglove_addresses_and_topics():
         fx.parse_address("127.0.0.1:http")
     with pytest.raises(ValueError, match="out of range"):
         fx.parse_address(":70000")
+    assert main(["run", "--mock", "--foxglove", "127.0.0.1:http"]) == 2  # before any node starts
     config = mock_config(2)
     view = fx.FoxgloveView(Team.from_config(config, 0.1), mock_calibration(mock_rig(config)), 0.3, 2.0)
     assert view.topics_of(schemas.Command(0.0, 1, 0, 1.0, 0.0)) == ("/robots/1/command",)
