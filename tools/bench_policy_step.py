@@ -127,9 +127,10 @@ def main() -> None:
     parser.add_argument("--baseline", help="another step graph (.onnx) to time in the same run")
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--horizon", type=int, default=60, help="history length of the recompute")
+    parser.add_argument("--core", type=int, help="CPU to pin to (default: the first this process may use)")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0] if args.core is None else args.core})
     torch.set_num_threads(1)
     team = load_policy(args.policy) if args.policy else TeamPolicy(PolicyConfig()).eval()
     net = team.nets[0]
@@ -141,7 +142,7 @@ def main() -> None:
         if args.baseline:
             graphs = {"baseline graph": Path(args.baseline), **graphs}
         print(f"policy step latency, {platform.machine()} {platform.processor() or ''}, one core, one intra-op "
-              f"thread; torch {torch.__version__}, onnxruntime {ort.__version__}; L = {net.config.window}, "
+              f"thread (CPU {sorted(os.sched_getaffinity(0))}); torch {torch.__version__}, onnxruntime {ort.__version__}; L = {net.config.window}, "
               f"hidden {net.config.hidden}; load average {os.getloadavg()[0]:.1f}; "
               f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC\n")
         print("| graph | nodes | after onnxruntime optimisation |\n|---|---|---|")
