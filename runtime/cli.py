@@ -149,11 +149,19 @@ def _check(args) -> None:
 
 
 def _node(args) -> None:
+    """Run one node; once it has stopped cleanly (every robot stopped, bus and port closed) the process
+    ends at once: interpreter finalization (Zenoh's runtime, onnxruntime) took 0.2–1.4 s on the loaded
+    2-core machine, past the second a node has to exit after SIGINT."""
+    import os
+
     from .config import load_config
     from .standalone import run_node
 
     run_node(args.kind, load_config(args.config), args.robot, without_radio=args.without_radio,
              print_fn=lambda text: print(text, flush=True))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _replay(args) -> int:
