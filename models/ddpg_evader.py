@@ -60,6 +60,7 @@ class EvaderTrainConfig:
     steps: int = 6000  # lockstep steps of the B worlds
     horizon: int = 60  # control steps per episode (30 s)
     learning_starts: int = 300  # lockstep steps of uniform random actions before learning
+    critic_warmup: int = 0  # then this many lockstep steps updating the critic only (a started actor keeps its skill)
     buffer_size: int = 300_000
     batch_size: int = 256
     updates_per_step: int = 4
@@ -85,9 +86,9 @@ class EvaderTrainConfig:
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not (0 < self.gamma < 1 and 0 < self.tau <= 1 and self.actor_lr > 0 and self.critic_lr > 0
-                and self.exploration_noise >= 0 and self.learning_starts >= 0):
+                and self.exploration_noise >= 0 and self.learning_starts >= 0 and self.critic_warmup >= 0):
             raise ValueError("need 0 < gamma < 1, 0 < tau <= 1, learning rates > 0, exploration_noise >= 0, "
-                             "learning_starts >= 0")
+                             "learning_starts >= 0, critic_warmup >= 0")
         if not self.pursuers:
             raise ValueError("pursuers must name at least one opponent")
 
@@ -346,8 +347,9 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
             for _ in range(cfg.updates_per_step):
                 batch = buffer.sample(cfg.batch_size, rng)
                 critic_loss = critic_step(critic, critic_opt, actor_target, critic_target, batch, cfg.gamma)
-                actor_q = actor_step(actor, actor_opt, critic, batch[0])
-                soft_update(actor, actor_target, cfg.tau)
+                if step > cfg.learning_starts + cfg.critic_warmup:
+                    actor_q = actor_step(actor, actor_opt, critic, batch[0])
+                    soft_update(actor, actor_target, cfg.tau)
                 soft_update(critic, critic_target, cfg.tau)
         if step % cfg.eval_every == 0 or step == cfg.steps:
             actor.eval()

@@ -143,3 +143,15 @@ def test_bad_evader_files_and_names(tmp_path):
     with pytest.raises(ValueError, match="not a sharkswarm-ddpg-evader"):
         torch.save({"x": 1}, tmp_path / "x.pt")
         dd.load_evader(tmp_path / "x.pt")
+
+
+def test_critic_warmup_keeps_a_started_actor(tmp_path):
+    torch.manual_seed(1)
+    start = dd.Actor(hidden=16)
+    dd.save_evader(start, tmp_path / "start.pt")
+    cfg = dd.make_evader_config(["steps=12", "learning_starts=0", "critic_warmup=100", "eval_every=12",
+                                 "eval_episodes=2", "envs=2", "batch_size=8", "buffer_size=100", "hidden=16",
+                                 "horizon=6", f"init_evader={tmp_path / 'start.pt'}"])
+    dd.train_evader(cfg, tmp_path / "run", progress=False)
+    trained, _ = dd.load_evader(tmp_path / "run" / "evader.pt")
+    assert all(torch.equal(v, trained.state_dict()[k]) for k, v in start.state_dict().items())
