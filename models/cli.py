@@ -40,16 +40,25 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
-    """MAGRPO training (needs the train extra: torch)."""
+def _training_module(name: str, threads: int = 0):
+    """models/<name>.py, with torch on `threads` CPU threads (0: torch's default); ValueError without the
+    train extra (torch, onnx)."""
+    import importlib
+
     try:
         import torch
 
-        from . import magrpo
+        module = importlib.import_module(f"{__package__}.{name}")
     except ImportError as err:
-        raise ValueError(f"training needs torch (pip install 'sharkswarm[train]'): {err}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
+        raise ValueError(f"{name} needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
+    if threads:
+        torch.set_num_threads(threads)
+    return module
+
+
+def cmd_train(args) -> int:
+    """MAGRPO training (needs the train extra: torch)."""
+    magrpo = _training_module("magrpo", args.threads)
     config = magrpo.make_config(args.preset, args.config, args.overrides)
     figures = magrpo.train(config, args.out, resume=not args.fresh, progress=not args.quiet)
     print(f"trained {figures['updates']} updates in {figures['wall_s']:.0f} s; policy: {args.out}/policy.pt, "
@@ -59,11 +68,7 @@ def cmd_train(args) -> int:
 
 def cmd_export(args) -> int:
     """The policy as a recurrent ONNX step graph with its model card (needs the train extra)."""
-    try:
-        from .export import export_policy
-    except ImportError as err:
-        raise ValueError(f"export needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
-    card = export_policy(args.checkpoint, args.out, pursuer_index=args.pursuer_index,
+    card = _training_module("export").export_policy(args.checkpoint, args.out, pursuer_index=args.pursuer_index,
                          eval_episodes=args.eval_episodes, seed=args.seed)
     print(f"exported {card.variant} {card.role} policy to {args.out} (team sizes {card.team_sizes}, "
           f"dt {card.dt} s, history L = {card.history_length})")
@@ -76,14 +81,7 @@ def cmd_export(args) -> int:
 
 def cmd_train_evader(args) -> int:
     """DDPG training of the learned evader (needs the train extra: torch)."""
-    try:
-        import torch
-
-        from . import ddpg_evader
-    except ImportError as err:
-        raise ValueError(f"training needs torch (pip install 'sharkswarm[train]'): {err}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    ddpg_evader = _training_module("ddpg_evader", args.threads)
     config = ddpg_evader.make_evader_config(args.overrides)
     figures = ddpg_evader.train_evader(config, args.out, resume=not args.fresh, progress=not args.quiet)
     print(f"trained {figures['steps']} steps in {figures['wall_s']:.0f} s; best mean capture rate "
@@ -93,11 +91,7 @@ def cmd_train_evader(args) -> int:
 
 def cmd_export_evader(args) -> int:
     """The learned evader as an ONNX graph with its model card (needs the train extra)."""
-    try:
-        from .ddpg_evader import export_evader
-    except ImportError as err:
-        raise ValueError(f"export needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
-    card = export_evader(args.evader_file, args.out, eval_episodes=args.eval_episodes, seed=args.seed)
+    card = _training_module("ddpg_evader").export_evader(args.evader_file, args.out, eval_episodes=args.eval_episodes, seed=args.seed)
     print(f"exported the learned evader to {args.out}")
     for pursuer, rate in card.evaluation.get("capture_rate", {}).items():
         print(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")

@@ -33,6 +33,7 @@ ROWS = {
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
     "one_group": ("scratch", ["groups=1"]),
+    "no_learned_evader": ("scratch", ["evader=mixed"]),
     # readings the paper leaves open
     "episode_return": ("scratch", ["returns=episode"]),
     "applied_logp": ("scratch", ["action_logp=applied"]),
