@@ -76,7 +76,9 @@ class EvaderTrainConfig:
     seed: int = 1
     eval_every: int = 500  # lockstep steps between evaluations
     eval_episodes: int = 200
-    init_evader: str = ""  # start from this evader file's weights (self-play rounds); "" = fresh
+    # start from an evader file's actor, or a run's checkpoint.pt (actor, critic, targets and optimisers:
+    # a self-play round continues that run against new opponents, with a fresh replay buffer); "" = fresh
+    init_evader: str = ""
 
     def __post_init__(self) -> None:
         WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon)
@@ -282,12 +284,20 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     actor, critic = Actor(cfg.hidden), Critic(cfg.hidden)
-    if cfg.init_evader:
-        start_actor, _ = load_evader(cfg.init_evader)
-        actor.load_state_dict(start_actor.state_dict())
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr)
+    learners = ((actor, "actor"), (critic, "critic"), (actor_target, "actor_target"),
+                (critic_target, "critic_target"), (actor_opt, "actor_opt"), (critic_opt, "critic_opt"))
+    if cfg.init_evader:
+        start = torch.load(cfg.init_evader, map_location="cpu", weights_only=False) \
+            if Path(cfg.init_evader).is_file() else None
+        if isinstance(start, dict) and "critic" in start:  # a run's checkpoint: continue its learners
+            for module, key in learners:
+                module.load_state_dict(start[key])
+        else:  # an evader file: its actor
+            for module in (actor, actor_target):
+                module.load_state_dict(load_evader(cfg.init_evader)[0].state_dict())
     buffer = ReplayBuffer(cfg.buffer_size)
     ckpt_path, log_path = out / "checkpoint.pt", out / "log.csv"
     step, best, cpu_before, episode = 0, float("inf"), 0.0, 0
@@ -296,8 +306,7 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
         if {**ckpt["config"], "steps": cfg.steps} != cfg.to_dict():  # only `steps` may grow (a longer run)
             raise ValueError(f"checkpoint {str(ckpt_path)!r} was trained with another config; use a new --out "
                              "(only steps may change on resuming)")
-        for module, key in ((actor, "actor"), (critic, "critic"), (actor_target, "actor_target"),
-                            (critic_target, "critic_target"), (actor_opt, "actor_opt"), (critic_opt, "critic_opt")):
+        for module, key in learners:
             module.load_state_dict(ckpt[key])
         buffer, rng = ckpt["buffer"], ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])

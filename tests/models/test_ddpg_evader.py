@@ -105,6 +105,13 @@ def test_tiny_training_resumes_exports_and_runs_as_learned(tmp_path):
         dd.train_evader(dd.make_evader_config(overrides + ["seed=2"]), tmp_path / "run", progress=False)
     dd.train_evader(dd.make_evader_config(overrides + ["steps=60"]), tmp_path / "run", progress=False)  # longer
     assert [int(r["step"]) for r in csv.DictReader((tmp_path / "run" / "log.csv").open())] == [20, 40, 60]
+    # a self-play round continues the run's learners (actor, critic, targets) against other opponents
+    round2 = dd.make_evader_config(overrides + [f"init_evader={tmp_path / 'run' / 'checkpoint.pt'}",
+                                                "learning_starts=0", "critic_warmup=100", "pursuers=intercept"])
+    dd.train_evader(round2, tmp_path / "round2", progress=False)
+    last = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["actor"]
+    continued = dd.load_evader(tmp_path / "round2" / "evader.pt")[0].state_dict()
+    assert all(torch.equal(v, continued[k]) for k, v in last.items())  # warm-up: the actor as the run left it
     card = dd.export_evader(tmp_path / "run" / "best.pt", tmp_path / "evader.onnx", eval_episodes=4)
     assert card.role == "evader" and card.observation["layout"] == "evader-v1"
     assert set(card.evaluation["capture_rate"]) == {"intercept", "pure_pursuit"}
