@@ -300,19 +300,20 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
 
 
 def mcap_damage(path: str | Path) -> str | None:
-    """What is wrong with an MCAP file (missing, not MCAP, cut short, a damaged message), or None."""
+    """What is wrong with an MCAP file (missing, not MCAP, cut short, a chunk failing its CRC, a damaged
+    message), or None."""
     path = Path(path)
     if not path.is_file():
         return f"{path}: missing"
     with open(path, "rb") as stream:
         try:
-            for _ in make_reader(stream).iter_messages(log_time_order=False):
+            for _ in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False):
                 pass
         except Exception as err:  # noqa: BLE001 - any reader failure is a damaged file
             stream.seek(0)
             count = 0
             try:
-                for _ in NonSeekingReader(stream).iter_messages(log_time_order=False):
+                for _ in NonSeekingReader(stream, validate_crcs=True).iter_messages(log_time_order=False):
                     count += 1
             except Exception as inner:  # noqa: BLE001
                 if count == 0:

@@ -103,7 +103,7 @@ def test_observations_from_the_card_give_the_runtime_actions(layout, tmp_path):
     for k in range(12):
         vel = rng.normal(0, 0.1, (n + 1, 2))
         pos, heading = pos + 0.5 * vel, heading + rng.normal(0, 0.3, n + 1)
-        runtime_mu = batch.step(0.5 * k, k == 0, pos[None], vel[None], heading[None])
+        runtime_mu = batch.step(0, 0.5 * k, pos[None], vel[None], heading[None])
         robots = [(*pos[i], heading[i], *vel[i]) for i in range(n + 1)]
         rows = [card_observation(layout, robots, i) for i in range(n)]
         feed = {name: np.stack([r[j] for r in rows]).astype(np.float32 if j < 3 else bool)
