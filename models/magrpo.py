@@ -477,9 +477,11 @@ def plot_log(csv_path: Path, png_path: Path) -> None:
         ax.plot(x, series(key), lw=0.8)
         ax.set_title(title, fontsize=9)
     ax = axes.flat[7]
-    for term in REWARD_TERMS:
-        ax.plot(x, series(f"var_share_{term}"), lw=0.8, label=term)
-    ax.set_title("share of within-group return variance", fontsize=9)
+    window = max(1, min(25, len(rows) // 10))
+    for term in REWARD_TERMS:  # a running mean: single updates swing between 0 and 1
+        shares = np.convolve(np.nan_to_num(series(f"var_share_{term}")), np.ones(window) / window, mode="valid")
+        ax.plot(x[window - 1:], shares, lw=0.8, label=term)
+    ax.set_title(f"share of within-group return variance ({window}-update mean)", fontsize=9)
     ax.legend(fontsize=7)
     ax = axes.flat[8]
     for key in (k for k in rows[0] if k.startswith("eval_")):
