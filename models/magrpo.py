@@ -5,12 +5,22 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
   1. sample `groups` initial states; each is copied into G environments (a GRPO group),
   2. roll out T steps with the pursuers' policy, actions a ~ N(μ, σ² + ν²) (ν: exploration
      noise annealed linearly 0.5 → 0), clipped to [−α, α]² by the world,
-  3. per-agent mean episode return R_g^i = Σ_t r_t^i / T (Algorithm 1),
+  3. per-agent mean episode return R_g^i = Σ_t r_t^i / T (Algorithm 1) — or, with
+     `returns = "reward_to_go"`, the per-step R_g,t^i = Σ_{t' ≥ t} r_t'^i / T,
   4. group-normalised advantage A = (R − mean) / (std + τ) (Eq. 5), in one of two readings:
        "env"   — for each agent i across the G environments of its group (the paper's equation)
        "agent" — across the N agents within each environment (the paper's abstract),
+     (with rewards-to-go at each step t separately),
   5. K epochs of PPO-clip (Eq. 6) against the frozen old policy, Adam, gradient-norm clipping;
-     no value network, no GAE, every step of an agent's trajectory shares its advantage.
+     no value network, no GAE; with episode returns every step of an agent's trajectory shares
+     its advantage. The ratio ρ is taken on the sampled action, or (`action_logp = "applied"`)
+     on the action clipped to [−α, α]² as the world applies it.
+
+Each update also logs why it learns or not: every reward term's share of the within-group
+return variance that step 4 ranks (`variance_shares`), the pursuers' mean speed, the fraction
+of training episodes that capture, the CPU time, and at each evaluation the success against
+every evader of `eval_evaders`. Presets: `paper` (the paper's numbers), `scratch` (the
+from-scratch recipe, docs/results.md), `default` (the planner-cloning recipe below), `tiny`.
 
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
