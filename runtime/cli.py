@@ -96,6 +96,7 @@ def _run(args) -> None:
 
     from .episodes import MockRun
     from .live import LiveRun
+    from .security import rejections
     from .status import EstopKeys, StatusBoard, StatusDisplay
 
     config = _config(args)
@@ -131,7 +132,8 @@ def _run(args) -> None:
     board = StatusBoard({i: "evader" if i == run.team.evader_id else "pursuer" for i in run.team.ids})
     session.tracker.on_tracks = board.tracked
     session.radio.bridge.on_written = board.written
-    display = StatusDisplay(lambda: board.snapshot(session.radio.bridge, supervisor)).start()
+    display = StatusDisplay(lambda: board.snapshot(session.radio.bridge, supervisor,
+                                                   lambda: rejections(session)["bus_messages"])).start()
 
     def estop(why: str) -> None:
         supervisor.estop(why)

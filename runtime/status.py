@@ -53,7 +53,7 @@ class StatusSnapshot:
     robots: tuple[RobotStatus, ...]
     estopped: bool  # latched by the supervisor or at the radio bridge
     interventions: dict[str, int]
-    rejected: dict[str, int] = field(default_factory=dict)  # RF frames by reason, ignored control events
+    rejected: dict[str, int] = field(default_factory=dict)  # RF frames and bus payloads by reason, ignored control events
 
 
 def _num(value: float | None, fmt: str) -> str:
@@ -124,8 +124,9 @@ class StatusBoard:
             return 0.0
         return (len(frames) - 1) / (frames[-1] - frames[0])
 
-    def snapshot(self, bridge, supervisor) -> StatusSnapshot:
-        """The current status from the board, the radio bridge and the supervisor."""
+    def snapshot(self, bridge, supervisor, bus_rejected: Callable[[], dict] | None = None) -> StatusSnapshot:
+        """The current status from the board, the radio bridge and the supervisor; `bus_rejected()`: bus
+        payloads the nodes dropped, by reason (runtime/security.py `rejections`)."""
         with self._lock:
             tracks = self.tracks
             latency = {i: (float(np.percentile(d, 50)), float(np.percentile(d, 99))) if d else None
@@ -146,6 +147,8 @@ class StatusBoard:
         episode = None if supervisor.start is None else supervisor.start.episode
         rejected = {f"rf {k}": v for k, v in bridge.link.rejected.items()}
         rejected.update((k, v) for k, v in bridge.counts.items() if k.startswith("ignored"))
+        if bus_rejected is not None:
+            rejected.update((f"bus {k}", v) for k, v in bus_rejected().items())
         return StatusSnapshot(episode, 0.0 if tracks is None else tracks.stamp, self.fps(), tuple(robots),
                               supervisor.estopped or bridge.estopped, dict(supervisor.interventions), rejected)
 

@@ -51,13 +51,13 @@ def test_board_measures_capture_to_serial_write_latency():
                                  "counts": {"forwarded": 9, "ignored ESTOP (from agent-1)": 1}})()
     supervisor = type("Supervisor", (), {"estopped": False, "interventions": {},
                                          "start": EpisodeStart(2, 7, "run")})()
-    snap = board.snapshot(bridge, supervisor)
+    snap = board.snapshot(bridge, supervisor, lambda: {"not a Command": 3})
     r0, r1 = snap.robots
     assert r0.track == "tracking" and r0.command == (1.0, 0.0) and abs(r0.latency_ms[1] - 8.0) < 1e-6
     assert r1.track == "lost" and r1.latency_ms is None and r1.link_age_s is None
     assert snap.camera_s == 0.45 and snap.episode == 2 and (r0.link_stale, r1.link_stale) == (False, True)
-    assert snap.rejected == {"rf mac": 2, "ignored ESTOP (from agent-1)": 1}
-    assert "rejected: ignored ESTOP (from agent-1) 1, rf mac 2" in render_table(snap)
+    assert snap.rejected == {"rf mac": 2, "ignored ESTOP (from agent-1)": 1, "bus not a Command": 3}
+    assert "rejected: bus not a Command 3, ignored ESTOP (from agent-1) 1, rf mac 2" in render_table(snap)
 
 
 class _Terminal(io.StringIO):
