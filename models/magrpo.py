@@ -97,6 +97,7 @@ class TrainConfig:
     action_logp: str = "sampled"
     epochs: int = 4  # K
     lr: float = 1e-3
+    anneal_lr: bool = False  # lr falls linearly to 0 over the updates (as CleanRL's PPO); False: constant
     clip: float = 0.2  # ε
     max_grad_norm: float = 0.5
     tau: float = 1e-4  # τ of Eq. 5
@@ -576,6 +577,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         tick = time.perf_counter()
         frac = update / max(cfg.updates - 1, 1)
         noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing 0.5 → 0
+        if cfg.anneal_lr:
+            for group in optimizer.param_groups:
+                group["lr"] = cfg.lr * (1.0 - update / cfg.updates)
         team.eval()
         batch, returns, diagnostics, evader = collect(team, cfg, update, noise_std)
         advantages, zero_std = group_advantages(returns, cfg)

@@ -37,6 +37,7 @@ ROWS = {
     # readings the paper leaves open
     "episode_return": ("scratch", ["returns=episode"]),
     "applied_logp": ("scratch", ["action_logp=applied"]),
+    "anneal_lr": ("scratch", ["anneal_lr=true"]),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 

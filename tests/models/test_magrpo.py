@@ -273,3 +273,23 @@ def test_training_against_the_learned_evader_records_its_graph(tmp_path):
     assert graphs == {"learned": hashlib.sha256(SHIPPED_EVADER.read_bytes()).hexdigest()}
     with pytest.raises(ValueError, match="unknown evader"):
         make_config("tiny", overrides=["evader=heuristic+ddpg"])
+
+
+def test_annealed_learning_rate_falls_linearly(tmp_path):
+    from sharkswarm.models import magrpo
+
+    seen = []
+    step = torch.optim.Adam.step
+
+    def spy(self, *args, **kwargs):
+        seen.append(self.param_groups[0]["lr"])
+        return step(self, *args, **kwargs)
+
+    cfg = make_config("tiny", overrides=["anneal_lr=true", "lr=0.003", "updates=3"])
+    torch.optim.Adam.step = spy
+    try:
+        magrpo.train(cfg, tmp_path, progress=False)
+    finally:
+        torch.optim.Adam.step = step
+    per_update = seen[:: cfg.epochs]
+    assert per_update == pytest.approx([0.003, 0.002, 0.001])
