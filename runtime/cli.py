@@ -162,6 +162,7 @@ def _run(args) -> None:
 def _check(args) -> None:
     from .agents import load_checked_policy
     from .config import ConfigError, check_devices, load_config
+    from .live import check_camera_calibration
     from .tracking import load_calibration
 
     config = load_config(args.config)
@@ -169,6 +170,8 @@ def _check(args) -> None:
         policy = load_checked_policy(config)
         check_devices(config)
         load_calibration(config)
+        if not config.is_mock:
+            check_camera_calibration(config)  # the reference markers where the calibration puts them
     except (ConfigError, CalibrationError) as err:
         raise ConfigError(f"{args.config}: {err}") from None
     print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+from sharkswarm.calibration import CalibrationError
+from sharkswarm.calibration.pool import check_calibration
 from sharkswarm.vision import open_source
 
 from .agents import load_checked_policy
@@ -28,7 +30,7 @@ from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .security import open_radio_link, rejections
 from .session import Session
 from .team import Team, nearest_pursuer, tracked_capture
-from .tracking import Pacer
+from .tracking import Pacer, load_calibration, marker_config
 
 
 class RadioLinkError(ConfigError):
@@ -72,6 +74,20 @@ def open_radio(config: RuntimeConfig, without_radio: bool = False) -> SerialLink
     return link
 
 
+def check_camera_calibration(config: RuntimeConfig) -> dict[int, float]:
+    """ConfigError unless the camera's first frames see the reference markers where camera.calibration puts
+    them (calibration/pool.py `check_calibration`: another camera's calibration, or a camera that moved);
+    the per-marker RMS errors (px) otherwise. Reads the source through its own opening of it."""
+    source = open_source(config.camera_spec(), fps=config.camera.fps)
+    try:
+        return check_calibration(source, load_calibration(config), marker_config(config),
+                                 what=f"camera.source {config.camera.source!r}")
+    except CalibrationError as err:
+        raise ConfigError(f"camera.calibration: {err}") from None
+    finally:
+        source.close()
+
+
 class LiveRun:
     """Camera source, serial link and every node of a session; `run()` runs one trial."""
 
@@ -85,6 +101,7 @@ class LiveRun:
         self.stop_requested: str | None = None
         self.result: TrialResult | None = None
         self.frames: FrameRecorder | None = None  # opened at the first frame (its size)
+        check_camera_calibration(config)
         self.source = open_source(config.camera_spec(), fps=config.camera.fps)
         try:
             link = open_radio(config, without_radio)

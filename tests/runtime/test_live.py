@@ -73,6 +73,24 @@ def test_live_run_on_a_recorded_video_and_a_serial_radio(recorded, tmp_path, pol
     assert report.identical, report.text()
 
 
+def test_a_live_run_refuses_a_calibration_from_another_camera(recorded, policy_path, capsys):
+    import dataclasses
+
+    rig = mock_rig(mock_config(2))
+    mock_calibration(dataclasses.replace(rig, tilt_deg=rig.tilt_deg + 9.0)).save(recorded / "tilted.json")
+    config = _live_config(recorded, policy_path, "absent", camera={"source": "recorded/camera.mkv",
+                                                                   "calibration": "tilted.json"})
+    out = recorded / "wrong-calibration"
+    assert main(["run", "--config", str(config), "--out", str(out), "--without-radio"]) == 2
+    err = capsys.readouterr().err
+    assert "camera.calibration: the calibration does not fit camera.source 'recorded/camera.mkv'" in err, err
+    assert "Traceback" not in err and not (out / "summary.json").exists()
+    with_port = _live_config(recorded, policy_path, "/dev/null", camera={"source": "recorded/camera.mkv",
+                                                                        "calibration": "tilted.json"})
+    assert main(["check", "--config", str(with_port)]) == 2  # a character device passes the port check
+    assert "camera.calibration: the calibration does not fit" in capsys.readouterr().err
+
+
 def test_live_run_needs_a_camera(tmp_path):
     assert main(["run", "--config", str(tmp_path / "missing.toml")]) == 2
 
