@@ -84,6 +84,7 @@ def test_split_deployment_on_loopback_runs_an_episode_to_capture(tmp_path, polic
         pytest.skip(f"the recorded episode ended without a tracked capture ({result.line()})")
     mock_calibration(mock_rig(mock)).save(tmp_path / "pool.json")
     firmware = SimulatedPool(Team.from_config(mock, run.dt).world, failsafe_timeout=3.0)
+    firmware.keys.save(tmp_path / "rf-keys")  # radio.keys (default "rf-keys"): the robots' keys, next to the config
     radio = MockRadio(firmware)
     firmware.start()
     endpoint = free_endpoint()
