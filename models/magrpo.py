@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..sim.evaders import check_evader, make_evader
+from ..sim.evaders import check_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
@@ -323,8 +323,8 @@ def provenance(cfg: TrainConfig) -> dict:
     sha256 of every learned evader's graph it trains or is evaluated against."""
     import hashlib
 
-    graphs = {name: make_evader(name).path for name in {*training_evaders(cfg), *cfg.eval_evaders}
-              if name.startswith("learned")}
+    graphs = {name: learned_evader_graph(name) for name in {*training_evaders(cfg), *cfg.eval_evaders}
+              if learned_evader_graph(name) is not None}
     return {"config": cfg.to_dict(), "code_version": code_version(),
             "evader_graphs": {name: hashlib.sha256(path.read_bytes()).hexdigest() for name, path in graphs.items()}}
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .motion import ACTION_BOUND, wrap_angle
+from .observation import EVADER_LAYOUT, evader_observations
 from .rng import BatchRng
 from .steering import steer
 
@@ -124,8 +125,6 @@ class LearnedEvader:
     def __init__(self, path: str | Path = SHIPPED_EVADER):
         import onnxruntime as ort
 
-        from .observation import EVADER_LAYOUT
-
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"learned evader graph {str(path)!r} does not exist")
@@ -149,8 +148,6 @@ class LearnedEvader:
         pass
 
     def act(self, world) -> np.ndarray:
-        from .observation import evader_observations
-
         s = world.state
         obs = evader_observations(s.pos, s.vel, s.heading, world.config.n_pursuers).astype(np.float32)
         (action,) = self.session.run(["action"], {"evader_obs": obs})
@@ -165,6 +162,12 @@ def check_evader(name: str) -> str:
     if name not in EVADERS and not name.startswith(LearnedEvader.name + ":"):
         raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)} or 'learned:PATH'")
     return name
+
+
+def learned_evader_graph(name: str) -> Path | None:
+    """The graph file a learned evader's name stands for ("learned": the shipped one); None for the others."""
+    kind, _, path = check_evader(name).partition(":")
+    return Path(path) if path else SHIPPED_EVADER if kind == LearnedEvader.name else None
 
 
 def make_evader(name: str):
