@@ -96,6 +96,7 @@ class TrainConfig:
     # the world "applied" (clipped to [−α, α]², which is also what is stored and replayed)
     action_logp: str = "sampled"
     epochs: int = 4  # K
+    minibatches: int = 1  # gradient steps per epoch, each on a random 1/minibatches of the environments
     lr: float = 1e-3
     anneal_lr: bool = False  # lr falls linearly to 0 over the updates (as CleanRL's PPO); False: constant
     clip: float = 0.2  # ε
@@ -150,10 +151,13 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         if self.advantage not in ("env", "agent"):
             raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
-        for name in ("group_size", "groups", "updates", "epochs", "eval_episodes", "eval_horizon", "bc_envs",
-                     "bc_updates", "bc_batch"):
+        for name in ("group_size", "groups", "updates", "epochs", "minibatches", "eval_episodes", "eval_horizon",
+                     "bc_envs", "bc_updates", "bc_batch"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.minibatches > self.group_size * self.groups:
+            raise ValueError(f"minibatches ({self.minibatches}) must not exceed the environments per update "
+                             f"(group_size × groups = {self.group_size * self.groups})")
         if self.group_size < 2 and self.advantage == "env":
             raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
         if not (self.lr > 0 and self.bc_lr > 0 and 0 < self.clip < 1 and self.tau > 0
@@ -426,23 +430,27 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
-    """Algorithm 1, lines 13–19: K epochs of PPO-clip against the frozen old policy (Eq. 6)."""
-    obs, actions, old_logp, mask = batch["obs"], batch["actions"], batch["old_logp"], batch["mask"]
+    """Algorithm 1, lines 13–19: K epochs of PPO-clip against the frozen old policy (Eq. 6), each epoch
+    in `minibatches` gradient steps over a random partition of the environments (whole trajectories)."""
     adv = advantages[..., None] if advantages.ndim == 2 else advantages  # (B, N): shared by a trajectory's steps
-    count = mask.sum()
+    b = batch["obs"].shape[0]
     stats = {}
     for _ in range(cfg.epochs):
-        dist = gaussian(*team(obs), noise_std)
-        logp = dist.log_prob(actions).sum(-1)
-        log_ratio = logp - old_logp
-        ratio = log_ratio.exp()  # ρ_{g,t}^i
-        surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
-        loss = -(surrogate * mask).sum() / count
-        optimizer.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(team.parameters(), cfg.max_grad_norm)
-        optimizer.step()
-        with torch.no_grad():
+        # one minibatch: the whole batch, in order (no random draw, so K full-batch epochs stay as they were)
+        for envs in [slice(None)] if cfg.minibatches == 1 else torch.randperm(b).tensor_split(cfg.minibatches):
+            obs, actions, old_logp, mask = (batch[k][envs] for k in ("obs", "actions", "old_logp", "mask"))
+            count = mask.sum()
+            dist = gaussian(*team(obs), noise_std)
+            logp = dist.log_prob(actions).sum(-1)
+            log_ratio = logp - old_logp
+            ratio = log_ratio.exp()  # ρ_{g,t}^i
+            surrogate = torch.min(ratio * adv[envs], ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv[envs])
+            loss = -(surrogate * mask).sum() / count
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(team.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+        with torch.no_grad():  # the last minibatch of the last epoch
             stats = dict(objective=-loss.item(),
                          approx_kl=(((ratio - 1) - log_ratio) * mask).sum().item() / count.item(),
                          clip_fraction=(((ratio - 1).abs() > cfg.clip).float() * mask).sum().item() / count.item(),

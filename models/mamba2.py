@@ -156,6 +156,14 @@ class Mamba2(nn.Module):
         a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
         return x, b, c, dt, a
 
+    def _causal_conv(self, xbc: Tensor) -> Tensor:
+        """The depthwise conv over (B, conv_dim, d_conv − 1 + L) → (B, conv_dim, L) as d_conv shifted
+        products: the same sums as F.conv1d, without its slow depthwise backward on CPU."""
+        length = xbc.shape[-1] - self.d_conv + 1
+        weight = self.conv1d.weight[:, 0]  # (conv_dim, d_conv)
+        out = sum(xbc[..., k:k + length] * weight[:, k, None] for k in range(self.d_conv))
+        return out if self.conv1d.bias is None else out + self.conv1d.bias[:, None]
+
     def forward(self, u: Tensor, state: tuple[Tensor, Tensor] | None = None,
                 return_state: bool = True) -> tuple[Tensor, tuple[Tensor, Tensor] | None]:
         """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state
@@ -167,7 +175,7 @@ class Mamba2(nn.Module):
         # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state.
         xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)  # (B, conv_dim, d_conv − 1 + L)
         new_conv_state = xbc[:, :, -self.d_conv:]
-        xbc = F.silu(F.conv1d(xbc, self.conv1d.weight, self.conv1d.bias, groups=self.conv_dim)).transpose(1, 2)
+        xbc = F.silu(self._causal_conv(xbc)).transpose(1, 2)
         x, b, c, dt, a = self._ssm_inputs(xbc, dt)
         y, new_ssm_state = ssd(x * dt[..., None], (dt * a).to(x.dtype), b, c, self.chunk_size, ssm_state)
         y = (y + x * self.D[:, None]).flatten(-2)

@@ -107,6 +107,21 @@ class Attention(nn.Module):
         weights = scores.masked_fill(~valid[:, None, :], -torch.inf).softmax(-1)
         return self.out(torch.einsum("mhl,mlhd->mhd", weights, v).flatten(-2))
 
+    def over_episode(self, queries: Tensor, features: Tensor, window: int) -> Tensor:
+        """Every step's attention over its window at once: queries, features (M, T, h) → (M, T, h).
+
+        Step t attends to the features of steps max(0, t − window + 1) … t, as `forward` does on
+        the step path's window; here as one masked T × T product per sequence and head.
+        """
+        d = features.shape[-1] // self.heads
+        q, k, v = (f(x).unflatten(-1, (self.heads, d)).transpose(1, 2)  # (M, heads, T, d)
+                   for f, x in ((self.q, queries), (self.k, features), (self.v, features)))
+        t = torch.arange(features.shape[1], device=features.device)
+        lag = t[:, None] - t[None, :]  # query step − key step
+        scores = (q @ k.transpose(-1, -2)) / d**0.5
+        weights = scores.masked_fill(~((lag >= 0) & (lag < window)), -torch.inf).softmax(-1)
+        return self.out((weights @ v).transpose(1, 2).flatten(-2))
+
 
 class MambaPolicy(nn.Module):
     """One pursuer's Gaussian policy π(a | o_t, h_t)."""
@@ -160,18 +175,16 @@ class MambaPolicy(nn.Module):
         backward = self.relational_reversed(tokens.gather(1, reverse), return_state=False)[0].gather(1, reverse)
         return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
 
-    def _fuse_and_head(self, obs: Tensor, current: Tensor | None, window: Tensor | None,
-                       valid: Tensor | None, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """obs (M, D), current temporal feature (M, h), window (M, L, h), valid (M, L) → μ, σ (M, 2)."""
+    def _query(self, obs: Tensor, current: Tensor | None, teammate_mask: Tensor | None = None) -> Tensor:
+        """obs (…, D), current temporal feature (…, h) → the fusion's query (F_rel, or F_tem without
+        the relational branch), or the MLP backbone's features."""
+        if self.config.backbone == "mlp":
+            return self.mlp(summary_features(obs, teammate_mask))
+        return self._relational(obs, teammate_mask) if self.relational is not None else current
+
+    def _head(self, fused: Tensor) -> tuple[Tensor, Tensor]:
+        """H → μ, σ (Eq. 4)."""
         c = self.config
-        if c.backbone == "mlp":
-            fused = self.mlp(summary_features(obs, teammate_mask))
-        else:
-            query = self._relational(obs, teammate_mask) if self.relational is not None else current
-            if self.temporal is None:
-                fused = query
-            else:
-                fused = query + self.fusion(query, window, valid)
         trunk = F.silu(self.trunk(fused))
         mu = torch.tanh(self.mu(trunk)) * c.alpha
         sigma = F.softplus(self.sigma(trunk)) + c.eta
@@ -187,18 +200,13 @@ class MambaPolicy(nn.Module):
         m, t, d = obs.shape
         if teammate_mask is not None:
             teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
-        current = window = valid = None
+        current = None
         if self.temporal is not None:
-            current, _ = self.temporal(self.temporal_in(summary_features(obs, teammate_mask)))  # (M, T, h)
-            lw = self.config.window
-            padded = F.pad(current, (0, 0, lw - 1, 0))  # zeros before the episode start
-            window = padded.unfold(1, lw, 1).transpose(-1, -2).reshape(m * t, lw, -1)  # (M·T, L, h)
-            slot_step = torch.arange(t)[:, None] - (lw - 1) + torch.arange(lw)[None, :]
-            valid = (slot_step >= 0).expand(m, t, lw).reshape(m * t, lw)
-            current = current.reshape(m * t, -1)
-        flat_mask = None if teammate_mask is None else teammate_mask.reshape(m * t, -1)
-        mu, sigma = self._fuse_and_head(obs.reshape(m * t, d), current, window, valid, flat_mask)
-        return mu.reshape(m, t, 2), sigma.reshape(m, t, 2)
+            current = self.temporal(self.temporal_in(summary_features(obs, teammate_mask)))[0]  # (M, T, h)
+        query = self._query(obs, current, teammate_mask)
+        if self.temporal is None:
+            return self._head(query)
+        return self._head(query + self.fusion.over_episode(query, current, self.config.window))  # Eq. 3
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Episode-start state (conv_state, ssm_state, window, valid) for `batch` pursuers, zeros / False."""
@@ -221,8 +229,9 @@ class MambaPolicy(nn.Module):
                 self.temporal_in(summary_features(obs, teammate_mask)), conv_state, ssm_state)
             window = torch.cat([window[:, 1:], current[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
-        mu, sigma = self._fuse_and_head(obs, current, window, valid, teammate_mask)
-        return mu, sigma, conv_state, ssm_state, window, valid
+        query = self._query(obs, current, teammate_mask)
+        fused = query if self.temporal is None else query + self.fusion(query, window, valid)  # Eq. 3
+        return *self._head(fused), conv_state, ssm_state, window, valid
 
 
 def gaussian(mu: Tensor, sigma: Tensor, noise_std: float) -> torch.distributions.Normal:

@@ -90,7 +90,8 @@ class LastOutput(torch.nn.Module):
         keep = min(t, window)
         slots = F.pad(feats[:, t - keep:], (0, 0, window - keep, 0))
         valid = (torch.arange(window) >= window - keep).expand(obs.shape[0], window)
-        return net._fuse_and_head(obs[:, -1], feats[:, -1], slots, valid)
+        query = net._query(obs[:, -1], feats[:, -1])
+        return net._head(query + net.fusion(query, slots, valid))
 
 
 def percentiles(fns: dict, steps: int, rounds: int = 10) -> dict:

@@ -293,3 +293,24 @@ def test_annealed_learning_rate_falls_linearly(tmp_path):
         torch.optim.Adam.step = step
     per_update = seen[:: cfg.epochs]
     assert per_update == pytest.approx([0.003, 0.002, 0.001])
+
+
+def test_minibatches_split_each_epoch_over_disjoint_environments(monkeypatch):
+    from sharkswarm.models import magrpo
+    from sharkswarm.models.policy import TeamPolicy
+
+    cfg = make_config("tiny", overrides=["minibatches=2", "group_size=4", "groups=1"])
+    team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr)
+    batch, returns, _, _ = magrpo.collect(team, cfg, 0, 0.5)
+    advantages = torch.as_tensor(group_advantages(returns, cfg)[0].reshape(4, -1), dtype=torch.float32)
+    seen = []
+    forward = type(team).forward
+    monkeypatch.setattr(type(team), "forward", lambda self, obs, *a: seen.append(obs.clone()) or forward(self, obs, *a))
+    magrpo.ppo_update(team, optimizer, batch, advantages, cfg, 0.5)
+    assert len(seen) == cfg.epochs * 2 and all(len(obs) == 2 for obs in seen)
+    for first, second in zip(seen[::2], seen[1::2]):  # each epoch covers every environment once
+        rows = torch.cat([first, second])
+        assert all(any(torch.equal(row, env) for row in rows) for env in batch["obs"])
+    with pytest.raises(ValueError, match="minibatches"):
+        make_config("tiny", overrides=["minibatches=5", "group_size=4", "groups=1"])
