@@ -181,13 +181,14 @@ PRESETS = {
                     bc_batch=16, bc_envs=384),
     # From scratch (no imitation, no planner, no critic; docs/results.md "From scratch" measures each
     # deviation from `paper`): the evaluation's 60-step horizon (captures happen in training), the
-    # boundary term off (its spread swamped pursuit's), captures credited to the team, two groups
+    # boundary term off (its spread swamped pursuit's), captures credited to the team, four groups
     # per update, per-step rewards-to-go, and the egocentric observation layout "ego-v2"
-    # (sim/observation.py); trained against the flee, random and learned evaders in turn.
-    "scratch": dict(group_size=10, groups=2, updates=2000, horizon=60, epochs=4, capture_credit="team",
-                    boundary_weight=0.0, returns="reward_to_go", evader="heuristic+random+learned",
-                    eval_evaders=["heuristic", "random", "learned"], eval_every=100, eval_episodes=200,
-                    policy=dict(observation="ego-v2")),
+    # (sim/observation.py); trained against the flee, random and learned evaders in turn; PPO in 4
+    # minibatches per epoch at CleanRL's lr 3e-4. 1000 updates ≈ 40 min CPU on one core.
+    "scratch": dict(group_size=10, groups=4, updates=1000, horizon=60, epochs=4, minibatches=4, lr=3e-4,
+                    capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
+                    evader="heuristic+random+learned", eval_evaders=["heuristic", "random", "learned"],
+                    eval_every=100, eval_episodes=200, policy=dict(observation="ego-v2")),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
