@@ -1,6 +1,6 @@
 """The from-scratch design-choice table of docs/results.md: train each row's seeds, then evaluate them.
 
-    python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 400]
+    python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 100]
     python tools/scratch_ablation.py eval  [--rows ROW …] [--seeds 1 2] [--episodes 1000] [--seed 2026]
 
 Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
@@ -22,22 +22,22 @@ from pathlib import Path
 import numpy as np
 
 ROWS = {
-    # the literal paper preset: T = 25, one group, boundary term on, capturer credit, world-v1
+    # the literal paper preset: T = 25, one group, boundary term on, capturer credit, world-v1, lr 1e-3
     "paper": ("paper", []),
     # the fixed recipe
     "scratch": ("scratch", []),
     # each choice of the recipe switched back to the paper's
     "world_frame_obs": ("scratch", ["policy.observation=world-v1"]),
     "boundary_on": ("scratch", ["boundary_weight=1.0"]),
-    "boundary_0.1": ("scratch", ["boundary_weight=0.1"]),
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
     "one_group": ("scratch", ["groups=1"]),
-    "no_learned_evader": ("scratch", ["evader=mixed"]),
-    # readings the paper leaves open
     "episode_return": ("scratch", ["returns=episode"]),
+    "no_learned_evader": ("scratch", ["evader=mixed"]),
+    "one_minibatch": ("scratch", ["minibatches=1"]),
+    "paper_lr": ("scratch", ["lr=1e-3"]),
+    # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
-    "anneal_lr": ("scratch", ["anneal_lr=true"]),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 
@@ -99,7 +99,7 @@ def main() -> None:
     parser.add_argument("command", choices=["train", "eval"])
     parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=list(ROWS), help="table rows")
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2], help="training seeds")
-    parser.add_argument("--updates", type=int, default=400,
+    parser.add_argument("--updates", type=int, default=100,
                         help="MAGRPO updates per run (0: the preset's; the paper row always runs as written)")
     parser.add_argument("--root", type=Path, default=Path("runs/ablation"), help="where the runs go")
     parser.add_argument("--episodes", type=int, default=1000, help="eval: trials per cell")
