@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from .config import mock_config
-from .episodes import MockRun
+from .episodes import Run
 
 
 def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str = "", fps: float = 20.0,
@@ -31,7 +31,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
     serves Foxglove there, and switches it on and off); "samples" holds (k, capture → serial write ms)."""
     config = mock_config(n_pursuers, policy={"pursuer": policy} if policy else {},
                          camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0, "camera_timeout_s": 1e6})
-    run = MockRun(config, None, print_fn=lambda s: None)
+    run = Run(config, None, print_fn=lambda s: None)
     if on_session is not None:
         try:
             on_session(run.session)

@@ -14,7 +14,7 @@
 
 Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
 printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
-runtime/episodes.py (mock), live.py, status.py, replay.py, plots.py and bench.py; docs/runtime.md
+runtime/episodes.py (the run loop; mock.py and live.py its pools), status.py, replay.py, plots.py and bench.py; docs/runtime.md
 is the guide.
 """
 
@@ -94,8 +94,7 @@ def _run(args) -> None:
     import signal
     from pathlib import Path
 
-    from .episodes import MockRun
-    from .live import LiveRun
+    from .episodes import Run
     from .security import rejections
     from .status import EstopKeys, StatusBoard, StatusDisplay
 
@@ -112,8 +111,7 @@ def _run(args) -> None:
         from .foxglove import parse_address
 
         foxglove_address = parse_address(args.foxglove)  # a bad address fails before anything starts
-    run = (MockRun(config, out, print_fn=say) if config.is_mock
-           else LiveRun(config, out, print_fn=say, without_radio=args.without_radio))
+    run = Run(config, out, print_fn=say, without_radio=args.without_radio)
     session, supervisor = run.session, run.session.supervisor.supervisor
     if args.foxglove is not None:
         try:
@@ -141,10 +139,7 @@ def _run(args) -> None:
     previous = signal.signal(signal.SIGINT, lambda signum, frame: estop("Ctrl-C"))
     try:
         with EstopKeys(estop):
-            if config.is_mock:
-                run.run(args.episodes or config.run.episodes)
-            else:
-                run.run()
+            run.run(args.episodes or config.run.episodes if config.is_mock else 1)  # the real pool: one trial
     finally:
         signal.signal(signal.SIGINT, previous)
         display.stop()

@@ -1,35 +1,83 @@
-"""Mock hardware-in-the-loop episodes: the lockstep loop, outcomes and the run folder.
+"""The run loop: episodes on a pool — the simulated one (`--mock`) or the real one (`--config`) — and the run folder.
 
-Per camera frame: the mock camera renders the world, the tracker node publishes its
-Tracks; at a control tick the loop waits until every live agent's command for that tick
-has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`), so results do not
-depend on thread scheduling; then the simulated pool advances one frame period (the
-firmware applies what arrived over RF). An episode ends on capture — tracked (any pursuer
-within R_c of the evader in the tracks) or in the simulator — at the horizon, or on E-stop;
-its result says which, and whether the radio link failed during it.
+A pool (the `Pool` interface below) is a camera source and a radio port: `MockPool`
+(runtime/mock.py: the simulated camera and the mock firmware's pty, over the simulated
+world) or `LivePool` (runtime/live.py: a camera, stream or video and the serial device).
+`Run` drives either the same way. Per camera frame: the tracker node publishes the frame's
+Tracks; on a simulated pool, at a control tick the loop waits until every live agent's
+command for that tick has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`),
+so results do not depend on thread scheduling, then the simulated world advances one frame
+period (the firmware applies what arrived over RF); a real pool moves by itself. With
+`run.realtime` the loop holds each frame to the camera clock. An episode ends on a tracked
+capture (team.tracked_capture), a capture in the simulator, `pool.horizon_s` of camera time,
+the end of the camera source, or E-stop; its result says which, and whether the radio port
+failed during it.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Protocol
 
 from sharkswarm.comms.serial_link import SerialLink
+from sharkswarm.vision import Frame
 
 from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
-from .mock import MockPool
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .security import rejections
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays, tracked_capture
+from .tracking import Pacer
 
 RESULTS_CSV, RESULTS_JSON = "episodes.csv", "episodes.json"
+
+
+class Pool(Protocol):
+    """What a run drives: a camera source and a radio port, simulated or real."""
+
+    simulated: bool  # a simulated world behind both: lockstep, seeded resets, captures in the simulator
+    fps: float  # the camera's frame rate (the recording's)
+
+    @property
+    def time(self) -> float:
+        """Camera time (s): the simulated clock, or the last frame's timestamp."""
+
+    @property
+    def captured_in_simulator(self) -> bool:
+        """The simulated world's own capture (False for the real pool)."""
+
+    def open_link(self) -> SerialLink:
+        """The started serial link on the pool's radio port (the mock firmware's pty or the serial device)."""
+
+    def clock(self) -> float:
+        """The radio bridge's clock (its rate limit): the simulated one, or the wall clock."""
+
+    def read(self) -> Frame | None:
+        """The next camera frame; None when the source has ended."""
+
+    def reset(self, seed: int) -> None:
+        """A new episode's initial state (the real pool: the operator placed the robots)."""
+
+    def step(self) -> None:
+        """The frame just read has been handled: the simulated world advances one frame period."""
+
+    def close(self) -> None: ...
+
+
+def open_pool(config: RuntimeConfig, team: Team, without_radio: bool = False) -> Pool:
+    """The mock pool for the mock camera, else the configured camera and serial radio."""
+    if config.is_mock:
+        from .mock import MockPool
+
+        return MockPool(config, team)
+    from .live import LivePool
+
+    return LivePool(config, without_radio)
 
 
 @dataclass
@@ -41,51 +89,73 @@ class EpisodeResult:
     capturer: int | None
     captured_in_simulator: bool
     simulator_capture_time_s: float | None  # from the episode start, to the end of its frame period
-    closest_m: float  # smallest tracked pursuer–evader distance
-    duration_s: float
+    closest_m: float | None  # smallest tracked pursuer–evader distance (None: never both tracked)
+    duration_s: float  # camera time
     frames: int
     lockstep_timeouts: int
-    ended: str = ""  # "capture", "captured in the simulator", "horizon" or "E-stop (…)"
+    ended: str = ""  # "capture", "captured in the simulator", "horizon", "camera source ended" or "E-stop (…)"
     link_lost: bool = False  # the radio port failed during the episode (frames unsent or reconnected)
 
     def line(self) -> str:
+        """The outcome of an episode in the simulated pool."""
         sim = (f"simulator: {self.simulator_capture_time_s:.2f} s" if self.captured_in_simulator
                else "simulator: no capture")
+        what = self._decided()
+        if what is None and self.captured_in_simulator:
+            what = f"captured in the simulator only (tracked closest {self._closest(3)})"
+        elif what is None:
+            what = f"escaped until the horizon ({self.duration_s:.1f} s), closest {self._closest(2)}"
+        return f"episode {self.episode} (seed {self.seed}): {what}; {sim}{self._link('episode')}"
+
+    def trial_line(self) -> str:
+        """The outcome of a trial in the real pool."""
+        what = self._decided() or f"no capture ({self.ended}), closest {self._closest(2)}"
+        return (f"trial: {what}; {self.frames} frames, {self.duration_s:.1f} s of camera time"
+                f"{self._link('trial')}")
+
+    def _decided(self) -> str | None:
         if self.captured:
-            what = f"captured by pursuer {self.capturer} at {self.capture_time_s:.2f} s"
-        elif self.ended.startswith("E-stop"):
-            what = f"{self.ended} at {self.duration_s:.2f} s, closest {self.closest_m:.2f} m"
-        elif self.captured_in_simulator:
-            what = f"captured in the simulator only (tracked closest {self.closest_m:.3f} m)"
-        else:
-            what = f"escaped until the horizon ({self.duration_s:.1f} s), closest {self.closest_m:.2f} m"
-        link = "; RADIO LINK LOST during the episode" if self.link_lost else ""
-        return f"episode {self.episode} (seed {self.seed}): {what}; {sim}{link}"
+            return f"captured by pursuer {self.capturer} at {self.capture_time_s:.2f} s"
+        if self.ended.startswith("E-stop"):
+            return f"{self.ended} at {self.duration_s:.2f} s, closest {self._closest(2)}"
+        return None
+
+    def _closest(self, digits: int) -> str:
+        return "—" if self.closest_m is None else f"{self.closest_m:.{digits}f} m"
+
+    def _link(self, what: str) -> str:
+        return f"; RADIO LINK LOST during the {what}" if self.link_lost else ""
 
 
-class MockRun:
-    """A --mock run: builds the mock pool and every node, runs episodes, writes the run folder."""
+class Run:
+    """A run on a pool: builds it and every node, runs episodes, writes the run folder.
+
+    `without_radio`: a real pool whose radio port does not open runs anyway (its episodes are
+    marked link lost); by default it refuses to start (live.RadioLinkError)."""
 
     def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = print,
-                 faults=None):
+                 without_radio: bool = False):
         self.config, self.out, self.print = config, out, print_fn
         policy = load_checked_policy(config)
         self.dt = config.pool.dt or policy.card.dt
         self.team = Team.from_config(config, self.dt)
         self.results: list[EpisodeResult] = []
         self.stop_requested: str | None = None  # set to a reason to end the run after this frame
-        self.frame_hooks: list[Callable[[object], None]] = []  # called with each episode loop (fault tests)
-        self.camera_frozen = False
-        self.pool = MockPool(config, self.team, **({"faults": faults} if faults is not None else {}))
-        self.frames = self.session = None
+        self.frame_hooks: list[Callable[[object], None]] = []  # called with the run each frame (fault tests)
+        self.camera_frozen = False  # fault tests: no frame is read while set
+        self.frames: FrameRecorder | None = None  # opened at the first frame (its size)
+        self.pool = open_pool(config, self.team, without_radio)
         try:
-            if out is not None:
-                write_run_info(out, config, policy.path)
-                self.frames = FrameRecorder(out, config.camera.fps, self.pool.camera.image_size)
-            link = SerialLink(self.pool.radio.port, self.pool.pool.keys, repeat_period=config.radio.repeat_period).start()
-            self.session = Session(config, policy, self.team, link, out, clock=lambda: self.pool.time)
+            link = self.pool.open_link()
+            try:
+                if out is not None:
+                    write_run_info(out, config, policy.path)
+                self.session = Session(config, policy, self.team, link, out, clock=self.pool.clock)
+            except BaseException:
+                link.close()
+                raise
         except BaseException:
-            self._close_devices()
+            self.pool.close()
             raise
 
     # ---- episodes ---------------------------------------------------------------------
@@ -95,7 +165,7 @@ class MockRun:
                 break
             result = self.episode(k, self.config.run.seed + k)
             self.results.append(result)
-            self.print(result.line())
+            self.print(result.line() if self.pool.simulated else result.trial_line())
             self._write_results()
         return self.results
 
@@ -105,42 +175,56 @@ class MockRun:
         link = session.link
         unsent, reconnects = link.unsent, link.reconnects
         session.start_episode(k, seed, cancelled=lambda: self.stop_requested is not None)
-        ticks = ControlTicks(self.dt)
-        t0, wall0 = pool.time, time.monotonic()
-        closest, capture, timeouts, sim_time = math.inf, None, 0, None
-        world = pool.world
-        while not self.stop_requested:
+        ticks, pacer = ControlTicks(self.dt), Pacer()
+        t0 = closest = capture = sim_time = None
+        timeouts = frames = 0
+        while True:
+            if self.stop_requested:
+                ended = self.stop_requested
+                break
             for hook in self.frame_hooks:
                 hook(self)
-            if not self.camera_frozen:
-                frame = pool.read()
+            frame = None if self.camera_frozen else pool.read()
+            if frame is None and not self.camera_frozen:
+                ended = "camera source ended"
+                break
+            if t0 is None:
+                t0 = pool.time
+            frames += 1
+            if cfg.run.realtime:
+                time.sleep(pacer.delay(pool.time))
+            if frame is not None:
                 tracks = session.tracker.process(frame, time.perf_counter())
-                if self.frames is not None:
+                if self.out is not None:
+                    if self.frames is None:
+                        self.frames = FrameRecorder(self.out, pool.fps, frame.size)
                     self.frames.write(frame, k)
-                if ticks.due(tracks.stamp) and team_arrays(tracks, self.team) is not None:
+                if pool.simulated and ticks.due(tracks.stamp) and team_arrays(tracks, self.team) is not None:
                     ticks.advance(tracks.stamp)
                     timeouts += not self._wait_for_commands(tracks.stamp)
                 gap = nearest_pursuer(tracks, self.team)
                 if gap is not None:
-                    closest = min(closest, gap[1])
+                    closest = gap[1] if closest is None else min(closest, gap[1])
                 if tracked_capture(tracks, self.team, cfg.pool.capture_radius) is not None:
                     capture = (gap[0], tracks.stamp - t0)
-            if capture is not None or bool(world.captured[0]) or pool.time - t0 >= cfg.pool.horizon_s - 1e-9:
+                    ended = "capture"
+                    break
+            if pool.captured_in_simulator:
+                ended = "captured in the simulator"
                 break
-            if cfg.run.realtime:
-                time.sleep(max(0.0, wall0 + (pool.time - t0) - time.monotonic()))
+            if pool.time - t0 >= cfg.pool.horizon_s - 1e-9:
+                ended = "horizon"
+                break
             pool.step()
-            if sim_time is None and world.captured[0]:
+            if sim_time is None and pool.captured_in_simulator:
                 sim_time = pool.time - t0  # the end of the frame period it happened in
-        ended = ("capture" if capture is not None else self.stop_requested if self.stop_requested
-                 else "captured in the simulator" if world.captured[0] else "horizon")
         if capture is None:
             session.supervisor.supervisor.end_episode(ended)
         link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
         return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
-                             None if capture is None else capture[0], bool(world.captured[0]),
-                             sim_time, closest, pool.time - t0,
-                             round((pool.time - t0) / pool.frame_period) + 1, timeouts, ended, link_lost)
+                             None if capture is None else capture[0], pool.captured_in_simulator,
+                             sim_time, closest, 0.0 if t0 is None else pool.time - t0, frames, timeouts, ended,
+                             link_lost)
 
     def _wait_for_commands(self, stamp: float) -> bool:
         """Wait until every live agent's command stamped `stamp` has been handled by the radio bridge."""
@@ -157,15 +241,20 @@ class MockRun:
     def summary(self) -> dict:
         n = len(self.results)
         captured = sum(r.captured for r in self.results)
-        return {"episodes": n, "captured": captured, "success_rate": captured / n if n else 0.0,
-                "captured_in_simulator": sum(r.captured_in_simulator for r in self.results),
-                "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
-                         "evader_policy": self.config.policy.evader},
+        out = {"episodes": n, "captured": captured, "success_rate": captured / n if n else 0.0}
+        if self.pool.simulated:
+            out["captured_in_simulator"] = sum(r.captured_in_simulator for r in self.results)
+        else:  # one trial per start
+            trial = self.results[0] if self.results else None
+            out.update(trial=None if trial is None else asdict(trial),
+                       link_lost=None if trial is None else trial.link_lost)
+        bridge = self.session.radio.bridge
+        return {**out, "team": {"pursuers": list(self.team.pursuer_ids), "evader": self.team.evader_id,
+                                "evader_policy": self.config.policy.evader},
                 "dt": self.dt, "stopped_early": self.stop_requested,
                 "link_lost_episodes": [r.episode for r in self.results if r.link_lost],
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(self.session.radio.bridge.counts), "radio_estopped": self.session.radio.bridge.estopped,
-                "rejected": rejections(self.session)}
+                "radio": dict(bridge.counts), "radio_estopped": bridge.estopped, "rejected": rejections(self.session)}
 
     def _write_results(self) -> None:
         if self.out is None:
@@ -178,20 +267,17 @@ class MockRun:
             writer.writerows(rows)
 
     def close(self) -> dict:
-        """Stop every robot, close nodes and recordings; returns (and writes) the summary."""
+        """Stop every robot, close nodes, pool and recordings; returns (and writes) the summary."""
         self.session.close()
-        self._close_devices()
+        if self.frames is not None:
+            self.frames.close()
+        self.pool.close()
         summary = self.summary()
         if self.out is not None:
             (self.out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
         return summary
 
-    def _close_devices(self) -> None:
-        if self.frames is not None:
-            self.frames.close()
-        self.pool.close()
-
-    def __enter__(self) -> "MockRun":
+    def __enter__(self) -> "Run":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -1,14 +1,17 @@
 """The mock pool: the simulated world behind a mock radio (pty + simulated firmware) and a mock camera.
 
-Time is simulated: `step()` advances the world one camera frame period through
-SimulatedPool.step on its ManualClock (servicing the radio first), and the camera renders
-the world at that time. Nothing else of the runtime is mocked.
+A `Pool` of the run loop (runtime/episodes.py), as the real pool (runtime/live.py) is: its
+camera source renders the simulated world, its radio port is the pty whose far end is every
+robot's simulated firmware. Time is simulated: `step()` advances the world one camera frame
+period through SimulatedPool.step on its ManualClock (servicing the radio first), and the
+camera renders the world at that time. Nothing else of the runtime is mocked.
 """
 
 from __future__ import annotations
 
 from sharkswarm.comms.mock_firmware import SimulatedPool
 from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import Frame, MockCamera
 
 from .config import RuntimeConfig
@@ -19,10 +22,14 @@ from .tracking import marker_config, mock_rig
 class MockPool:
     """SimulatedPool + MockRadio + MockCamera for a team; robots are simulated by robot id order."""
 
+    simulated = True
+
     def __init__(self, config: RuntimeConfig, team: Team, faults: FaultModel = FaultModel()):
         if list(team.ids) != list(range(len(team.ids))):
             raise ValueError(f"the mock pool needs robot ids 0…{len(team.ids) - 1} in world order "
                              f"(pursuers first, the evader last), got {list(team.ids)}")
+        self.config = config
+        self.fps = config.camera.fps
         self.frame_period = 1.0 / config.camera.fps
         self.pool = SimulatedPool(team.world, seed=config.run.seed, failsafe_timeout=config.radio.failsafe_timeout)
         self.radio = MockRadio(self.pool, faults, seed=config.run.seed)
@@ -39,6 +46,17 @@ class MockPool:
     @property
     def world(self):
         return self.pool.world
+
+    @property
+    def captured_in_simulator(self) -> bool:
+        return bool(self.pool.world.captured[0])
+
+    def clock(self) -> float:
+        return self.time
+
+    def open_link(self) -> SerialLink:
+        """The host's serial link on the mock radio's pty, with the simulated robots' RF keys."""
+        return SerialLink(self.radio.port, self.pool.keys, repeat_period=self.config.radio.repeat_period).start()
 
     def reset(self, seed: int) -> None:
         """New seeded initial state (every pursuer ≥ min_start_distance from the evader)."""

@@ -25,7 +25,7 @@ from sharkswarm.comms import schemas
 from sharkswarm.runtime import foxglove as fx
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import BUS_FILE, LAYOUT_METADATA, UNFINISHED_SUFFIX, is_complete, read_messages
 from sharkswarm.runtime.team import Team
 from sharkswarm.runtime.tracking import mock_calibration, mock_rig
@@ -107,7 +107,7 @@ def test_capture_circles_and_robots_in_the_pool_frame():
 
 
 def test_a_recording_decodes_on_every_channel_with_the_standard_reader(tmp_path, policy_path):
-    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
+    run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
                   print_fn=lambda s: None)
     run.run(1)
     run.close()

@@ -11,7 +11,7 @@ from sharkswarm.comms.signing import Keyring
 from sharkswarm.comms.mock_radio import MockRadio
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import BUS_FILE, read_frame_index, read_messages
 from sharkswarm.runtime.replay import replay
 from sharkswarm.runtime.team import Team
@@ -23,7 +23,7 @@ def recorded(tmp_path_factory, policy_path):
     """A 2 s mock episode's run folder (its camera.mkv is the live runs' camera) and pool.json beside it."""
     folder = tmp_path_factory.mktemp("recorded")
     mock = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0})
-    with MockRun(mock, folder / "recorded", print_fn=lambda s: None) as run:
+    with Run(mock, folder / "recorded", print_fn=lambda s: None) as run:
         run.run(1)
     mock_calibration(mock_rig(mock)).save(folder / "pool.json")
     Keyring.generate([0, 1, 2]).save(folder / "rf-keys")  # radio.keys (the live test's firmware replaces them)
@@ -65,6 +65,8 @@ def test_live_run_on_a_recorded_video_and_a_serial_radio(recorded, tmp_path, pol
     assert len(read_frame_index(out)) == len(read_frame_index(recorded / "recorded"))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["link_lost"] is False and summary["radio"]["forwarded"] > 0
+    episodes = json.loads((out / "episodes.json").read_text())  # the mock run's loop and run folder
+    assert [e["ended"] for e in episodes] == [summary["trial"]["ended"]] and summary["episodes"] == 1
     commands = [m for topic, m in read_messages(out / BUS_FILE) if topic.endswith("/command")]
     assert {c.robot_id for c in commands} == {0, 1, 2} and len(commands) >= 3 * 4  # ticks every dt = 0.5 s over 2 s
     assert {robot for robot, *_ in received} == {0, 1, 2}  # SET_CPG frames reached every robot's firmware

@@ -12,7 +12,7 @@ from sharkswarm.comms.frame import Failsafe
 from sharkswarm.runtime.agents import default_policy_path
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import BUS_FILE, read_messages
 from sharkswarm.runtime.replay import replay
 
@@ -44,7 +44,7 @@ def test_mock_run_against_the_learned_evader(tmp_path, policy_path, capsys):
 
 
 def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path, monkeypatch):
-    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
+    run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}), tmp_path,
                   print_fn=lambda s: None)
     run.run(1)
     run.close()
@@ -72,7 +72,7 @@ def _fault_run(policy_path, fault, at_s=1.5, horizon_s=4.0, **sections):
     # capture radius 1 cm: no capture ends the episode before the fault shows, whatever the policy
     config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": horizon_s, "capture_radius": 0.01},
                          run={"realtime": True, "seed": 4}, **sections)
-    run = MockRun(config, None, print_fn=lambda s: None)
+    run = Run(config, None, print_fn=lambda s: None)
     state = {}
 
     def hook(r):
@@ -139,7 +139,7 @@ def test_sigkilled_runtime_leaves_a_readable_recording(tmp_path, policy_path):
 def test_shipped_policy_captures_the_heuristic_evader_in_90_percent(tmp_path):
     if not default_policy_path().is_file():
         pytest.skip(f"the shipped policy {default_policy_path()} does not exist yet")
-    run = MockRun(mock_config(2), tmp_path)
+    run = Run(mock_config(2), tmp_path)
     try:
         results = run.run(20)
     finally:

@@ -7,7 +7,7 @@ import pytest
 
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import (BUS_FILE, CONFIG_FILE, FRAMES_FILE, POLICY_FILE, POLICY_SHA_FILE,
                                           VIDEO_FILE, RecordingError, read_frame_index, sha256)
 from sharkswarm.runtime.replay import replay
@@ -18,7 +18,7 @@ def recorded(tmp_path_factory, policy_path):
     """A two-episode mock run folder (2 s horizon)."""
     folder = tmp_path_factory.mktemp("run") / "run"
     config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0})
-    with MockRun(config, folder, print_fn=lambda s: None) as run:
+    with Run(config, folder, print_fn=lambda s: None) as run:
         run.run(2)
     return folder
 

@@ -81,7 +81,7 @@ def test_secure_init_makes_a_certificate_per_node_and_the_acl(tmp_path, capsys):
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, policy_path):
     """Every node of the run on mutual TLS through the ACL'd hub: the same commands as without security."""
-    from sharkswarm.runtime.episodes import MockRun
+    from sharkswarm.runtime.episodes import Run
     from sharkswarm.runtime.security import bus_nodes, secure_init
 
     sections = {"policy": {"pursuer": str(policy_path)}, "pool": {"horizon_s": 2.0}}
@@ -91,7 +91,7 @@ def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, po
     assert {p.stem for p in (tmp_path / "certs").glob("*.pem")} == {"ca", *bus_nodes(secured)}
     counts = []
     for config in (plain, secured):
-        run = MockRun(config, None, print_fn=lambda s: None)
+        run = Run(config, None, print_fn=lambda s: None)
         try:
             run.run(1)
         finally:
@@ -104,9 +104,9 @@ def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, po
 
 def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
     """The forged E-stop of the issue: a node other than the supervisor publishes one mid-episode."""
-    from sharkswarm.runtime.episodes import MockRun
+    from sharkswarm.runtime.episodes import Run
 
-    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0}), None,
+    run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0}), None,
                   print_fn=lambda s: None)
     sent = []
 
@@ -124,9 +124,9 @@ def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
 
 
 def test_no_rf_key_reaches_the_run_folder_or_the_log(tmp_path, policy_path, caplog):
-    from sharkswarm.runtime.episodes import MockRun
+    from sharkswarm.runtime.episodes import Run
 
-    run = MockRun(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 1.0}), tmp_path / "run",
+    run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 1.0}), tmp_path / "run",
                   print_fn=lambda s: None)
     keys = run.pool.pool.keys
     with caplog.at_level(logging.DEBUG):

@@ -17,7 +17,7 @@ from sharkswarm.comms.frame import Failsafe
 from sharkswarm.comms.mock_firmware import SimulatedPool
 from sharkswarm.comms.mock_radio import MockRadio
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.session import free_endpoint
 from sharkswarm.runtime.team import Team
 from sharkswarm.runtime.tracking import mock_calibration, mock_rig
@@ -78,7 +78,7 @@ class Node:
 def test_split_deployment_on_loopback_runs_an_episode_to_capture(tmp_path, policy_path):
     # The pool's camera: a recorded mock episode that ends in a capture; its radio: the mock radio's pty.
     mock = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 20.0}, run={"seed": 1})
-    with MockRun(mock, tmp_path / "recorded", print_fn=lambda s: None) as run:
+    with Run(mock, tmp_path / "recorded", print_fn=lambda s: None) as run:
         result = run.run(1)[0]
     if not result.captured:
         pytest.skip(f"the recorded episode ended without a tracked capture ({result.line()})")

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import MockRun
+from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.events import EpisodeStart, Ready
 from sharkswarm.runtime.nodes import EpisodeFollower
 
@@ -33,7 +33,7 @@ def _config(policy_path, **run):
 
 def test_a_lost_start_is_repeated_until_acknowledged(policy_path, monkeypatch):
     missed = _deaf(monkeypatch, "agent-1", 2)
-    with MockRun(_config(policy_path), None, print_fn=lambda s: None) as run:
+    with Run(_config(policy_path), None, print_fn=lambda s: None) as run:
         run.run(1)
         supervisor = run.session.supervisor.supervisor
         assert len(missed) == 2 and supervisor.missing() == []
@@ -46,7 +46,7 @@ def test_a_lost_start_is_repeated_until_acknowledged(policy_path, monkeypatch):
 def test_a_node_that_never_acknowledges_fails_the_start_and_every_thread_stops(policy_path, monkeypatch):
     before = set(threading.enumerate())
     _deaf(monkeypatch, "agent-1", float("inf"))
-    run = MockRun(_config(policy_path, start_timeout_s=1.0), None, print_fn=lambda s: None)
+    run = Run(_config(policy_path, start_timeout_s=1.0), None, print_fn=lambda s: None)
     try:
         with pytest.raises(TimeoutError, match=r"\['agent-1'\] did not acknowledge the START of episode 0"):
             run.run(1)
@@ -60,7 +60,7 @@ def test_a_node_that_never_acknowledges_fails_the_start_and_every_thread_stops(p
 
 def test_e_stop_during_start_up_ends_the_episode_as_an_e_stop(policy_path, monkeypatch):
     _deaf(monkeypatch, "agent-1", float("inf"))
-    with MockRun(_config(policy_path, start_timeout_s=30.0), None, print_fn=lambda s: None) as run:
+    with Run(_config(policy_path, start_timeout_s=30.0), None, print_fn=lambda s: None) as run:
         timer = threading.Timer(0.5, lambda: setattr(run, "stop_requested", "E-stop (key ' ')"))
         timer.start()
         t0 = time.monotonic()
