@@ -1,10 +1,14 @@
-"""Bus wiring of the nodes: each node is one Bus session (one liveliness token) around its logic.
+"""Bus adapters: each node is one Bus session (one liveliness token) around its logic.
 
-    tracker     frames → Tracks                       (tracking.TrackerNode)
-    agent-<id>  Tracks → Command for robot <id>        (agents.PursuerAgent / EvaderAgent)
-    radio       Command → RF; events → STOP/START;     (radio.RadioBridge)
-                telemetry → bus
-    supervisor  Tracks, liveliness → events            (supervisor.Supervisor)
+Names: the logic is a plain class with no bus (it takes and returns messages, or publishes
+through a callable); its adapter, here, is `<Logic>Node` and holds it under the logic's name.
+
+    node        adapter          logic                                         what
+    tracker     TrackerNode      tracking.Tracker                              frames → Tracks
+    agent-<id>  AgentNode        agents.PursuerAgent / EvaderAgent (Agent)     Tracks → Command for robot <id>
+    radio       RadioNode        radio.RadioBridge                             Command → RF; events → STOP/START;
+                                                                               telemetry → bus
+    supervisor  SupervisorNode   supervisor.Supervisor                         Tracks, liveliness → events
 
 A node's callbacks run on Zenoh's threads; each node serialises its own with a lock.
 Tracker, agents and radio reset on the first START of an episode and answer every START
@@ -25,7 +29,7 @@ from .agents import Agent
 from .events import EpisodeStart, Ready
 from .radio import RadioBridge
 from .supervisor import Supervisor, agent_node_name
-from .tracking import Pacer, TrackerNode
+from .tracking import Pacer, Tracker
 
 
 class EpisodeFollower:
@@ -139,10 +143,10 @@ class SupervisorNode:
         self.bus.close()
 
 
-class TrackerBusNode(EpisodeFollower):
-    """The tracker on the bus: publishes one Tracks per frame; resets on an episode START."""
+class TrackerNode(EpisodeFollower):
+    """The tracker (tracking.Tracker) on the bus: publishes one Tracks per frame; resets on an episode START."""
 
-    def __init__(self, bus: Bus, tracker: TrackerNode):
+    def __init__(self, bus: Bus, tracker: Tracker):
         self.bus, self.tracker = bus, tracker
         self.frames = 0
         self.last_stamp: float | None = None  # of the latest Tracks published

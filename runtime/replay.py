@@ -30,7 +30,7 @@ from .recording import (BUS_FILE, CONFIG_FILE, RecordingError, check_policy, rea
                         read_messages, recording_damage)
 from .events import EpisodeStart
 from .team import Team
-from .tracking import TrackerNode, on_the_wire
+from .tracking import Tracker, on_the_wire
 
 
 @dataclass
@@ -83,7 +83,7 @@ def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0
     first_episode = next((e for _, t, e in rows if t >= start_s), None)
     policy = load_pursuer_policy(config)
     team = Team.from_config(config, config.pool.dt or policy.card.dt)
-    tracker = TrackerNode.from_config(config)
+    tracker = Tracker.from_config(config)
     agents = make_agents(config, policy, team)
     recorded: dict[tuple[int, int], schemas.Command] = {}
     last_seq: dict[int, int] = {}  # robot → its highest recorded sequence number

@@ -21,12 +21,12 @@ from sharkswarm.models.onnx_policy import OnnxPolicy
 from .agents import make_agents
 from .config import RuntimeConfig
 from .foxglove import FoxglovePublisher, FoxgloveView, LiveServer
-from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerBusNode
+from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerNode
 from .radio import RadioBridge
 from .recording import BUS_FILE, BusRecorder, subscribe_pool
 from .supervisor import Supervisor
 from .team import Team
-from .tracking import TrackerNode
+from .tracking import Tracker
 
 
 def free_endpoint() -> str:
@@ -57,7 +57,7 @@ class Session:
         self.foxglove: FoxglovePublisher | None = None  # the Foxglove view: recorded with `out`, live if served
         self.live: LiveServer | None = None
         self._foxglove_bus: Bus | None = None
-        tracker, agents = TrackerNode.from_config(config), make_agents(config, policy, team)
+        tracker, agents = Tracker.from_config(config), make_agents(config, policy, team)
         try:
             hub_config, self.node_config = hub_and_node_configs(config)
             self.hub = Bus(hub_config, "runtime")
@@ -66,7 +66,7 @@ class Session:
                                              Supervisor(config, team, self._publisher("supervisor")))
             self.radio = RadioNode(Bus(self.node_config, "radio"),
                                    RadioBridge(link, config, team, self._publisher("radio"), clock))
-            self.tracker = TrackerBusNode(Bus(self.node_config, "tracker"), tracker)
+            self.tracker = TrackerNode(Bus(self.node_config, "tracker"), tracker)
             for agent in agents:
                 self.agents.append(AgentNode.open(self.node_config, agent))
             if self.recorder is not None:

@@ -29,11 +29,11 @@ from .agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_polic
 from .config import ConfigError, RuntimeConfig
 from .events import EpisodeStart
 from .live import open_radio
-from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerBusNode
+from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerNode
 from .radio import RadioBridge
 from .supervisor import Supervisor, agent_node_name
 from .team import Team
-from .tracking import TrackerNode
+from .tracking import Tracker
 
 KINDS = ("supervisor", "tracker", "agent", "radio")
 STATUS_PERIOD_S = 5.0  # between a node's progress lines
@@ -95,10 +95,10 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
         if config.is_mock:
             raise ConfigError("camera.source: a standalone tracker needs a camera or a video, not the mock camera")
         name = "tracker"
-        tracker = TrackerNode.from_config(config)
+        tracker = Tracker.from_config(config)
         source = open_source(config.camera_spec(), fps=config.camera.fps)
         try:
-            node = TrackerBusNode(Bus(bus_config, name), tracker)
+            node = TrackerNode(Bus(bus_config, name), tracker)
         except BaseException:
             source.close()
             raise

@@ -1,4 +1,7 @@
-"""The tracker node's work: camera frames → vision Tracker → one bus Tracks message per frame."""
+"""The tracker's logic: camera frames → vision's Tracker → one bus Tracks message per frame.
+
+`Tracker` is the logic (no bus); nodes.TrackerNode puts it on the bus.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,8 @@ import numpy as np
 
 from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
 from sharkswarm.comms import schemas
-from sharkswarm.vision import LOST, TRACKING, CameraRig, Frame, MarkerConfig, Tracker, TrackerConfig
+from sharkswarm import vision
+from sharkswarm.vision import LOST, TRACKING, CameraRig, Frame, MarkerConfig, TrackerConfig
 
 from .config import RuntimeConfig
 
@@ -34,7 +38,7 @@ def load_calibration(config: RuntimeConfig) -> Calibration:
     return mock_calibration(mock_rig(config))
 
 
-class TrackerNode:
+class Tracker:
     """Frames in time order → Tracks (tracking and coasting robots; `measured` = seen in this frame)."""
 
     def __init__(self, calibration: Calibration, markers: MarkerConfig, config: TrackerConfig | None = None):
@@ -42,13 +46,13 @@ class TrackerNode:
         self.reset()
 
     @classmethod
-    def from_config(cls, config: RuntimeConfig) -> "TrackerNode":
+    def from_config(cls, config: RuntimeConfig) -> "Tracker":
         """The configured robots' markers and calibration, and [tracker] (walls: the pool's, unless set)."""
         return cls(load_calibration(config), marker_config(config), config.tracker_config())
 
     def reset(self) -> None:
         """Forget every track (a new episode: the robots were moved)."""
-        self.tracker = Tracker(self.calibration, self.config, self.markers)
+        self.tracker = vision.Tracker(self.calibration, self.config, self.markers)
 
     def process(self, frame: Frame) -> schemas.Tracks:
         tracks = self.tracker.update(frame)

@@ -3,7 +3,7 @@
 import pytest
 
 from sharkswarm.runtime.config import ConfigError, RuntimeConfig, load_config, mock_config
-from sharkswarm.runtime.tracking import TrackerNode
+from sharkswarm.runtime.tracking import Tracker
 
 ROBOTS = [{"id": 0, "role": "pursuer"}, {"id": 1, "role": "pursuer"}, {"id": 2, "role": "evader"}]
 
@@ -14,7 +14,7 @@ def test_tracker_table_sets_the_trackers_settings_and_round_trips(tmp_path):
     path = tmp_path / "pool.toml"
     path.write_text(config.to_toml())
     assert "[tracker]" in path.read_text() and load_config(path) == config
-    tracker = TrackerNode.from_config(config).tracker.config
+    tracker = Tracker.from_config(config).tracker.config
     assert (tracker.gate_chi2, tracker.reacquire_after, tracker.corner_refinement) == (20.0, 2, "subpix")
     # unless set, the walls are the pool's and the tail beat the profiles' highest CPG frequency
     assert tracker.pool_half_size_m == 1.5 and tracker.tail_beat_hz == 2.0
