@@ -32,6 +32,7 @@ from typing import Callable
 
 import zenoh
 
+from ..fields import from_table
 from . import schemas
 from .bus_security import load_access_control, tls_config
 
@@ -109,10 +110,7 @@ class BusConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "BusConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        if set(data) - known:
-            raise ValueError(f"bus config: unknown field(s) {sorted(set(data) - known)}; known: {sorted(known)}")
-        return cls(**data)
+        return from_table(cls, data, "bus")
 
     def zenoh_config(self, node: str = "") -> zenoh.Config:
         """The Zenoh session config of `node` (its name picks its certificate on a secured bus)."""

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..fields import check_keys
 from ..sim.evaders import check_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
@@ -234,13 +235,8 @@ def make_config(preset: str = "default", file: str | Path | None = None, overrid
                 data.setdefault("policy", {}).update(value)
             else:
                 data[key] = value
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"unknown config key(s) {sorted(unknown)}; known: {sorted(known)}")
-    pknown = {f.name for f in dataclasses.fields(PolicyConfig)}
-    if set(data.get("policy", {})) - pknown:
-        raise ValueError(f"unknown policy key(s) {sorted(set(data['policy']) - pknown)}; known: {sorted(pknown)}")
+    check_keys(data, TrainConfig, "training config")
+    check_keys(data.get("policy", {}), PolicyConfig, "policy")
     try:
         return TrainConfig(**data)
     except TypeError as err:

@@ -10,17 +10,15 @@ field as `section.key` (robots as `robots[i].key`).
 from __future__ import annotations
 
 import dataclasses
-import math
 import stat
 import tomllib
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import tomli_w
 
 from sharkswarm.comms import frame as rf
+from sharkswarm.fields import from_table
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
@@ -340,59 +338,8 @@ def mock_config(n_pursuers: int = 2, **sections) -> RuntimeConfig:
 
 # ---- typed construction -------------------------------------------------------------
 def _build(cls, data, where: str):
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where or 'config'}: expected a table, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{where or 'config'}: unknown key(s) {unknown}; known: {sorted(names - {'base_dir'})}")
-    values = {}
-    for f in dataclasses.fields(cls):
-        name = f"{where}.{f.name}" if where else f.name
-        if f.name not in data:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"{name}: missing")
-            continue
-        values[f.name] = _value(hints[f.name], data[f.name], name)
-    return cls(**values)
-
-
-def _value(kind, value, name: str):
-    origin, args = typing.get_origin(kind), typing.get_args(kind)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        options = [a for a in args if a is not type(None)]
-        for option in options:
-            try:
-                return _value(option, value, name)
-            except ConfigError:
-                continue
-        raise ConfigError(f"{name}: expected {' or '.join(_type_name(a) for a in options)}, "
-                          f"got {type(value).__name__} {value!r}")
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"{name}: expected an array, got {type(value).__name__}")
-        return tuple(_value(args[0], v, f"{name}[{i}]") for i, v in enumerate(value))
-    if dataclasses.is_dataclass(kind):
-        return _build(kind, value, name)
-    if kind is Path:
-        return value
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{name}: must be a finite number, got {value!r}")
-        return float(value)
-    if kind is int and isinstance(value, bool) or not isinstance(value, kind):
-        raise ConfigError(f"{name}: expected {_type_name(kind)}, got {type(value).__name__} {value!r}")
-    return value
-
-
-def _type_name(kind) -> str:
-    return {float: "a number", int: "an integer", str: "a string", bool: "true or false",
-            dict: "a table"}.get(kind, getattr(kind, "__name__", str(kind)))
+    """A section from its table, keys and types checked (sharkswarm/fields.py), errors as ConfigError."""
+    return from_table(cls, data, where, ConfigError, hidden=("base_dir",))
 
 
 def _drop_none(data):

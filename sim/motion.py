@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fields import from_table
+
 ACTION_BOUND = 2.0  # α of the paper's action head
 
 
@@ -68,11 +70,7 @@ class MotionProfile:
 
     @classmethod
     def from_dict(cls, data: dict) -> "MotionProfile":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"motion profile: unknown field(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**data)
+        return from_table(cls, data, "motion profile")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "MotionProfile":

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..fields import from_table
+
 from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
                      action_to_command, command_targets, integrate_substep, lag_decay, wrap_angle)
 from .observation import DEFAULT_LAYOUT, check_layout, pursuer_observations
@@ -81,15 +83,7 @@ class WorldConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "WorldConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"world config: unknown field(s) {sorted(unknown)}; known: {sorted(known)}")
-        data = dict(data)
-        for key in ("pursuer_profile", "evader_profile"):
-            if isinstance(data.get(key), dict):
-                data[key] = MotionProfile.from_dict(data[key])
-        return cls(**data)
+        return from_table(cls, data, "world config")
 
 
 @dataclass

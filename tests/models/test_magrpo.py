@@ -30,8 +30,8 @@ def test_config_layers_and_errors(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"epochs": 3, "policy": {"use_history": False}}))
     cfg = make_config("default", tmp_path / "c.json")
     assert cfg.epochs == 3 and not cfg.policy.use_history
-    for bad, message in [(["advantage=team"], "advantage"), (["nope=1"], "unknown config key"),
-                         (["policy.nope=1"], "unknown policy key"), (["groups"], "key=value"),
+    for bad, message in [(["advantage=team"], "advantage"), (["nope=1"], "training config: unknown key"),
+                         (["policy.nope=1"], "policy: unknown key"), (["groups"], "key=value"),
                          (["n_pursuers=9"], "n_pursuers")]:
         with pytest.raises(ValueError, match=message):
             make_config("tiny", overrides=bad)
