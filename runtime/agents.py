@@ -5,7 +5,7 @@ model card's dt after the previous one; the first message of an episode is tick 
 uses that message's poses, so the same tracks give the same commands: no wall clock.
 `PursuerAgent` runs the exported ONNX step graph (action μ, torch-free), building its
 observation with sim/observation.py exactly as in training; `EvaderAgent` runs a sim
-evader policy (heuristic or random) on a world view made from the tracks.
+evader policy (heuristic, random or learned) on the world as the tracks show it (`TrackedWorld`).
 
 The pursuers of a team share one model, so they share one `PursuerBatch`: the first agent
 to reach a control tick steps every pursuer in one batched ONNX call and the others take
@@ -16,8 +16,8 @@ commands are bit-identical to the one-process run's and to replay's.
 from __future__ import annotations
 
 import threading
-import types
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
 from sharkswarm.sim.evaders import make_evader
 from sharkswarm.sim.motion import action_to_command
 from sharkswarm.sim.observation import pursuer_observations
-from sharkswarm.sim.world import WorldState
+from sharkswarm.sim.world import WorldConfig, WorldState
 
 from .config import ConfigError, RuntimeConfig
 from .team import Team, team_arrays
@@ -203,10 +203,25 @@ class EvaderAgent(Agent):
         self.policy.reset(1, np.array([seed], dtype=np.uint64), self.team.world)
 
     def act(self, stamp, pos, vel, heading) -> np.ndarray:
-        zeros = np.zeros(heading.shape)
-        view = types.SimpleNamespace(config=self.team.world, batch_size=1,
-                                     state=WorldState(pos=pos, heading=heading, speed=zeros, yaw_rate=zeros, vel=vel))
-        return np.asarray(self.policy.act(view), dtype=np.float64)[0]
+        return np.asarray(self.policy.act(TrackedWorld.of(self.team.world, pos, vel, heading)), dtype=np.float64)[0]
+
+
+@dataclass(frozen=True)
+class TrackedWorld:
+    """The pool as one frame's tracks show it, as an evader policy reads a world (sim/evaders.py `act(world)`:
+    its `config` and `state`). The tracks give positions, headings and velocities; the forward speed is
+    the velocity along the heading; the yaw rate is not observed (0)."""
+
+    config: WorldConfig
+    state: WorldState
+    batch_size: int = 1
+
+    @classmethod
+    def of(cls, config: WorldConfig, pos: np.ndarray, vel: np.ndarray, heading: np.ndarray) -> "TrackedWorld":
+        """From world-order arrays pos (1, R, 2), vel (1, R, 2), heading (1, R) (team.team_arrays)."""
+        speed = vel[..., 0] * np.cos(heading) + vel[..., 1] * np.sin(heading)
+        return cls(config, WorldState(pos=pos, heading=heading, speed=speed, yaw_rate=np.zeros(heading.shape),
+                                      vel=vel))
 
 
 def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[Agent]:

@@ -53,3 +53,26 @@ def test_batch_restarts_the_recurrent_state_each_episode_and_refuses_old_ticks(p
         a.reset(2)
     same_stamps = _commands(agents, _tracks(30, 3, t0=10.0))  # a new episode starting where the last ended
     assert [c[2:] for c in same_stamps] == [c[2:] for c in first]  # not the last episode's cached actions
+
+
+def test_the_evader_agent_acts_as_its_policy_does_in_the_simulated_world(policy_path):
+    """The evader agent's world is the tracks' (agents.TrackedWorld): its command for a frame is the one
+    the same policy gives in a simulated world holding those poses."""
+    from sharkswarm.sim.evaders import make_evader
+    from sharkswarm.sim.motion import action_to_command
+    from sharkswarm.sim.world import PoolWorld
+
+    config = mock_config(2, policy={"pursuer": str(policy_path)})
+    team = Team.from_config(config, 0.5)
+    world = PoolWorld(team.world, batch_size=1)
+    world.reset(np.array([3], dtype=np.uint64))
+    s = world.state
+    tracks = schemas.Tracks(0.0, 0, tuple(schemas.RobotPose(i, *s.pos[0, i], s.heading[0, i], *s.vel[0, i], True)
+                                          for i in team.ids))
+    agent = make_agents(config, OnnxPolicy(policy_path), team)[-1]
+    agent.reset(seed=3)
+    cmd = agent.on_tracks(tracks)
+    policy = make_evader(config.policy.evader)
+    policy.reset(1, np.array([3], dtype=np.uint64), team.world)
+    expected = action_to_command(policy.act(world)[0], team.profile(2).max_frequency, team.profile(2).max_offset)
+    assert cmd is not None and np.allclose((cmd.omega, cmd.offset), expected, atol=1e-5)
