@@ -218,8 +218,7 @@ class Run:
             pool.step()
             if sim_time is None and pool.captured_in_simulator:
                 sim_time = pool.time - t0  # the end of the frame period it happened in
-        if capture is None:
-            session.supervisor.supervisor.end_episode(ended)
+        session.supervisor.supervisor.finish_episode(ended)
         link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
         return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
                              None if capture is None else capture[0], pool.captured_in_simulator,

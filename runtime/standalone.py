@@ -166,19 +166,14 @@ def _run_episodes(supervisor: Supervisor, config: RuntimeConfig, stop: threading
                 ended = "capture"
             elif "tracker" in supervisor.gone:
                 ended = "tracker gone (no more camera time)"
-            elif supervisor.episode_t0 is not None and \
-                    supervisor.stamp - supervisor.episode_t0 >= config.pool.horizon_s - 1e-9:
+            elif supervisor.episode_t0 is not None and supervisor.episode_time >= config.pool.horizon_s - 1e-9:
                 ended = "horizon"
+        supervisor.finish_episode(ended)  # as the one-process run ends its episodes
         if ended == "capture":
             pursuer, distance, at = supervisor.capture
             say(f"episode {k} (seed {seed}): captured by pursuer {pursuer} at {at:.2f} s ({distance:.3f} m)")
             continue
-        if ended.startswith("E-stop"):
-            supervisor.estop(ended[len("E-stop ("):-1] if "(" in ended else "bus")
-        else:
-            supervisor.end_episode(ended)
-        t = 0.0 if supervisor.episode_t0 is None else supervisor.stamp - supervisor.episode_t0
-        say(f"episode {k} (seed {seed}): {ended} at {t:.2f} s")
+        say(f"episode {k} (seed {seed}): {ended} at {supervisor.episode_time:.2f} s")
         if ended.startswith("E-stop"):
             break
     if stop.is_set() and not supervisor.estopped:

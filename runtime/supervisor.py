@@ -113,12 +113,23 @@ class Supervisor:
                 self.ready.add(ready.node)
                 self._ready_changed.notify_all()
 
-    def end_episode(self, why: str) -> None:
-        """Stop every robot at the end of an episode without a tracked capture."""
+    def finish_episode(self, ended: str) -> None:
+        """End the current episode; `ended` says why ("capture", "horizon", "E-stop (why)", …). A tracked
+        capture has stopped every robot already (its CAPTURE event); an E-stop latches first (ESTOP, if
+        not yet sent); then every robot is stopped with the event "episode end: <ended>"."""
+        if ended == "capture":
+            return
+        if ended.startswith("E-stop") and not self.estopped:
+            self.estop(ended[len("E-stop ("):-1] if ended.startswith("E-stop (") else "episode end")
         with self._lock:
             for reasons in self.reasons.values():
                 reasons.add("episode end")
-            self._emit(EventKind.STOP, ALL, f"episode end: {why}")
+            self._emit(EventKind.STOP, ALL, f"episode end: {ended}")
+
+    @property
+    def episode_time(self) -> float:
+        """Camera time (s) since the current episode's first tracks (0 before them)."""
+        return 0.0 if self.episode_t0 is None else self.stamp - self.episode_t0
 
     # ---- inputs -----------------------------------------------------------------------
     def on_tracks(self, tracks: schemas.Tracks) -> None:

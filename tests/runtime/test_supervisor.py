@@ -1,0 +1,37 @@
+"""Supervisor.finish_episode: the one way the run loop and the standalone supervisor end an episode."""
+
+import pytest
+
+from sharkswarm.comms.schemas import EventKind
+from sharkswarm.runtime.config import mock_config
+from sharkswarm.runtime.supervisor import Supervisor
+from sharkswarm.runtime.team import Team
+
+
+@pytest.fixture
+def supervisor():
+    config = mock_config(2)
+    sent = []
+    sup = Supervisor(config, Team.from_config(config, 0.5), sent.append)
+    sup.start_episode(0, 0)
+    sent.clear()
+    return sup, sent
+
+
+@pytest.mark.parametrize("ended, events", [
+    ("capture", []),
+    ("horizon", [(EventKind.STOP, "episode end: horizon")]),
+    ("E-stop (Ctrl-C)", [(EventKind.ESTOP, "E-stop: Ctrl-C"), (EventKind.STOP, "episode end: E-stop (Ctrl-C)")]),
+])
+def test_an_episode_ends_with_the_events_its_outcome_needs(supervisor, ended, events):
+    sup, sent = supervisor
+    sup.finish_episode(ended)
+    assert [(e.kind, e.text) for e in sent] == events
+    assert sup.estopped == ended.startswith("E-stop")
+
+
+def test_an_e_stop_already_sent_is_not_sent_again(supervisor):
+    sup, sent = supervisor
+    sup.estop("key ' '")
+    sup.finish_episode("E-stop (key ' ')")
+    assert [e.kind for e in sent] == [EventKind.ESTOP, EventKind.STOP]
