@@ -7,7 +7,8 @@ world) or `LivePool` (runtime/live.py: a camera, stream or video and the serial 
 Tracks; on a simulated pool, at a control tick the loop waits until every live agent's
 command for that tick has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`),
 so results do not depend on thread scheduling, then the simulated world advances one frame
-period (the firmware applies what arrived over RF); a real pool moves by itself. With
+period (the firmware applies what arrived over RF), and at an episode's end it waits until
+every node has handled its last frame before the next START; a real pool moves by itself. With
 `run.realtime` the loop holds each frame to the camera clock. An episode ends on a tracked
 capture (team.tracked_capture), a capture in the simulator, `pool.horizon_s` of camera time,
 the end of the camera source, or E-stop; its result says which, and whether the radio port
@@ -176,7 +177,7 @@ class Run:
         unsent, reconnects = link.unsent, link.reconnects
         session.start_episode(k, seed, cancelled=lambda: self.stop_requested is not None)
         ticks, pacer = ControlTicks(self.dt), Pacer()
-        t0 = closest = capture = sim_time = None
+        t0 = closest = capture = sim_time = last = None
         timeouts = frames = 0
         while True:
             if self.stop_requested:
@@ -195,6 +196,7 @@ class Run:
                 time.sleep(pacer.delay(pool.time))
             if frame is not None:
                 tracks = session.tracker.process(frame, time.perf_counter())
+                last = tracks.stamp
                 if self.out is not None:
                     if self.frames is None:
                         self.frames = FrameRecorder(self.out, pool.fps, frame.size)
@@ -218,6 +220,8 @@ class Run:
             pool.step()
             if sim_time is None and pool.captured_in_simulator:
                 sim_time = pool.time - t0  # the end of the frame period it happened in
+        if pool.simulated and last is not None:
+            timeouts += not self._wait_for_nodes(last)
         session.supervisor.supervisor.finish_episode(ended)
         link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
         return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
@@ -231,6 +235,17 @@ class Run:
         live = [a.agent.robot_id for a in self.session.agents if not a.closed]
         deadline = time.monotonic() + self.config.run.lockstep_timeout_s
         while any(bridge.last_stamp.get(i) != stamp for i in live):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.0002)
+        return True
+
+    def _wait_for_nodes(self, stamp: float) -> bool:
+        """Wait until the supervisor and every live agent have handled the Tracks stamped `stamp`, the
+        episode's last: one still handling it after the next START would take it for that episode's."""
+        supervisor = self.session.supervisor.supervisor
+        deadline = time.monotonic() + self.config.run.lockstep_timeout_s
+        while supervisor.stamp != stamp or any(a.tracks_stamp != stamp for a in self.session.agents if not a.closed):
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.0002)

@@ -37,6 +37,7 @@ class MockPool:
                                  noise_std=config.camera.noise_std, blur_sigma_px=config.camera.blur_sigma_px,
                                  color=False, seed=config.run.seed, clock=lambda: self.time)
         self.frames = 0
+        self._shown = False  # a frame of the current period has been read
 
     @property
     def time(self) -> float:
@@ -59,17 +60,24 @@ class MockPool:
         return SerialLink(self.radio.port, self.pool.keys, repeat_period=self.config.radio.repeat_period).start()
 
     def reset(self, seed: int) -> None:
-        """New seeded initial state (every pursuer ≥ min_start_distance from the evader)."""
+        """New seeded initial state (every pursuer ≥ min_start_distance from the evader). A period whose
+        frame was shown is run out first: the firmware takes what the radio sent until now (the last
+        commands, the STOPs), and the new episode's first camera stamp is not the last one's — stamps
+        are how the lockstep and the agents' ticks tell frames apart."""
+        if self._shown:
+            self.step()
         with self.pool.lock:
             self.pool.world.reset(seed)
 
     def read(self) -> Frame:
+        self._shown = True
         return self.camera.read()
 
     def step(self) -> None:
         """One frame period: radio serviced, firmware failsafes run, world advanced."""
         self.pool.step(self.frame_period)
         self.frames += 1
+        self._shown = False
 
     def close(self) -> None:
         self.radio.close()

@@ -71,32 +71,39 @@ class RadioBridge:
             if cmd.robot_id not in self.address:
                 self.counts["unknown robot"] += 1
                 return
-            self.last_stamp[cmd.robot_id] = cmd.stamp
-            if self.estopped or cmd.robot_id in self.stopped:
-                self.counts["held (stopped)"] += 1
-                return
-            now = self.clock()
-            previous = self.last_forwarded.get(cmd.robot_id)
-            if previous is not None and now - previous < self.min_interval - 1e-9:
-                self.counts["dropped (rate limit)"] += 1
-                self._safety("rate", cmd.robot_id, f"commands faster than {1 / self.min_interval:g} Hz dropped")
-                return
-            omega = min(max(cmd.omega, 0.0), self.max_omega[cmd.robot_id])
-            offset = min(max(cmd.offset, -self.max_offset[cmd.robot_id]), self.max_offset[cmd.robot_id])
-            if (omega, offset) != (cmd.omega, cmd.offset):
-                self.counts["clamped (range)"] += 1
-                self._safety("range", cmd.robot_id, f"command ({cmd.omega:.3f} Hz, {cmd.offset:.3f} rad) clamped")
             try:
-                self.link.set_command(self.address[cmd.robot_id], omega, offset)
-            except ValueError as err:  # beyond what a SET_CPG frame carries (a profile over the wire range)
-                self.counts["rejected (wire range)"] += 1
-                self._safety("wire", cmd.robot_id, f"command not sent: {err}")
-                return
-            self.last_command[cmd.robot_id] = (omega, offset)
-            self.last_forwarded[cmd.robot_id] = now
-            self.counts["forwarded" if self.link.connected else "unsent (port down)"] += 1
-        if self.on_written is not None:
+                written = self._forward(cmd)
+            finally:  # once the frame is on the port: the mock run's lockstep waits for this stamp
+                self.last_stamp[cmd.robot_id] = cmd.stamp
+        if written and self.on_written is not None:
             self.on_written(cmd, time.perf_counter())
+
+    def _forward(self, cmd: schemas.Command) -> bool:
+        """Hold, drop, clamp and write one command (under the lock); whether it was written."""
+        if self.estopped or cmd.robot_id in self.stopped:
+            self.counts["held (stopped)"] += 1
+            return False
+        now = self.clock()
+        previous = self.last_forwarded.get(cmd.robot_id)
+        if previous is not None and now - previous < self.min_interval - 1e-9:
+            self.counts["dropped (rate limit)"] += 1
+            self._safety("rate", cmd.robot_id, f"commands faster than {1 / self.min_interval:g} Hz dropped")
+            return False
+        omega = min(max(cmd.omega, 0.0), self.max_omega[cmd.robot_id])
+        offset = min(max(cmd.offset, -self.max_offset[cmd.robot_id]), self.max_offset[cmd.robot_id])
+        if (omega, offset) != (cmd.omega, cmd.offset):
+            self.counts["clamped (range)"] += 1
+            self._safety("range", cmd.robot_id, f"command ({cmd.omega:.3f} Hz, {cmd.offset:.3f} rad) clamped")
+        try:
+            self.link.set_command(self.address[cmd.robot_id], omega, offset)
+        except ValueError as err:  # beyond what a SET_CPG frame carries (a profile over the wire range)
+            self.counts["rejected (wire range)"] += 1
+            self._safety("wire", cmd.robot_id, f"command not sent: {err}")
+            return False
+        self.last_command[cmd.robot_id] = (omega, offset)
+        self.last_forwarded[cmd.robot_id] = now
+        self.counts["forwarded" if self.link.connected else "unsent (port down)"] += 1
+        return True
 
     # ---- supervisor decisions ---------------------------------------------------------
     def on_event(self, event: schemas.Event) -> None:

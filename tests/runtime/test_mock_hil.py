@@ -1,5 +1,6 @@
 """Mock hardware-in-the-loop: episodes with every component, deterministic replay, faults."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -146,3 +147,15 @@ def test_shipped_policy_captures_the_heuristic_evader_in_90_percent(tmp_path):
         run.close()
     assert replay(tmp_path, check=True).identical
     assert sum(r.captured for r in results) >= 18, [r.line() for r in results]
+
+
+def test_a_mock_run_is_reproducible(policy_path):
+    """The same config and seed give the same episodes: each tick's commands are on the pty before the world
+    advances, every node has handled an episode's last frame before the next START, and no two episodes
+    share a camera stamp."""
+    config = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0}, run={"seed": 2})
+    outcomes = []
+    for _ in range(2):
+        with Run(config, None, print_fn=lambda s: None) as run:
+            outcomes.append([dataclasses.asdict(r) for r in run.run(3)])
+    assert outcomes[0] == outcomes[1]
