@@ -29,11 +29,11 @@ from .agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_polic
 from .config import ConfigError, RuntimeConfig
 from .events import EpisodeStart
 from .live import open_radio
-from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerBusNode
+from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerNode
 from .radio import RadioBridge
 from .supervisor import Supervisor, agent_node_name
 from .team import Team
-from .tracking import TrackerNode
+from .tracking import Tracker
 
 KINDS = ("supervisor", "tracker", "agent", "radio")
 STATUS_PERIOD_S = 5.0  # between a node's progress lines
@@ -95,10 +95,10 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
         if config.is_mock:
             raise ConfigError("camera.source: a standalone tracker needs a camera or a video, not the mock camera")
         name = "tracker"
-        tracker = TrackerNode.from_config(config)
+        tracker = Tracker.from_config(config)
         source = open_source(config.camera_spec(), fps=config.camera.fps)
         try:
-            node = TrackerBusNode(Bus(bus_config, name), tracker)
+            node = TrackerNode(Bus(bus_config, name), tracker)
         except BaseException:
             source.close()
             raise
@@ -166,19 +166,14 @@ def _run_episodes(supervisor: Supervisor, config: RuntimeConfig, stop: threading
                 ended = "capture"
             elif "tracker" in supervisor.gone:
                 ended = "tracker gone (no more camera time)"
-            elif supervisor.episode_t0 is not None and \
-                    supervisor.stamp - supervisor.episode_t0 >= config.pool.horizon_s - 1e-9:
+            elif supervisor.episode_t0 is not None and supervisor.episode_time >= config.pool.horizon_s - 1e-9:
                 ended = "horizon"
+        supervisor.finish_episode(ended)  # as the one-process run ends its episodes
         if ended == "capture":
             pursuer, distance, at = supervisor.capture
             say(f"episode {k} (seed {seed}): captured by pursuer {pursuer} at {at:.2f} s ({distance:.3f} m)")
             continue
-        if ended.startswith("E-stop"):
-            supervisor.estop(ended[len("E-stop ("):-1] if "(" in ended else "bus")
-        else:
-            supervisor.end_episode(ended)
-        t = 0.0 if supervisor.episode_t0 is None else supervisor.stamp - supervisor.episode_t0
-        say(f"episode {k} (seed {seed}): {ended} at {t:.2f} s")
+        say(f"episode {k} (seed {seed}): {ended} at {supervisor.episode_time:.2f} s")
         if ended.startswith("E-stop"):
             break
     if stop.is_set() and not supervisor.estopped:
