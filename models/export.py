@@ -15,8 +15,9 @@ token reversal), and the layouts keep the channel axis last, where onnxruntime's
 are fastest. The state row, oldest first in each part:
 
     window   L rows of [key (h) | 1 (the slot holds a step of this episode, 0 before) | value (h)]
-    conv     the last d_conv − 1 inputs of the temporal Mamba2's causal conv (conv_dim each)
-    ssm      the temporal Mamba2's SSM state (nheads · headdim · d_state)
+    conv     the temporal Mamba2's causal conv as d_conv − 1 partial sums (conv_dim each): part j is
+             what the inputs so far add to the conv output j steps ahead, so a step adds one product
+    ssm      the temporal Mamba2's SSM state, (d_state, d_inner): the layout its update broadcasts in
 
 The model card (models/model_card.py) goes into the graph's metadata_props; it specifies the
 observation completely, with a worked example computed here from sim/observation.py.
@@ -79,6 +80,23 @@ def _f(t: torch.Tensor) -> torch.Tensor:
     return t.detach().double()
 
 
+class _SumOfSquares(torch.autograd.Function):
+    """Σ x² over the last axis, kept: one ReduceSumSquare kernel in the graph instead of Mul + ReduceMean."""
+
+    @staticmethod
+    def forward(ctx, x):
+        return (x * x).sum(-1, keepdim=True)
+
+    @staticmethod
+    def symbolic(g, x):
+        return g.op("ReduceSumSquare", x, axes_i=[-1], keepdims_i=1)
+
+
+def _rsqrt_scale(x: torch.Tensor, eps: float) -> torch.Tensor:
+    """sqrt(Σ x² + eps) over the last axis; RMSNorm's √n goes into the weights that follow."""
+    return torch.sqrt(_SumOfSquares.apply(x) + eps)
+
+
 class StepGraph(nn.Module):
     """One control step of a MambaPolicy, weights folded (float64, then cast), on one flat state row per pursuer."""
 
@@ -90,17 +108,25 @@ class StepGraph(nn.Module):
         self.has_temporal = net.temporal is not None
         self.has_relational = net.relational is not None
         self.mlp = c.backbone == "mlp"
+        self.uses_mean = self.has_temporal or self.mlp  # the 19 summary features, not just self and evader
+        n_in = TEAMMATES_START + (TEAMMATE_DIM if self.uses_mean else 0)
         trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
-        head_w = torch.cat([_f(net.mu.weight), _f(net.sigma.weight)])  # (4, h)
-        self._keep("head_w", head_w)
+        self._keep("head_w", torch.cat([_f(net.mu.weight), _f(net.sigma.weight)]))  # (4, h)
         self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
         self.alpha, self.eta = c.alpha, c.eta
         self.kv_width = 2 * h + 1
+        # One product of the raw inputs [self | evader | teammate mean] feeds every branch: its blocks
+        in_w, in_b, self.in_sizes = [], [], []
+
+        def project(weight, bias):
+            in_w.append(F.pad(weight, (0, n_in - weight.shape[1])))
+            in_b.append(bias)
+            self.in_sizes.append(weight.shape[0])
+
         sizes = []
         if self.mlp:
             l1, l2 = net.mlp[0], net.mlp[2]
-            self._keep("mlp1_w", _f(l1.weight))
-            self._keep("mlp1_b", _f(l1.bias))
+            project(_f(l1.weight), _f(l1.bias))
             self._keep("mlp2_w", _f(l2.weight))
             self._keep("mlp2_b", _f(l2.bias))
             self._keep("trunk_w", trunk_w)
@@ -112,25 +138,26 @@ class StepGraph(nn.Module):
             di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
             if m.ngroups != 1:
                 raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
-            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u
+            if k < 2:
+                raise ValueError(f"the step graph needs d_conv ≥ 2, got {k}")
+            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv carries partial sums: with
+            # taps w_0 … w_{k−1} (w_{k−1} on the current input), P_j = Σ of the taps that the next j-th
+            # output owes to the inputs so far, so out = w_{k−1} xbc + b + P_1, P_j ← w_{k−1−j} xbc + P_{j+1}.
             w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
-            w_in = _f(m.in_proj.weight)
-            wz, wx, wdt = torch.split(w_in, [di, cd, nh])
-            conv_w = _f(m.conv1d.weight)[:, 0]  # (cd, k)
-            conv_b = _f(m.conv1d.bias)
-            nx = w_tin.shape[1]  # 19
-            # x → [z | xbc | conv pre-activation | dt]; the previous conv inputs (oldest first) add
-            # their taps to the conv pre-activation
-            W = torch.cat([wz, wx, conv_w[:, -1:] * wx, wdt]) @ w_tin
-            b = torch.cat([wz @ b_tin, wx @ b_tin, conv_w[:, -1] * (wx @ b_tin) + conv_b, wdt @ b_tin + _f(m.dt_bias)])
-            self._keep("tin_w", W)
-            self._keep("tin_b", b)
-            self._keep("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
-            self._keep("t_A", -torch.exp(_f(m.A_log)))
-            self._keep("t_D", _f(m.D).repeat_interleave(m.headdim))
-            self.t_eps = m.norm.eps
-            # current = W_out (norm weight ∘ n); k, v = W_k current + b_k, …; kv row = [k | 1 | v]
-            w_out = _f(m.out_proj.weight) * _f(m.norm.weight)  # (h, di)
+            wz, wx, wdt = torch.split(_f(m.in_proj.weight), [di, cd, nh])
+            conv_w, conv_b = _f(m.conv1d.weight)[:, 0], _f(m.conv1d.bias)  # (cd, k)
+            taps = [conv_w[:, j:j + 1] * wx for j in range(k - 1, -1, -1)]  # current input's tap first
+            per_channel = torch.arange(di) // m.headdim  # dt of each channel's head: one Δ per channel
+            blocks = [(wz, 0.0), (torch.cat(taps[:-1]), F.pad(conv_b, (0, (k - 2) * cd))), (taps[-1], 0.0),
+                      (wdt[per_channel], _f(m.dt_bias)[per_channel])]  # z | the k − 1 newer taps | tap 0 | Δ
+            for w, b in blocks:
+                project(w @ w_tin, w @ b_tin + b)
+            self.t_conv = cd
+            self._keep("t_A", -torch.exp(_f(m.A_log))[per_channel])
+            self._keep("t_D", _f(m.D)[per_channel])
+            self.t_eps = di * m.norm.eps
+            # current = W_out (norm weight ∘ n) with n = √di · y / sqrt(Σ y² + di·eps); kv row = [k | 1 | v]
+            w_out = _f(m.out_proj.weight) * _f(m.norm.weight) * math.sqrt(di)  # (h, di)
             att = net.fusion
             d = h // att.heads
             cols = [_f(att.k.weight) @ w_out, torch.zeros(1, di, dtype=torch.float64), _f(att.v.weight) @ w_out]
@@ -143,15 +170,19 @@ class StepGraph(nn.Module):
             head_of = torch.arange(h) // d
             self._keep("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
             self._keep("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
-            sizes = [self.kv_width, (lw - 1) * self.kv_width, cd, (k - 2) * cd, nh * m.headdim * ds]
+            sizes = [self.kv_width, (lw - 1) * self.kv_width, (k - 1) * cd, ds * di]
         self.state_sizes = sizes
         if self.has_relational:
-            self._fold_relational(net, trunk_w, trunk_b)
+            rel_w, rel_b = self._fold_relational(net, trunk_w, trunk_b)
+            project(rel_w, rel_b)
+        self._keep("in_w", torch.cat(in_w))
+        self._keep("in_b", torch.cat(in_b))
 
     def _keep(self, name: str, tensor: torch.Tensor) -> None:
         self.register_buffer(name, tensor.contiguous(), persistent=False)
 
-    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor) -> None:
+    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor):
+        """Keep the relational branch's folded weights; returns the self/evader token projection for the input product."""
         c = self.config
         h = c.hidden
         fwd, bwd = net.relational, net.relational_reversed
@@ -162,7 +193,7 @@ class StepGraph(nn.Module):
         # Token t = LayerNorm(W x + b)·γ + β, then both directions' in_proj W_in (bias-free). With the
         # centred u = C (W x + b), C = I − 11ᵀ/h, LayerNorm(W x + b) = u / s, s = sqrt(mean u² + eps), so
         #     in_proj(token) = (W_in diag(γ) C W x + W_in diag(γ) C b) / s + W_in β:
-        # the projection acts on the 6, 9 or 4 raw inputs, not on the h-wide tokens.
+        # the projection acts on the 6, 9 or 4 raw inputs, not on the h-wide tokens; u/√h is kept for s.
         w_in = torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)])  # (2·(di+cd+nh), h)
         dt_bias = torch.cat([torch.cat([torch.zeros(di + cd, dtype=torch.float64), _f(m.dt_bias)]) for m in (fwd, bwd)])
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
@@ -171,13 +202,11 @@ class StepGraph(nn.Module):
             w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
             norm = net.token_norm[kind]
             g = w_in * _f(norm.weight)
-            weights.append(torch.cat([g @ w, w]))  # [projection numerator | u]
-            biases.append(torch.cat([g @ b, b]))
+            weights.append(torch.cat([g @ w, w / math.sqrt(h)]))  # [projection numerator | u/√h]
+            biases.append(torch.cat([g @ b, b / math.sqrt(h)]))
             after.append(w_in @ _f(norm.bias) + dt_bias)
         self.ln_eps = net.token_norm["self_"].eps
         self.proj_width = w_in.shape[0]
-        self._keep("se_w", torch.block_diag(weights[0], weights[1]))
-        self._keep("se_b", torch.cat(biases[:2]))
         self._keep("mate_w", weights[2].T)
         self._keep("mate_b", biases[2])
         self._keep("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
@@ -194,15 +223,19 @@ class StepGraph(nn.Module):
         self._keep("r_conv_w", taps[:, :, None, :])  # (2, k, 1, cd)
         self._keep("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
         self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
-        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
+        eye = torch.eye(n_tok, dtype=torch.float64)
+        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
+        # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
+        # token i (j < k ≤ i forward, i ≤ k < j backward), −inf where j does not reach i
         lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
-        self._keep("r_cum", torch.stack([lower.T, lower]))  # cum = a @ r_cum: (2,T,T)
+        cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
+        self._keep("r_seg", (cum[:, :, :, None] - cum[:, :, None, :]).reshape(2, n_tok, n_tok * n_tok))
         inf = torch.tensor(-math.inf, dtype=torch.float64)
         mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
-        self._keep("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
-        self.r_eps = fwd.norm.eps
-        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight folded into its out_proj
-        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1)
+        self._keep("r_mask", mask.reshape(2, 1, n_tok * n_tok))  # [i, j] flat, token j reaches token i
+        self.r_eps = di * fwd.norm.eps
+        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
+        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1) * math.sqrt(di)
         if self.has_temporal:
             att = net.fusion
             d = h // att.heads
@@ -213,57 +246,49 @@ class StepGraph(nn.Module):
         else:
             self._keep("trunk_w", trunk_w @ w_rel)
             self._keep("trunk_b", trunk_b)
+        return torch.block_diag(weights[0], weights[1]), torch.cat(biases[:2])
 
     # ---- the graph ------------------------------------------------------------------
     @staticmethod
     def _silu(x):
         return x * torch.sigmoid(x)
 
-    @staticmethod
-    def _rms(x, eps):
-        return x / torch.sqrt((x * x).mean(-1, keepdim=True) + eps)
-
     def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
         w = teammate_mask.to(self_obs.dtype)  # (M, K)
         count = w.sum(-1, keepdim=True)
-        se = torch.cat([self_obs, evader_obs], -1)
-        parts = []
-        if self.has_temporal or self.mlp:
-            mean = ((w / count).unsqueeze(-1) * teammates).sum(1)
-        if self.has_temporal:
-            kv_drop, kv_keep, conv_drop, conv_keep, ssm = torch.split(state, self.state_sizes, -1)
+        inputs = [self_obs, evader_obs]
+        if self.uses_mean:
+            inputs.append(((w / count).unsqueeze(-1) * teammates).sum(1))
+        parts = list(torch.split(F.linear(torch.cat(inputs, -1), self.in_w, self.in_b), self.in_sizes, -1))
+        if self.mlp:
+            hid = self._silu(F.linear(self._silu(parts.pop(0)), self.mlp2_w, self.mlp2_b))
+            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
+        elif self.has_temporal:
             t = self.tm
-            di, cd, nh, p, ds = t["d_inner"], t["conv_dim"], t["nheads"], t["headdim"], t["d_state"]
-            pre = F.linear(torch.cat([se, mean], -1), self.tin_w, self.tin_b)
-            z, xbc_in, conv, dt = torch.split(pre, [di, cd, cd, nh], -1)
-            conv = conv + torch.matmul(torch.cat([conv_drop, conv_keep], -1), self.conv_taps)
+            di, cd, ds = t["d_inner"], t["conv_dim"], t["d_state"]
+            kv_drop, kv_keep, carried, ssm = torch.split(state, self.state_sizes, -1)
+            z, taps, newest, dt = (parts.pop(0) for _ in range(4))
+            summed = taps + carried  # [conv pre-activation | the carried partial sums, moved on by one]
+            conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1) if t["d_conv"] > 2 else (summed, None)
             x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
-            dt = F.softplus(dt)
-            decay = torch.exp(dt * self.t_A)
-            ssm = (ssm.reshape(-1, nh, p, ds) * decay.reshape(-1, nh, 1, 1)
-                   + (x.reshape(-1, nh, p, 1) * dt.reshape(-1, nh, 1, 1)) * b.reshape(-1, 1, 1, ds))
-            y = torch.matmul(ssm.reshape(-1, di, ds), cc.unsqueeze(-1)).reshape(-1, di) + x * self.t_D
-            y = self._rms(y * self._silu(z), self.t_eps)
-            row = F.linear(y, self.kv_w, self.kv_b)
+            dt = F.softplus(dt)  # (M, di): each channel's head's Δ
+            # the SSM state as (M, d_state, d_inner): h ← exp(Δ A) h + B ⊗ Δ x, y = C h + D x
+            ssm = (ssm.reshape(-1, ds, di) * torch.exp(dt * self.t_A).unsqueeze(1)
+                   + b.unsqueeze(-1) * (x * dt).unsqueeze(1))
+            y = torch.matmul(cc.unsqueeze(1), ssm).reshape(-1, di) + x * self.t_D
+            y = y * self._silu(z)
+            row = F.linear(y / _rsqrt_scale(y, self.t_eps), self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
-            new_state = [kv_keep, kv_row, conv_keep, xbc_in, ssm.reshape(-1, nh * p * ds)]
+            new_state = [kv_keep, kv_row] + ([carried] if carried is not None else []) + [newest, ssm.reshape(-1, ds * di)]
             kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)
-        else:
-            new_state = [state]
-        if self.has_relational:
-            pooled = self._relational(se, teammates, w, count)
-            if self.has_temporal:
+            if self.has_relational:
+                pooled = self._relational(parts.pop(0), teammates, w, count)
                 query = F.linear(pooled, self.q_w, self.q_b)
-        elif self.has_temporal:
-            query, trunk_cur = torch.split(row[:, kvw:], [self.config.hidden, self.config.hidden], -1)
-        if self.mlp:
-            hid = self._silu(F.linear(torch.cat([se, mean], -1), self.mlp1_w, self.mlp1_b))
-            hid = self._silu(F.linear(hid, self.mlp2_w, self.mlp2_b))
-            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
-        elif self.has_temporal:
+            else:
+                query, trunk_cur = torch.split(row[:, kvw:], [h, h], -1)
             scores = torch.matmul(keys, query.unsqueeze(-1) * self.heads) + torch.log(valid)  # (M, L, H)
             weights = torch.matmul(scores.softmax(1), self.heads.T)  # (M, L, h)
             attended = (weights * values).sum(1)
@@ -272,20 +297,21 @@ class StepGraph(nn.Module):
             else:
                 trunk = trunk_cur + F.linear(attended, self.att_out_w)
         else:
-            trunk = F.linear(pooled, self.trunk_w, self.trunk_b)
+            trunk = F.linear(self._relational(parts.pop(0), teammates, w, count), self.trunk_w, self.trunk_b)
         head = F.linear(self._silu(trunk), self.head_w, self.head_b)
         mu, sigma = torch.split(head, [2, 2], -1)
-        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, torch.cat(new_state, -1)
+        next_state = torch.cat(new_state, -1) if self.has_temporal else state
+        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, next_state
 
-    def _relational(self, se, teammates, w, count):
+    def _relational(self, self_evader, teammates, w, count):
+        """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
         r = self.rm
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
         n_tok, h = 2 + self.slots, self.config.hidden
-        raw = torch.cat([F.linear(se, self.se_w, self.se_b).reshape(-1, 2, self.proj_width + h),
+        raw = torch.cat([self_evader.reshape(-1, 2, self.proj_width + h),
                          torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, ·)
         numerator, centred = torch.split(raw, [self.proj_width, h], -1)
-        spread = torch.sqrt((centred * centred).mean(-1, keepdim=True) + self.ln_eps)
-        proj = (numerator / spread + self.proj_b).reshape(-1, n_tok, 2, di + cd + nh)
+        proj = (numerator / _rsqrt_scale(centred, self.ln_eps) + self.proj_b).reshape(-1, n_tok, 2, di + cd + nh)
         proj = proj.transpose(1, 2)  # (M, 2, T, ·)
         z, xbc, dt = torch.split(proj, [di, cd, nh], -1)
         present = F.pad(w, (2, 0), value=1.0).reshape(-1, 1, n_tok, 1)  # self, evader, real teammates
@@ -293,16 +319,15 @@ class StepGraph(nn.Module):
         conv = torch.matmul(self.r_shift, taps) + self.r_conv_b  # the taps summed by the product
         x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
         dt = (F.softplus(dt) * present).transpose(-1, -2)  # (M, 2, H, T)
-        cum = torch.matmul(dt * self.r_A, self.r_cum)  # (M, 2, H, T)
-        decay = torch.exp(cum.unsqueeze(-1) - cum.unsqueeze(-2) + self.r_mask)  # (M, 2, H, T_i, T_j)
+        seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, T_i·T_j)
+        decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
         cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, T_i, T_j)
-        gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2)
+        gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2) + self.r_D
         xs = x.reshape(-1, 2, n_tok, nh, p).transpose(2, 3)  # (M, 2, H, T, P)
-        y = (torch.matmul(gain, xs) + xs * self.r_D).transpose(2, 3).reshape(-1, 2, n_tok, di)
+        y = torch.matmul(gain, xs).transpose(2, 3).reshape(-1, 2, n_tok, di)
         gated = y * self._silu(z)
-        rms = torch.sqrt((gated * gated).mean(-1, keepdim=True) + self.r_eps)  # (M, 2, T, 1)
         # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
-        share = (present / ((count.reshape(-1, 1, 1, 1) + 2) * rms)).transpose(-1, -2)  # (M, 2, 1, T)
+        share = (present / ((count.reshape(-1, 1, 1, 1) + 2) * _rsqrt_scale(gated, self.r_eps))).transpose(-1, -2)
         return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 
@@ -344,10 +369,12 @@ def interface_card(graph: StepGraph) -> dict:
                  f"{c.window} rows, oldest first, each [key ({c.hidden}) | 1 if the slot holds a step of this "
                  f"episode, else 0 | value ({c.hidden})]"),
                 ("conv", (t["d_conv"] - 1) * t["conv_dim"],
-                 f"the last {t['d_conv'] - 1} inputs of the temporal Mamba2's causal conv, oldest first, "
-                 f"{t['conv_dim']} each"),
+                 f"the temporal Mamba2's causal conv ({t['d_conv']} taps) as {t['d_conv'] - 1} partial sums of "
+                 f"{t['conv_dim']}: part j (j = 1 … {t['d_conv'] - 1}) is what the inputs so far add to the "
+                 f"output j steps ahead (taps times inputs; the bias not included)"),
                 ("ssm", t["nheads"] * t["headdim"] * t["d_state"],
-                 f"temporal Mamba2 SSM state (heads {t['nheads']}, headdim {t['headdim']}, d_state {t['d_state']})")]
+                 f"temporal Mamba2 SSM state, d_state-major: (d_state {t['d_state']}, d_inner {t['d_inner']}), "
+                 f"channel = head · {t['headdim']} + p")]
         for name, size, text in rows:
             parts.append({"name": name, "offset": offset, "size": size, "layout": text})
             offset += size

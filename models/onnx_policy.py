@@ -97,6 +97,7 @@ class OnnxPolicy:
         self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}
         self.teammate_slots = int(inputs["teammates"].shape[1])
         self.state_dtypes = {name: np.bool_ if "bool" in inputs[name].type else np.float32 for name in STATE_NAMES}
+        self._masks: dict[tuple[int, int], np.ndarray] = {}  # (rows, observation width) → teammate mask
 
     def initial_state(self, batch_size: int) -> PolicyState:
         """The episode-start state: zeros, and no valid history."""
@@ -111,25 +112,34 @@ class OnnxPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2:
             raise ValueError(f"observations must be (M, D), got shape {obs.shape}")
-        width = obs.shape[1] - TEAMMATES_START
-        if width < 0 or width % TEAMMATE_DIM:
-            raise ValueError(f"observation width {obs.shape[1]} is not 15 + 4 (N − 1) for any team size N")
-        n_pursuers = width // TEAMMATE_DIM + 1
-        if n_pursuers not in self.card.team_sizes:
-            raise ValueError(f"team size {n_pursuers} not supported by this model ({self.card.team_sizes})")
+        m, width = obs.shape
+        mask = self._masks.get((m, width))
+        if mask is None:
+            mask = self._mask(m, width)
         if not np.isfinite(obs).all():
             bad = sorted(set(np.nonzero(~np.isfinite(obs))[0].tolist()))
             raise ValueError(f"observations of rows {bad} contain NaN or infinite values")
-        self._check_state(state, obs.shape[0])
-        mates = np.zeros((obs.shape[0], self.teammate_slots, TEAMMATE_DIM), dtype=np.float32)
-        mates[:, : n_pursuers - 1] = obs[:, TEAMMATES_START:].reshape(obs.shape[0], n_pursuers - 1, TEAMMATE_DIM)
-        mask = np.zeros((obs.shape[0], self.teammate_slots), dtype=np.bool_)
-        mask[:, : n_pursuers - 1] = True
-        feed = {"self_obs": np.ascontiguousarray(obs[:, SELF_SLICE]),
-                "evader_obs": np.ascontiguousarray(obs[:, EVADER_SLICE]),
-                "teammates": mates, "teammate_mask": mask, **state.arrays}
-        mu, sigma, *next_state = self.session.run(OUTPUTS, feed)
-        return mu, sigma, PolicyState(self.model_id, dict(zip(STATE_NAMES, next_state)))
+        self._check_state(state, m)
+        mates = np.zeros((m, self.teammate_slots, TEAMMATE_DIM), dtype=np.float32)
+        mates.reshape(m, -1)[:, : width - TEAMMATES_START] = obs[:, TEAMMATES_START:]
+        # onnxruntime makes the column slices contiguous itself, cheaper than numpy copies here
+        mu, sigma, next_state = self.session.run(OUTPUTS, {"self_obs": obs[:, SELF_SLICE],
+                                                           "evader_obs": obs[:, EVADER_SLICE], "teammates": mates,
+                                                           "teammate_mask": mask, "state": state.arrays["state"]})
+        return mu, sigma, PolicyState(self.model_id, {"state": next_state})
+
+    def _mask(self, m: int, width: int) -> np.ndarray:
+        """The teammate mask of M rows of `width` (kept, read-only); ValueError for a width no team size has."""
+        n_mates, rest = divmod(width - TEAMMATES_START, TEAMMATE_DIM)
+        if n_mates < 0 or rest:
+            raise ValueError(f"observation width {width} is not 15 + 4 (N − 1) for any team size N")
+        if n_mates + 1 not in self.card.team_sizes:
+            raise ValueError(f"team size {n_mates + 1} not supported by this model ({self.card.team_sizes})")
+        mask = np.zeros((m, self.teammate_slots), dtype=np.bool_)
+        mask[:, :n_mates] = True
+        mask.flags.writeable = False
+        self._masks[(m, width)] = mask
+        return mask
 
     def _check_state(self, state: PolicyState, batch: int) -> None:
         if not isinstance(state, PolicyState):
