@@ -84,12 +84,12 @@ class _SumOfSquares(torch.autograd.Function):
     """Σ x² over the last axis, kept: one ReduceSumSquare kernel in the graph instead of Mul + ReduceMean."""
 
     @staticmethod
-    def forward(ctx, x):
-        return (x * x).sum(-1, keepdim=True)
+    def forward(ctx, x, keepdim=True):
+        return (x * x).sum(-1, keepdim=keepdim)
 
     @staticmethod
-    def symbolic(g, x):
-        return g.op("ReduceSumSquare", x, axes_i=[-1], keepdims_i=1)
+    def symbolic(g, x, keepdim=True):
+        return g.op("ReduceSumSquare", x, axes_i=[-1], keepdims_i=int(keepdim))
 
 
 def _rsqrt_scale(x: torch.Tensor, eps: float) -> torch.Tensor:
@@ -109,7 +109,8 @@ class StepGraph(nn.Module):
         self.has_relational = net.relational is not None
         self.mlp = c.backbone == "mlp"
         self.uses_mean = self.has_temporal or self.mlp  # the 19 summary features, not just self and evader
-        n_in = TEAMMATES_START + (TEAMMATE_DIM if self.uses_mean else 0)
+        # the input product reads [self | evader | teammate mean if used | the teammate slots if relational]
+        n_in = TEAMMATES_START + TEAMMATE_DIM * (self.uses_mean + self.has_relational * slots)
         trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
         self._keep("head_w", torch.cat([_f(net.mu.weight), _f(net.sigma.weight)]))  # (4, h)
         self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
@@ -118,8 +119,8 @@ class StepGraph(nn.Module):
         # One product of the raw inputs [self | evader | teammate mean] feeds every branch: its blocks
         in_w, in_b, self.in_sizes = [], [], []
 
-        def project(weight, bias):
-            in_w.append(F.pad(weight, (0, n_in - weight.shape[1])))
+        def project(weight, bias):  # weight over [self | evader | mean] or over all the columns
+            in_w.append(weight if weight.shape[1] == n_in else F.pad(weight, (0, n_in - weight.shape[1])))
             in_b.append(bias)
             self.in_sizes.append(weight.shape[0])
 
@@ -173,55 +174,65 @@ class StepGraph(nn.Module):
             sizes = [self.kv_width, (lw - 1) * self.kv_width, (k - 1) * cd, ds * di]
         self.state_sizes = sizes
         if self.has_relational:
-            rel_w, rel_b = self._fold_relational(net, trunk_w, trunk_b)
-            project(rel_w, rel_b)
+            project(*self._fold_relational(net, trunk_w, trunk_b, n_in))
         self._keep("in_w", torch.cat(in_w))
         self._keep("in_b", torch.cat(in_b))
 
     def _keep(self, name: str, tensor: torch.Tensor) -> None:
         self.register_buffer(name, tensor.contiguous(), persistent=False)
 
-    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor):
-        """Keep the relational branch's folded weights; returns the self/evader token projection for the input product."""
+    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor, n_in: int):
+        """Keep the relational branch's folded weights; returns the token spreads' block of the input product."""
         c = self.config
         h = c.hidden
         fwd, bwd = net.relational, net.relational_reversed
         self.rm = dict(d_inner=fwd.d_inner, conv_dim=fwd.conv_dim, nheads=fwd.nheads, headdim=fwd.headdim,
                        d_state=fwd.d_state, d_conv=fwd.d_conv)
         di, cd, nh, k = fwd.d_inner, fwd.conv_dim, fwd.nheads, fwd.d_conv
-        n_tok = 2 + self.slots
-        # Token t = LayerNorm(W x + b)·γ + β, then both directions' in_proj W_in (bias-free). With the
-        # centred u = C (W x + b), C = I − 11ᵀ/h, LayerNorm(W x + b) = u / s, s = sqrt(mean u² + eps), so
-        #     in_proj(token) = (W_in diag(γ) C W x + W_in diag(γ) C b) / s + W_in β:
-        # the projection acts on the 6, 9 or 4 raw inputs, not on the h-wide tokens; u/√h is kept for s.
-        w_in = torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)])  # (2·(di+cd+nh), h)
-        dt_bias = torch.cat([torch.cat([torch.zeros(di + cd, dtype=torch.float64), _f(m.dt_bias)]) for m in (fwd, bwd)])
+        n_tok, width = 2 + self.slots, di + cd + nh
+        # Token t = LayerNorm(W x_t + b)·γ + β, then each direction's in_proj W_in (bias-free). With the
+        # centred u = C (W x_t + b), C = I − 11ᵀ/h, LayerNorm(W x_t + b) = u / s_t, s_t = sqrt(mean u² + eps):
+        #     in_proj(token t) = (W_in diag(γ) C W) x_t r_t + (W_in diag(γ) C b) r_t + W_in β · present_t
+        # with r_t = present_t / s_t (0 for a padded slot), so the masked projections of all the tokens, and
+        # the depthwise conv over them, are one linear map of v = [x_t r_t | r_t | present_t]: one product.
+        first = TEAMMATES_START + TEAMMATE_DIM * self.uses_mean  # where the teammate slots start in the input
+        cols = [range(0, 6), range(6, TEAMMATES_START)] + [range(first + TEAMMATE_DIM * j, first + TEAMMATE_DIM * (j + 1))
+                                                           for j in range(self.slots)]
+        kinds = ["self_", "evader"] + ["teammate"] * self.slots
+        n_v = n_in + 2 * n_tok
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
-        weights, biases, after = [], [], []
-        for kind in ("self_", "evader", "teammate"):
+        spread_w, spread_b = torch.zeros(n_tok * h, n_in, dtype=torch.float64), torch.zeros(n_tok * h, dtype=torch.float64)
+        rows = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)  # per direction and token: its in_proj
+        spread_of = torch.zeros(n_tok, n_in, dtype=torch.float64)  # r_t onto token t's input columns
+        for t, (kind, where) in enumerate(zip(kinds, cols)):
             w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
+            spread_w[t * h:(t + 1) * h, list(where)] = w / math.sqrt(h)  # Σ (u/√h)² = mean u²
+            spread_b[t * h:(t + 1) * h] = b / math.sqrt(h)
+            spread_of[t, list(where)] = 1.0
             norm = net.token_norm[kind]
-            g = w_in * _f(norm.weight)
-            weights.append(torch.cat([g @ w, w / math.sqrt(h)]))  # [projection numerator | u/√h]
-            biases.append(torch.cat([g @ b, b / math.sqrt(h)]))
-            after.append(w_in @ _f(norm.bias) + dt_bias)
+            for d, m in enumerate((fwd, bwd)):
+                w_in = _f(m.in_proj.weight)
+                g = w_in * _f(norm.weight)
+                rows[d, t, :, list(where)] = g @ w
+                rows[d, t, :, n_in + t] = g @ b
+                rows[d, t, :, n_in + n_tok + t] = w_in @ _f(norm.bias) + F.pad(_f(m.dt_bias), (di + cd, 0))
         self.ln_eps = net.token_norm["self_"].eps
-        self.proj_width = w_in.shape[0]
-        self._keep("mate_w", weights[2].T)
-        self._keep("mate_b", biases[2])
-        self._keep("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
-        # the depthwise conv over tokens as k shifted copies in one product: forward causal
-        # (tap j reads token i − (k − 1 − j)), backward anti-causal (token i + (k − 1 − j))
-        shifts = torch.zeros(2, k, n_tok, n_tok, dtype=torch.float64)
-        for j in range(k):
-            s = k - 1 - j
-            shifts[0, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), -s)
-            shifts[1, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), s)
-        self.r_taps = k
-        self._keep("r_shift", shifts.permute(0, 2, 1, 3).reshape(2, n_tok, k * n_tok))  # [d, i, (tap, j)]
-        taps = torch.stack([_f(m.conv1d.weight)[:, 0].T for m in (fwd, bwd)])
-        self._keep("r_conv_w", taps[:, :, None, :])  # (2, k, 1, cd)
-        self._keep("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
+        self._keep("spread_of", spread_of)
+        # the depthwise conv over tokens: forward causal (tap j reads token i − (k − 1 − j)), backward
+        # anti-causal (token i + (k − 1 − j)); padded slots enter as zeros
+        tokens = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)
+        tokens[:, :, :di], tokens[:, :, di + cd:] = rows[:, :, :di], rows[:, :, di + cd:]
+        bias = torch.zeros(2, n_tok, width, dtype=torch.float64)
+        for d, m in enumerate((fwd, bwd)):
+            taps = _f(m.conv1d.weight)[:, 0]  # (cd, k)
+            bias[d, :, di:di + cd] = _f(m.conv1d.bias)
+            for i in range(n_tok):
+                for j in range(k):
+                    src = i - (k - 1 - j) if d == 0 else i + (k - 1 - j)
+                    if 0 <= src < n_tok:
+                        tokens[d, i, di:di + cd] += taps[:, j:j + 1] * rows[d, src, di:di + cd]
+        self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v))
+        self._keep("tok_b", bias.reshape(-1))
         self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
         eye = torch.eye(n_tok, dtype=torch.float64)
         self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
@@ -246,7 +257,7 @@ class StepGraph(nn.Module):
         else:
             self._keep("trunk_w", trunk_w @ w_rel)
             self._keep("trunk_b", trunk_b)
-        return torch.block_diag(weights[0], weights[1]), torch.cat(biases[:2])
+        return spread_w, spread_b
 
     # ---- the graph ------------------------------------------------------------------
     @staticmethod
@@ -259,7 +270,10 @@ class StepGraph(nn.Module):
         inputs = [self_obs, evader_obs]
         if self.uses_mean:
             inputs.append(((w / count).unsqueeze(-1) * teammates).sum(1))
-        parts = list(torch.split(F.linear(torch.cat(inputs, -1), self.in_w, self.in_b), self.in_sizes, -1))
+        if self.has_relational:
+            inputs.append(teammates.reshape(-1, self.slots * TEAMMATE_DIM))
+        inputs = torch.cat(inputs, -1)
+        parts = list(torch.split(F.linear(inputs, self.in_w, self.in_b), self.in_sizes, -1))
         if self.mlp:
             hid = self._silu(F.linear(self._silu(parts.pop(0)), self.mlp2_w, self.mlp2_b))
             trunk = F.linear(hid, self.trunk_w, self.trunk_b)
@@ -285,7 +299,7 @@ class StepGraph(nn.Module):
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)
             if self.has_relational:
-                pooled = self._relational(parts.pop(0), teammates, w, count)
+                pooled = self._relational(inputs, parts.pop(0), w, count)
                 query = F.linear(pooled, self.q_w, self.q_b)
             else:
                 query, trunk_cur = torch.split(row[:, kvw:], [h, h], -1)
@@ -297,27 +311,25 @@ class StepGraph(nn.Module):
             else:
                 trunk = trunk_cur + F.linear(attended, self.att_out_w)
         else:
-            trunk = F.linear(self._relational(parts.pop(0), teammates, w, count), self.trunk_w, self.trunk_b)
+            trunk = F.linear(self._relational(inputs, parts.pop(0), w, count), self.trunk_w, self.trunk_b)
         head = F.linear(self._silu(trunk), self.head_w, self.head_b)
         mu, sigma = torch.split(head, [2, 2], -1)
         next_state = torch.cat(new_state, -1) if self.has_temporal else state
         return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, next_state
 
-    def _relational(self, self_evader, teammates, w, count):
+    def _relational(self, inputs, centred, w, count):
         """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
         r = self.rm
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
-        n_tok, h = 2 + self.slots, self.config.hidden
-        raw = torch.cat([self_evader.reshape(-1, 2, self.proj_width + h),
-                         torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, ·)
-        numerator, centred = torch.split(raw, [self.proj_width, h], -1)
-        proj = (numerator / _rsqrt_scale(centred, self.ln_eps) + self.proj_b).reshape(-1, n_tok, 2, di + cd + nh)
-        proj = proj.transpose(1, 2)  # (M, 2, T, ·)
-        z, xbc, dt = torch.split(proj, [di, cd, nh], -1)
-        present = F.pad(w, (2, 0), value=1.0).reshape(-1, 1, n_tok, 1)  # self, evader, real teammates
-        taps = ((xbc * present).unsqueeze(2) * self.r_conv_w).reshape(-1, 2, self.r_taps * n_tok, cd)
-        conv = torch.matmul(self.r_shift, taps) + self.r_conv_b  # the taps summed by the product
+        n_tok = 2 + self.slots
+        present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
+        spread = torch.sqrt(_SumOfSquares.apply(centred.reshape(-1, n_tok, self.config.hidden), False) + self.ln_eps)
+        scale = present / spread
+        v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
+        proj = F.linear(v, self.tok_w, self.tok_b).reshape(-1, 2, n_tok, di + cd + nh)  # (M, 2, T, ·)
+        z, conv, dt = torch.split(proj, [di, cd, nh], -1)
         x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
+        present = present.reshape(-1, 1, n_tok, 1)
         dt = (F.softplus(dt) * present).transpose(-1, -2)  # (M, 2, H, T)
         seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, T_i·T_j)
         decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
