@@ -81,20 +81,20 @@ def _f(t: torch.Tensor) -> torch.Tensor:
 
 
 class _SumOfSquares(torch.autograd.Function):
-    """Σ x² over the last axis, kept: one ReduceSumSquare kernel in the graph instead of Mul + ReduceMean."""
+    """Σ x² over `axes` (the last by default), kept: one ReduceSumSquare kernel in the graph, not Mul + ReduceMean."""
 
     @staticmethod
-    def forward(ctx, x, keepdim=True):
-        return (x * x).sum(-1, keepdim=keepdim)
+    def forward(ctx, x, axes=(-1,), keepdim=True):
+        return (x * x).sum(axes, keepdim=keepdim)
 
     @staticmethod
-    def symbolic(g, x, keepdim=True):
-        return g.op("ReduceSumSquare", x, axes_i=[-1], keepdims_i=int(keepdim))
+    def symbolic(g, x, axes=(-1,), keepdim=True):
+        return g.op("ReduceSumSquare", x, axes_i=list(axes), keepdims_i=int(keepdim))
 
 
-def _rsqrt_scale(x: torch.Tensor, eps: float) -> torch.Tensor:
-    """sqrt(Σ x² + eps) over the last axis; RMSNorm's √n goes into the weights that follow."""
-    return torch.sqrt(_SumOfSquares.apply(x) + eps)
+def _root_sum_square(x: torch.Tensor, eps: float, axes=(-1,), keepdim=True) -> torch.Tensor:
+    """sqrt(Σ x² + eps) over `axes`; an RMSNorm's √n goes into the weights that follow."""
+    return torch.sqrt(_SumOfSquares.apply(x, axes, keepdim) + eps)
 
 
 class StepGraph(nn.Module):
@@ -231,8 +231,19 @@ class StepGraph(nn.Module):
                     src = i - (k - 1 - j) if d == 0 else i + (k - 1 - j)
                     if 0 <= src < n_tok:
                         tokens[d, i, di:di + cd] += taps[:, j:j + 1] * rows[d, src, di:di + cd]
-        self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v))
-        self._keep("tok_b", bias.reshape(-1))
+        # rows in the layouts the scan reads: [z | x] (direction, head, token, 2·headdim), [B | C]
+        # (direction, token, 2·d_state), Δ (direction, head, token)
+        p, ds = fwd.headdim, fwd.d_state
+        d_, h_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok, 2 * p)), indexing="ij")
+        zx = (d_ * n_tok + t_) * width + torch.where(q_ < p, 0, di - p) + h_ * p + q_
+        d_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, n_tok, 2 * ds)), indexing="ij")
+        bc = (d_ * n_tok + t_) * width + 2 * di + q_
+        d_, h_, t_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok)), indexing="ij")
+        delta = (d_ * n_tok + t_) * width + di + cd + h_
+        order = torch.cat([zx.reshape(-1), bc.reshape(-1), delta.reshape(-1)])
+        self.tok_sizes = [zx.numel(), bc.numel(), delta.numel()]
+        self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v)[order])
+        self._keep("tok_b", bias.reshape(-1)[order])
         self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
         eye = torch.eye(n_tok, dtype=torch.float64)
         self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
@@ -284,14 +295,12 @@ class StepGraph(nn.Module):
             z, taps, newest, dt = (parts.pop(0) for _ in range(4))
             summed = taps + carried  # [conv pre-activation | the carried partial sums, moved on by one]
             conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1) if t["d_conv"] > 2 else (summed, None)
-            x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
-            dt = F.softplus(dt)  # (M, di): each channel's head's Δ
+            x, b, cc = torch.split(self._silu(conv.unsqueeze(1)), [di, ds, ds], -1)  # rows (M, 1, ·)
+            dt = F.softplus(dt).unsqueeze(1)  # each channel's head's Δ
             # the SSM state as (M, d_state, d_inner): h ← exp(Δ A) h + B ⊗ Δ x, y = C h + D x
-            ssm = (ssm.reshape(-1, ds, di) * torch.exp(dt * self.t_A).unsqueeze(1)
-                   + b.unsqueeze(-1) * (x * dt).unsqueeze(1))
-            y = torch.matmul(cc.unsqueeze(1), ssm).reshape(-1, di) + x * self.t_D
-            y = y * self._silu(z)
-            row = F.linear(y / _rsqrt_scale(y, self.t_eps), self.kv_w, self.kv_b)
+            ssm = ssm.reshape(-1, ds, di) * torch.exp(dt * self.t_A) + b.reshape(-1, ds, 1) * (x * dt)
+            y = (torch.matmul(cc, ssm) + x * self.t_D).reshape(-1, di) * self._silu(z)
+            row = F.linear(y / _root_sum_square(y, self.t_eps), self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
             new_state = [kv_keep, kv_row] + ([carried] if carried is not None else []) + [newest, ssm.reshape(-1, ds * di)]
@@ -323,23 +332,23 @@ class StepGraph(nn.Module):
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
         n_tok = 2 + self.slots
         present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
-        spread = torch.sqrt(_SumOfSquares.apply(centred.reshape(-1, n_tok, self.config.hidden), False) + self.ln_eps)
+        spread = _root_sum_square(centred.reshape(-1, n_tok, self.config.hidden), self.ln_eps, keepdim=False)
         scale = present / spread
         v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
-        proj = F.linear(v, self.tok_w, self.tok_b).reshape(-1, 2, n_tok, di + cd + nh)  # (M, 2, T, ·)
-        z, conv, dt = torch.split(proj, [di, cd, nh], -1)
-        x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
-        present = present.reshape(-1, 1, n_tok, 1)
-        dt = (F.softplus(dt) * present).transpose(-1, -2)  # (M, 2, H, T)
+        zx, bc, dt = torch.split(F.linear(v, self.tok_w, self.tok_b), self.tok_sizes, -1)
+        z, x = torch.split(self._silu(zx.reshape(-1, 2, nh, n_tok, 2 * p)), [p, p], -1)  # (M, 2, H, T, P)
+        b, cc = torch.split(self._silu(bc.reshape(-1, 2, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, T, N)
+        present = present.reshape(-1, 1, 1, n_tok, 1)
+        x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
+        dt = F.softplus(dt.reshape(-1, 2, nh, n_tok))  # (M, 2, H, T)
         seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, T_i·T_j)
         decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
         cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, T_i, T_j)
         gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2) + self.r_D
-        xs = x.reshape(-1, 2, n_tok, nh, p).transpose(2, 3)  # (M, 2, H, T, P)
-        y = torch.matmul(gain, xs).transpose(2, 3).reshape(-1, 2, n_tok, di)
-        gated = y * self._silu(z)
+        gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
         # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
-        share = (present / ((count.reshape(-1, 1, 1, 1) + 2) * _rsqrt_scale(gated, self.r_eps))).transpose(-1, -2)
+        rms = _root_sum_square(gated, self.r_eps, axes=(2, 4))  # (M, 2, 1, T, 1)
+        share = (present / ((count.reshape(-1, 1, 1, 1, 1) + 2) * rms)).transpose(-1, -2)
         return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 

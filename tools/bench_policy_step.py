@@ -1,14 +1,14 @@
 """Benchmark: per-step latency of the exported policy graph (docs/benchmarks.md, "Policy step").
 
 One intra-op thread, one core. The step graph exported here from --policy is timed against
---baseline (another exported graph, e.g. the previous export of the same policy) in the same
+each --baseline (other exported graphs, e.g. earlier exports of the same policy) in the same
 run, interleaved, at batch 1 and 6, with the node count of each graph before and after
 onnxruntime's own optimisation; then the like-for-like alternative to the recurrent step:
 recomputing the last step's output from the episode's whole history (the parallel pass over
 up to the 60-step horizon, attention and head for the last step only), as an ONNX graph and
 in torch, checked to give the step graph's outputs. Prints markdown tables, p50/p99 in µs.
 
-    python tools/bench_policy_step.py --policy models/policies/m2grpo_2p.pt --baseline OLD.onnx
+    python tools/bench_policy_step.py --policy models/policies/m2grpo_2p.pt --baseline OLD.onnx [--baseline …]
 """
 
 from __future__ import annotations
@@ -125,7 +125,8 @@ def history(graph_path: Path, steps: int, batch: int) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", help="policy file (.pt); default: the default architecture, random weights")
-    parser.add_argument("--baseline", help="another step graph (.onnx) to time in the same run")
+    parser.add_argument("--baseline", action="append", default=[],
+                        help="another step graph (.onnx) to time in the same run (repeatable)")
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--horizon", type=int, default=60, help="history length of the recompute")
     parser.add_argument("--core", type=int, help="CPU to pin to (default: the first this process may use)")
@@ -139,9 +140,8 @@ def main() -> None:
         tmp = Path(tmp_dir)
         graph_path = export_network(net, build_card(team, WorldConfig(observation=net.config.observation), {}, {}),
                                     tmp / "step.onnx")
-        graphs = {"step graph": graph_path}
-        if args.baseline:
-            graphs = {"baseline graph": Path(args.baseline), **graphs}
+        graphs = {f"baseline {i + 1}": Path(path) for i, path in enumerate(args.baseline)}
+        graphs["step graph"] = graph_path
         print(f"policy step latency, {platform.machine()} {platform.processor() or ''}, one core, one intra-op "
               f"thread (CPU {sorted(os.sched_getaffinity(0))}); torch {torch.__version__}, onnxruntime {ort.__version__}; L = {net.config.window}, "
               f"hidden {net.config.hidden}; load average {os.getloadavg()[0]:.1f}; "
@@ -191,8 +191,8 @@ def main() -> None:
             step = rows[("step graph, session.run", batch)][0]
             ratios = [f"recompute (onnxruntime) / step = "
                       f"{rows[(f'recompute from {args.horizon}-step history, onnxruntime', batch)][0] / step:.1f}×"]
-            if args.baseline:
-                ratios.insert(0, f"baseline / step = {rows[('baseline graph, session.run', batch)][0] / step:.2f}×")
+            ratios[:0] = [f"{name} / step = {rows[(f'{name}, session.run', batch)][0] / step:.2f}×"
+                          for name in graphs if name != "step graph"]
             print(f"batch {batch} (p50): " + ", ".join(ratios))
 
 
