@@ -20,6 +20,7 @@ same width would otherwise run, silently wrong.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,7 +98,7 @@ class OnnxPolicy:
         self.state_shapes = {name: tuple(inputs[name].shape[1:]) for name in STATE_NAMES}
         self.teammate_slots = int(inputs["teammates"].shape[1])
         self.state_dtypes = {name: np.bool_ if "bool" in inputs[name].type else np.float32 for name in STATE_NAMES}
-        self._masks: dict[tuple[int, int], np.ndarray] = {}  # (rows, observation width) → teammate mask
+        self._shapes: dict[tuple[int, int], tuple] = {}  # (rows, observation width) → teammate mask, zeros
 
     def initial_state(self, batch_size: int) -> PolicyState:
         """The episode-start state: zeros, and no valid history."""
@@ -113,10 +114,12 @@ class OnnxPolicy:
         if obs.ndim != 2:
             raise ValueError(f"observations must be (M, D), got shape {obs.shape}")
         m, width = obs.shape
-        mask = self._masks.get((m, width))
-        if mask is None:
-            mask = self._mask(m, width)
-        if not np.isfinite(obs).all():
+        shape = self._shapes.get((m, width))
+        if shape is None:
+            shape = self._shape(m, width)
+        mask, zeros = shape
+        # 0 · x is NaN exactly where x is NaN or infinite; this product costs a fraction of np.isfinite here
+        if not math.isfinite(obs.reshape(-1).dot(zeros)):
             bad = sorted(set(np.nonzero(~np.isfinite(obs))[0].tolist()))
             raise ValueError(f"observations of rows {bad} contain NaN or infinite values")
         self._check_state(state, m)
@@ -128,8 +131,9 @@ class OnnxPolicy:
                                                            "teammate_mask": mask, "state": state.arrays["state"]})
         return mu, sigma, PolicyState(self.model_id, {"state": next_state})
 
-    def _mask(self, m: int, width: int) -> np.ndarray:
-        """The teammate mask of M rows of `width` (kept, read-only); ValueError for a width no team size has."""
+    def _shape(self, m: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """The teammate mask of M rows of `width` and M · width zeros (kept, read-only); ValueError for a
+        width no team size has."""
         n_mates, rest = divmod(width - TEAMMATES_START, TEAMMATE_DIM)
         if n_mates < 0 or rest:
             raise ValueError(f"observation width {width} is not 15 + 4 (N − 1) for any team size N")
@@ -137,9 +141,10 @@ class OnnxPolicy:
             raise ValueError(f"team size {n_mates + 1} not supported by this model ({self.card.team_sizes})")
         mask = np.zeros((m, self.teammate_slots), dtype=np.bool_)
         mask[:, :n_mates] = True
-        mask.flags.writeable = False
-        self._masks[(m, width)] = mask
-        return mask
+        zeros = np.zeros(m * width, dtype=np.float32)
+        mask.flags.writeable = zeros.flags.writeable = False
+        self._shapes[(m, width)] = mask, zeros
+        return mask, zeros
 
     def _check_state(self, state: PolicyState, batch: int) -> None:
         if not isinstance(state, PolicyState):
