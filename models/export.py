@@ -201,13 +201,21 @@ class StepGraph(nn.Module):
         kinds = ["self_", "evader"] + ["teammate"] * self.slots
         n_v = n_in + 2 * n_tok
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
-        spread_w, spread_b = torch.zeros(n_tok * h, n_in, dtype=torch.float64), torch.zeros(n_tok * h, dtype=torch.float64)
+        # mean u² = ‖A [x_t; 1]‖² / h with A = [C W | C b] (h × (n + 1)): the same as ‖R [x_t; 1]‖² / h for
+        # R = Λ^½ Vᵀ from AᵀA = V Λ Vᵀ, n + 1 ≤ 10 rows per token instead of h
+        self.spread_rows = 1 + max(len(where) for where in cols)
+        spread_w = torch.zeros(n_tok * self.spread_rows, n_in, dtype=torch.float64)
+        spread_b = torch.zeros(n_tok * self.spread_rows, dtype=torch.float64)
         rows = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)  # per direction and token: its in_proj
         spread_of = torch.zeros(n_tok, n_in, dtype=torch.float64)  # r_t onto token t's input columns
         for t, (kind, where) in enumerate(zip(kinds, cols)):
             w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
-            spread_w[t * h:(t + 1) * h, list(where)] = w / math.sqrt(h)  # Σ (u/√h)² = mean u²
-            spread_b[t * h:(t + 1) * h] = b / math.sqrt(h)
+            a = torch.cat([w, b[:, None]], 1)
+            eigenvalues, vectors = torch.linalg.eigh(a.T @ a)
+            root = (eigenvalues.clamp(min=0.0) / h).sqrt()[:, None] * vectors.T  # Σ (root [x; 1])² = mean u²
+            spread_rows = slice(t * self.spread_rows, t * self.spread_rows + len(root))
+            spread_w[spread_rows, list(where)] = root[:, :-1]
+            spread_b[spread_rows] = root[:, -1]
             spread_of[t, list(where)] = 1.0
             norm = net.token_norm[kind]
             for d, m in enumerate((fwd, bwd)):
@@ -332,7 +340,7 @@ class StepGraph(nn.Module):
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
         n_tok = 2 + self.slots
         present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
-        spread = _root_sum_square(centred.reshape(-1, n_tok, self.config.hidden), self.ln_eps, keepdim=False)
+        spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), self.ln_eps, keepdim=False)
         scale = present / spread
         v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
         zx, bc, dt = torch.split(F.linear(v, self.tok_w, self.tok_b), self.tok_sizes, -1)
