@@ -3,7 +3,8 @@
 One intra-op thread, one core. The step graph exported here from --policy is timed against
 each --baseline (other exported graphs, e.g. earlier exports of the same policy) in the same
 run, interleaved, at batch 1 and 6, with the node count of each graph before and after
-onnxruntime's own optimisation; then the like-for-like alternative to the recurrent step:
+onnxruntime's own optimisation, and an identity graph of the same interface (the floor of the
+call); then the like-for-like alternative to the recurrent step:
 recomputing the last step's output from the episode's whole history (the parallel pass over
 up to the 60-step horizon, attention and head for the last step only), as an ONNX graph and
 in torch, checked to give the step graph's outputs. Prints markdown tables, p50/p99 in µs.
@@ -35,12 +36,15 @@ from sharkswarm.sim.evaders import RandomEvader
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 
 
-def session(path: str | Path, optimized: Path | None = None) -> ort.InferenceSession:
+def session(path: str | Path, optimized: Path | None = None, configure=None) -> ort.InferenceSession:
+    """One intra-op thread (OnnxPolicy's options); `configure(options)` changes them for a variant."""
     options = ort.SessionOptions()
     options.intra_op_num_threads = options.inter_op_num_threads = 1
     options.log_severity_level = 3  # the "optimised model is hardware specific" note: only counted here
     if optimized is not None:
         options.optimized_model_filepath = str(optimized)
+    if configure is not None:
+        configure(options)
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
@@ -51,11 +55,26 @@ def node_counts(path: Path, tmp: Path) -> tuple[int, int]:
     return len(onnx.load(str(path)).graph.node), len(onnx.load(str(optimized)).graph.node)
 
 
+def identity_graph(like: Path, out: Path) -> Path:
+    """A graph with `like`'s inputs and outputs that computes nothing (μ, σ sliced from the inputs,
+    next_state = state): the floor of a session.run call with this interface."""
+    from onnx import TensorProto, helper
+
+    model = onnx.load(str(like))
+    ends = [helper.make_tensor(name, TensorProto.INT64, [1], [v]) for name, v in (("zero", 0), ("two", 2), ("one", 1))]
+    nodes = [helper.make_node("Slice", ["self_obs", "zero", "two", "one"], ["mu"]),
+             helper.make_node("Slice", ["evader_obs", "zero", "two", "one"], ["sigma"]),
+             helper.make_node("Identity", ["state"], ["next_state"])]
+    graph = helper.make_graph(nodes, "identity", list(model.graph.input), list(model.graph.output), ends)
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(out))
+    return out
+
+
 class RawStep:
     """session.run on a prepared feed for any step graph; each next_<state> is fed back as <state>."""
 
-    def __init__(self, path, obs: np.ndarray):
-        self.session = session(path)
+    def __init__(self, path, obs: np.ndarray, configure=None):
+        self.session = session(path, configure=configure)
         m = obs.shape[0]
         k = (obs.shape[1] - 15) // 4
         self.feed = {"self_obs": obs[:, :6], "evader_obs": obs[:, 6:15]}
@@ -74,6 +93,65 @@ class RawStep:
         for name, value in zip(self.outputs, self.session.run(self.outputs, self.feed)):
             if name.startswith("next_"):
                 self.feed[name[5:]] = value
+
+
+class OrtValueStep(RawStep):
+    """run_with_ort_values on OrtValues made once; next_state fed back as the OrtValue it came in."""
+
+    def __init__(self, path, obs: np.ndarray):
+        super().__init__(path, obs)
+        self.values = {name: ort.OrtValue.ortvalue_from_numpy(value) for name, value in self.feed.items()}
+
+    def __call__(self):
+        for name, value in zip(self.outputs, self.session.run_with_ort_values(self.outputs, self.values)):
+            if name.startswith("next_"):
+                self.values[name[5:]] = value
+
+
+class BoundStep(RawStep):
+    """IOBinding with preallocated outputs: the state swaps between two buffers, nothing allocated per call."""
+
+    def __init__(self, path, obs: np.ndarray):
+        super().__init__(path, obs)
+        self.binding = self.session.io_binding()
+        state = self.feed.pop("state")
+        for name, value in self.feed.items():
+            self.binding.bind_cpu_input(name, value)
+        self.buffers = [state, np.zeros_like(state)]
+        for name in ("mu", "sigma"):
+            out = np.zeros((obs.shape[0], 2), np.float32)
+            self.binding.bind_output(name, "cpu", 0, np.float32, out.shape, out.ctypes.data)
+            setattr(self, name, out)
+
+    def __call__(self):
+        old, new = self.buffers
+        self.binding.bind_input("state", "cpu", 0, np.float32, old.shape, old.ctypes.data)
+        self.binding.bind_output("next_state", "cpu", 0, np.float32, new.shape, new.ctypes.data)
+        self.session.run_with_iobinding(self.binding)
+        self.buffers.reverse()
+
+
+def call_variants(path: Path, obs: np.ndarray) -> dict:
+    """The step graph's call under other call paths and session options than OnnxPolicy's."""
+    def entry(key, value):
+        return lambda options: options.add_session_config_entry(key, value)
+
+    def fixed_batch(options):
+        options.add_free_dimension_override_by_name("batch", obs.shape[0])
+
+    def sequential_no_pattern(options):
+        options.execution_mode, options.enable_mem_pattern = ort.ExecutionMode.ORT_SEQUENTIAL, False
+
+    def extended(options):
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+
+    configured = {"intra-op spinning off": entry("session.intra_op.allow_spinning", "0"),
+                  "denormals as zero": entry("session.set_denormal_as_zero", "1"),
+                  "memory pattern off": sequential_no_pattern, "batch axis fixed (free-dimension override)": fixed_batch,
+                  "optimisation level extended, not all": extended}
+    fns = {"run_with_ort_values": OrtValueStep(path, obs), "IOBinding, preallocated outputs": BoundStep(path, obs)}
+    fns.update({name: RawStep(path, obs, configure) for name, configure in configured.items()})
+    return {f"step graph, {name}": fn for name, fn in fns.items()}
 
 
 class LastOutput(torch.nn.Module):
@@ -130,6 +208,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--horizon", type=int, default=60, help="history length of the recompute")
     parser.add_argument("--core", type=int, help="CPU to pin to (default: the first this process may use)")
+    parser.add_argument("--call-variants", action="store_true",
+                        help="also time the step graph under other call paths and session options")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0] if args.core is None else args.core})
@@ -150,6 +230,7 @@ def main() -> None:
         for name, path in graphs.items():
             print(f"| {name} ({path.name}) | {' | '.join(map(str, node_counts(path, tmp)))} |")
         wrapper = OnnxPolicy(graph_path, threads=1)
+        floor_path = identity_graph(graph_path, tmp / "identity.onnx")
         recompute_path = tmp / "recompute.onnx"
         full = history(graph_path, args.horizon, 6)
         with torch.no_grad(), warnings.catch_warnings():
@@ -169,6 +250,9 @@ def main() -> None:
                 _, _, state = wrapper.step(obs, state)
 
             fns = {f"{name}, session.run": RawStep(path, obs) for name, path in graphs.items()}
+            fns["identity graph (the call floor), session.run"] = RawStep(floor_path, obs)
+            if args.call_variants:
+                fns.update(call_variants(graph_path, obs))
             fns["step graph, OnnxPolicy.step (checks included)"] = wrapped
             hist, hist_t = full[:batch], torch.as_tensor(full[:batch])
             fns[f"recompute from {args.horizon}-step history, onnxruntime"] = lambda: recompute.run(
