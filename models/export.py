@@ -116,7 +116,7 @@ class StepGraph(nn.Module):
         self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
         self.alpha, self.eta = c.alpha, c.eta
         self.kv_width = 2 * h + 1
-        # One product of the raw inputs [self | evader | teammate mean] feeds every branch: its blocks
+        # one product of the raw inputs feeds every branch: its blocks, in order
         in_w, in_b, self.in_sizes = [], [], []
 
         def project(weight, bias):  # weight over [self | evader | mean] or over all the columns
@@ -141,9 +141,9 @@ class StepGraph(nn.Module):
                 raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
             if k < 2:
                 raise ValueError(f"the step graph needs d_conv ≥ 2, got {k}")
-            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv carries partial sums: with
-            # taps w_0 … w_{k−1} (w_{k−1} on the current input), P_j = Σ of the taps that the next j-th
-            # output owes to the inputs so far, so out = w_{k−1} xbc + b + P_1, P_j ← w_{k−1−j} xbc + P_{j+1}.
+            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv (taps w_0 … w_{k−1}, w_{k−1} on the
+            # current input) carries partial sums: P_j, j = 1 … k − 1, is what the inputs so far add to the
+            # output j steps ahead, so a step is out = w_{k−1} xbc + b + P_1 and P_j ← w_{k−1−j} xbc + P_{j+1}.
             w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
             wz, wx, wdt = torch.split(_f(m.in_proj.weight), [di, cd, nh])
             conv_w, conv_b = _f(m.conv1d.weight)[:, 0], _f(m.conv1d.bias)  # (cd, k)
@@ -153,7 +153,6 @@ class StepGraph(nn.Module):
                       (wdt[per_channel], _f(m.dt_bias)[per_channel])]  # z | the k − 1 newer taps | tap 0 | Δ
             for w, b in blocks:
                 project(w @ w_tin, w @ b_tin + b)
-            self.t_conv = cd
             self._keep("t_A", -torch.exp(_f(m.A_log))[per_channel])
             self._keep("t_D", _f(m.D)[per_channel])
             self.t_eps = di * m.norm.eps
@@ -196,8 +195,8 @@ class StepGraph(nn.Module):
         # with r_t = present_t / s_t (0 for a padded slot), so the masked projections of all the tokens, and
         # the depthwise conv over them, are one linear map of v = [x_t r_t | r_t | present_t]: one product.
         first = TEAMMATES_START + TEAMMATE_DIM * self.uses_mean  # where the teammate slots start in the input
-        cols = [range(0, 6), range(6, TEAMMATES_START)] + [range(first + TEAMMATE_DIM * j, first + TEAMMATE_DIM * (j + 1))
-                                                           for j in range(self.slots)]
+        cols = [range(0, 6), range(6, TEAMMATES_START)] + [
+            range(first + TEAMMATE_DIM * j, first + TEAMMATE_DIM * (j + 1)) for j in range(self.slots)]
         kinds = ["self_", "evader"] + ["teammate"] * self.slots
         n_v = n_in + 2 * n_tok
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
@@ -311,7 +310,7 @@ class StepGraph(nn.Module):
             row = F.linear(y / _root_sum_square(y, self.t_eps), self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
-            new_state = [kv_keep, kv_row] + ([carried] if carried is not None else []) + [newest, ssm.reshape(-1, ds * di)]
+            new_state = [kv_keep, kv_row, *([] if carried is None else [carried]), newest, ssm.reshape(-1, ds * di)]
             kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)

@@ -147,7 +147,8 @@ def call_variants(path: Path, obs: np.ndarray) -> dict:
 
     configured = {"intra-op spinning off": entry("session.intra_op.allow_spinning", "0"),
                   "denormals as zero": entry("session.set_denormal_as_zero", "1"),
-                  "memory pattern off": sequential_no_pattern, "batch axis fixed (free-dimension override)": fixed_batch,
+                  "memory pattern off": sequential_no_pattern,
+                  "batch axis fixed (free-dimension override)": fixed_batch,
                   "optimisation level extended, not all": extended}
     fns = {"run_with_ort_values": OrtValueStep(path, obs), "IOBinding, preallocated outputs": BoundStep(path, obs)}
     fns.update({name: RawStep(path, obs, configure) for name, configure in configured.items()})
