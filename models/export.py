@@ -94,7 +94,8 @@ class _SumOfSquares(torch.autograd.Function):
 
 def _root_sum_square(x: torch.Tensor, eps: float, axes=(-1,), keepdim=True) -> torch.Tensor:
     """sqrt(Σ x² + eps) over `axes`; an RMSNorm's √n goes into the weights that follow."""
-    return torch.sqrt(_SumOfSquares.apply(x, axes, keepdim) + eps)
+    squares = _SumOfSquares.apply(x, axes, keepdim)
+    return torch.sqrt(squares + eps if eps else squares)
 
 
 class StepGraph(nn.Module):
@@ -200,9 +201,10 @@ class StepGraph(nn.Module):
         kinds = ["self_", "evader"] + ["teammate"] * self.slots
         n_v = n_in + 2 * n_tok
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
-        # mean u² = ‖A [x_t; 1]‖² / h with A = [C W | C b] (h × (n + 1)): the same as ‖R [x_t; 1]‖² / h for
-        # R = Λ^½ Vᵀ from AᵀA = V Λ Vᵀ, n + 1 ≤ 10 rows per token instead of h
-        self.spread_rows = 1 + max(len(where) for where in cols)
+        # s_t² = mean u² + eps = ‖A [x_t; 1]‖² / h + eps with A = [C W | C b] (h × (n + 1)): the same as
+        # ‖R [x_t; 1]‖² / h + (√eps)² for R = Λ^½ Vᵀ from AᵀA = V Λ Vᵀ: n + 1 ≤ 10 rows per token instead of
+        # h, and a constant row √eps
+        self.spread_rows = 2 + max(len(where) for where in cols)
         spread_w = torch.zeros(n_tok * self.spread_rows, n_in, dtype=torch.float64)
         spread_b = torch.zeros(n_tok * self.spread_rows, dtype=torch.float64)
         rows = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)  # per direction and token: its in_proj
@@ -215,6 +217,7 @@ class StepGraph(nn.Module):
             spread_rows = slice(t * self.spread_rows, t * self.spread_rows + len(root))
             spread_w[spread_rows, list(where)] = root[:, :-1]
             spread_b[spread_rows] = root[:, -1]
+            spread_b[(t + 1) * self.spread_rows - 1] = math.sqrt(net.token_norm[kind].eps)
             spread_of[t, list(where)] = 1.0
             norm = net.token_norm[kind]
             for d, m in enumerate((fwd, bwd)):
@@ -223,7 +226,6 @@ class StepGraph(nn.Module):
                 rows[d, t, :, list(where)] = g @ w
                 rows[d, t, :, n_in + t] = g @ b
                 rows[d, t, :, n_in + n_tok + t] = w_in @ _f(norm.bias) + F.pad(_f(m.dt_bias), (di + cd, 0))
-        self.ln_eps = net.token_norm["self_"].eps
         self._keep("spread_of", spread_of)
         # the depthwise conv over tokens: forward causal (tap j reads token i − (k − 1 − j)), backward
         # anti-causal (token i + (k − 1 − j)); padded slots enter as zeros
@@ -251,17 +253,17 @@ class StepGraph(nn.Module):
         self.tok_sizes = [zx.numel(), bc.numel(), delta.numel()]
         self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v)[order])
         self._keep("tok_b", bias.reshape(-1)[order])
-        self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
+        self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
         eye = torch.eye(n_tok, dtype=torch.float64)
         self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
         # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
         # token i (j < k ≤ i forward, i ≤ k < j backward), −inf where j does not reach i
         lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
         cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
-        self._keep("r_seg", (cum[:, :, :, None] - cum[:, :, None, :]).reshape(2, n_tok, n_tok * n_tok))
+        self._keep("r_seg", (cum[:, :, :, None] - cum[:, :, None, :]).reshape(2, 1, n_tok, n_tok * n_tok))
         inf = torch.tensor(-math.inf, dtype=torch.float64)
         mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
-        self._keep("r_mask", mask.reshape(2, 1, n_tok * n_tok))  # [i, j] flat, token j reaches token i
+        self._keep("r_mask", mask.reshape(2, 1, 1, n_tok * n_tok))  # [i, j] flat, token j reaches token i
         self.r_eps = di * fwd.norm.eps
         # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
         w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1) * math.sqrt(di)
@@ -284,10 +286,9 @@ class StepGraph(nn.Module):
 
     def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
         w = teammate_mask.to(self_obs.dtype)  # (M, K)
-        count = w.sum(-1, keepdim=True)
         inputs = [self_obs, evader_obs]
         if self.uses_mean:
-            inputs.append(((w / count).unsqueeze(-1) * teammates).sum(1))
+            inputs.append(((w / w.sum(-1, keepdim=True)).unsqueeze(-1) * teammates).sum(1))
         if self.has_relational:
             inputs.append(teammates.reshape(-1, self.slots * TEAMMATE_DIM))
         inputs = torch.cat(inputs, -1)
@@ -315,7 +316,7 @@ class StepGraph(nn.Module):
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)
             if self.has_relational:
-                pooled = self._relational(inputs, parts.pop(0), w, count)
+                pooled = self._relational(inputs, parts.pop(0), w)
                 query = F.linear(pooled, self.q_w, self.q_b)
             else:
                 query, trunk_cur = torch.split(row[:, kvw:], [h, h], -1)
@@ -327,35 +328,35 @@ class StepGraph(nn.Module):
             else:
                 trunk = trunk_cur + F.linear(attended, self.att_out_w)
         else:
-            trunk = F.linear(self._relational(inputs, parts.pop(0), w, count), self.trunk_w, self.trunk_b)
+            trunk = F.linear(self._relational(inputs, parts.pop(0), w), self.trunk_w, self.trunk_b)
         head = F.linear(self._silu(trunk), self.head_w, self.head_b)
         mu, sigma = torch.split(head, [2, 2], -1)
         next_state = torch.cat(new_state, -1) if self.has_temporal else state
         return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, next_state
 
-    def _relational(self, inputs, centred, w, count):
+    def _relational(self, inputs, centred, w):
         """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
         r = self.rm
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
         n_tok = 2 + self.slots
         present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
-        spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), self.ln_eps, keepdim=False)
+        spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), 0.0, keepdim=False)
         scale = present / spread
         v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
         zx, bc, dt = torch.split(F.linear(v, self.tok_w, self.tok_b), self.tok_sizes, -1)
         z, x = torch.split(self._silu(zx.reshape(-1, 2, nh, n_tok, 2 * p)), [p, p], -1)  # (M, 2, H, T, P)
-        b, cc = torch.split(self._silu(bc.reshape(-1, 2, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, T, N)
+        b, cc = torch.split(self._silu(bc.reshape(-1, 2, 1, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, 1, T, N)
         present = present.reshape(-1, 1, 1, n_tok, 1)
         x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
-        dt = F.softplus(dt.reshape(-1, 2, nh, n_tok))  # (M, 2, H, T)
-        seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, T_i·T_j)
+        dt = F.softplus(dt.reshape(-1, 2, nh, 1, n_tok))  # (M, 2, H, 1, T_j)
+        seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, 1, T_i·T_j)
         decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
-        cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, T_i, T_j)
-        gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2) + self.r_D
+        cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, 1, T_i, T_j)
+        gain = decay * cb * dt + self.r_D
         gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
         # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
         rms = _root_sum_square(gated, self.r_eps, axes=(2, 4))  # (M, 2, 1, T, 1)
-        share = (present / ((count.reshape(-1, 1, 1, 1, 1) + 2) * rms)).transpose(-1, -2)
+        share = (present / (present.sum(3, keepdim=True) * rms)).transpose(-1, -2)  # 1 / (tokens · rms)
         return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 
