@@ -257,13 +257,14 @@ class StepGraph(nn.Module):
         eye = torch.eye(n_tok, dtype=torch.float64)
         self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
         # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
-        # token i (j < k ≤ i forward, i ≤ k < j backward), −inf where j does not reach i
+        # token i (j < k ≤ i forward, i ≤ k < j backward); where j does not reach i the segment is
+        # empty (exp 1) and a 0/1 mask after exp zeroes it: onnxruntime's Exp takes ~8× as long on −inf
         lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
+        reach = torch.stack([lower, lower.T])  # [d, i, j]: token j reaches token i
         cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
-        self._keep("r_seg", (cum[:, :, :, None] - cum[:, :, None, :]).reshape(2, 1, n_tok, n_tok * n_tok))
-        inf = torch.tensor(-math.inf, dtype=torch.float64)
-        mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
-        self._keep("r_mask", mask.reshape(2, 1, 1, n_tok * n_tok))  # [i, j] flat, token j reaches token i
+        seg = (cum[:, :, :, None] - cum[:, :, None, :]) * reach[:, None]  # [d, k, i, j]
+        self._keep("r_seg", seg.reshape(2, 1, n_tok, n_tok * n_tok))
+        self._keep("r_reach", reach[:, None])  # (2, 1, T, T)
         self.r_eps = di * fwd.norm.eps
         # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
         w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1) * math.sqrt(di)
@@ -349,9 +350,9 @@ class StepGraph(nn.Module):
         present = present.reshape(-1, 1, 1, n_tok, 1)
         x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
         dt = F.softplus(dt.reshape(-1, 2, nh, 1, n_tok))  # (M, 2, H, 1, T_j)
-        seg = torch.matmul(dt * self.r_A, self.r_seg) + self.r_mask  # (M, 2, H, 1, T_i·T_j)
+        seg = torch.matmul(dt * self.r_A, self.r_seg)  # (M, 2, H, 1, T_i·T_j)
         decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
-        cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, 1, T_i, T_j)
+        cb = torch.matmul(cc, b.transpose(-1, -2)) * self.r_reach  # (M, 2, 1, T_i, T_j), 0 where j misses i
         gain = decay * cb * dt + self.r_D
         gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
         # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
