@@ -253,7 +253,6 @@ class StepGraph(nn.Module):
         self.tok_sizes = [zx.numel(), bc.numel(), delta.numel()]
         self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v)[order])
         self._keep("tok_b", bias.reshape(-1)[order])
-        self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
         eye = torch.eye(n_tok, dtype=torch.float64)
         self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
         # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
@@ -263,7 +262,10 @@ class StepGraph(nn.Module):
         reach = torch.stack([lower, lower.T])  # [d, i, j]: token j reaches token i
         cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
         seg = (cum[:, :, :, None] - cum[:, :, None, :]) * reach[:, None]  # [d, k, i, j]
-        self._keep("r_seg", seg.reshape(2, 1, n_tok, n_tok * n_tok))
+        # with A folded in, per (direction, head): Δ (M, 2·H·T) → segment sums (M, 2·H·T·T) in one 2-D product
+        a = torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])  # (2, H)
+        blocks = [a[d, hd] * seg[d].reshape(n_tok, n_tok * n_tok) for d in range(2) for hd in range(nh)]
+        self._keep("r_seg", torch.block_diag(*blocks))
         self._keep("r_reach", reach[:, None])  # (2, 1, T, T)
         self.r_eps = di * fwd.norm.eps
         # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
@@ -349,9 +351,9 @@ class StepGraph(nn.Module):
         b, cc = torch.split(self._silu(bc.reshape(-1, 2, 1, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, 1, T, N)
         present = present.reshape(-1, 1, 1, n_tok, 1)
         x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
-        dt = F.softplus(dt.reshape(-1, 2, nh, 1, n_tok))  # (M, 2, H, 1, T_j)
-        seg = torch.matmul(dt * self.r_A, self.r_seg)  # (M, 2, H, 1, T_i·T_j)
-        decay = torch.exp(seg).reshape(-1, 2, nh, n_tok, n_tok)
+        dt = F.softplus(dt)  # (M, 2·H·T)
+        decay = torch.exp(torch.matmul(dt, self.r_seg)).reshape(-1, 2, nh, n_tok, n_tok)
+        dt = dt.reshape(-1, 2, nh, 1, n_tok)  # (M, 2, H, 1, T_j)
         cb = torch.matmul(cc, b.transpose(-1, -2)) * self.r_reach  # (M, 2, 1, T_i, T_j), 0 where j misses i
         gain = decay * cb * dt + self.r_D
         gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
