@@ -88,9 +88,10 @@ class RawStep:
                 shape = [m, *i.shape[1:]]
                 self.feed[i.name] = np.zeros(shape, bool if "bool" in i.type else np.float32)
         self.outputs = [o.name for o in self.session.get_outputs()]
+        self.run = self.session.run
 
     def __call__(self):
-        for name, value in zip(self.outputs, self.session.run(self.outputs, self.feed)):
+        for name, value in zip(self.outputs, self.run(self.outputs, self.feed)):
             if name.startswith("next_"):
                 self.feed[name[5:]] = value
 
@@ -100,12 +101,8 @@ class OrtValueStep(RawStep):
 
     def __init__(self, path, obs: np.ndarray):
         super().__init__(path, obs)
-        self.values = {name: ort.OrtValue.ortvalue_from_numpy(value) for name, value in self.feed.items()}
-
-    def __call__(self):
-        for name, value in zip(self.outputs, self.session.run_with_ort_values(self.outputs, self.values)):
-            if name.startswith("next_"):
-                self.values[name[5:]] = value
+        self.feed = {name: ort.OrtValue.ortvalue_from_numpy(value) for name, value in self.feed.items()}
+        self.run = self.session.run_with_ort_values
 
 
 class BoundStep(RawStep):
