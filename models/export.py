@@ -6,17 +6,21 @@ same numbers) on the observation split into tokens — self (M, 6), evader (M, 9
 row per pursuer (M, S), zeros at an episode's start. The batch axis M is dynamic; every other
 shape is static, so the graph does no shape arithmetic per step.
 
-`StepGraph` is written for the graph, not for training: the weights are folded in float64
-(Linear∘Linear products, LayerNorm and conv taps into the projections, 1/√d into the query,
-the attention and fusion outputs into the trunk), the attention caches each step's key and
-value (one new row per step, not the whole window recomputed), the BiMamba2 over the 7
-tokens is one masked quadratic form per direction (the backward scan anti-causal, so no
-token reversal), and the layouts keep the channel axis last, where onnxruntime's kernels
-are fastest. The state row, oldest first in each part:
+`StepGraph` is written for the graph, not for training: onnxruntime spends ~0.4 µs per kernel
+at batch 1 whatever it computes, so it has few (99 after onnxruntime's own optimisation). The
+weights are folded in float64: one product of the raw inputs feeds every branch (temporal_in
+into the Mamba2 in_proj, the conv taps into it, the tokens' LayerNorm spreads); the relational
+tokens' masked projections and the depthwise conv over them are one product whose rows come
+out in the layouts the scan reads; the BiMamba2 over the 7 tokens is one masked quadratic form
+per direction (the backward scan anti-causal, so no token reversal); 1/√d goes into the query
+and the attention and fusion outputs into the trunk. The attention caches each step's key and
+value (one new row per step, not the whole window recomputed). docs/export.md lists it all.
+
+The state row, oldest first in each part:
 
     window   L rows of [key (h) | 1 (the slot holds a step of this episode, 0 before) | value (h)]
     conv     the temporal Mamba2's causal conv as d_conv − 1 partial sums (conv_dim each): part j is
-             what the inputs so far add to the conv output j steps ahead, so a step adds one product
+             what the inputs so far add to the conv output j steps ahead, so a step is one Add
     ssm      the temporal Mamba2's SSM state, (d_state, d_inner): the layout its update broadcasts in
 
 The model card (models/model_card.py) goes into the graph's metadata_props; it specifies the
