@@ -144,8 +144,8 @@ class StepGraph(nn.Module):
             di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
             if m.ngroups != 1:
                 raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
-            if k < 2:
-                raise ValueError(f"the step graph needs d_conv ≥ 2, got {k}")
+            if k < 3:
+                raise ValueError(f"the step graph needs d_conv ≥ 3, got {k}")
             # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv (taps w_0 … w_{k−1}, w_{k−1} on the
             # current input) carries partial sums: P_j, j = 1 … k − 1, is what the inputs so far add to the
             # output j steps ahead, so a step is out = w_{k−1} xbc + b + P_1 and P_j ← w_{k−1−j} xbc + P_{j+1}.
@@ -309,7 +309,7 @@ class StepGraph(nn.Module):
             kv_drop, kv_keep, carried, ssm = torch.split(state, self.state_sizes, -1)
             z, taps, newest, dt = (parts.pop(0) for _ in range(4))
             summed = taps + carried  # [conv pre-activation | the carried partial sums, moved on by one]
-            conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1) if t["d_conv"] > 2 else (summed, None)
+            conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1)
             x, b, cc = torch.split(self._silu(conv.unsqueeze(1)), [di, ds, ds], -1)  # rows (M, 1, ·)
             dt = F.softplus(dt).unsqueeze(1)  # each channel's head's Δ
             # the SSM state as (M, d_state, d_inner): h ← exp(Δ A) h + B ⊗ Δ x, y = C h + D x
@@ -318,7 +318,7 @@ class StepGraph(nn.Module):
             row = F.linear(y / _root_sum_square(y, self.t_eps), self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
-            new_state = [kv_keep, kv_row, *([] if carried is None else [carried]), newest, ssm.reshape(-1, ds * di)]
+            new_state = [kv_keep, kv_row, carried, newest, ssm.reshape(-1, ds * di)]
             kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)
