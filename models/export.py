@@ -6,17 +6,22 @@ same numbers) on the observation split into tokens — self (M, 6), evader (M, 9
 row per pursuer (M, S), zeros at an episode's start. The batch axis M is dynamic; every other
 shape is static, so the graph does no shape arithmetic per step.
 
-`StepGraph` is written for the graph, not for training: the weights are folded in float64
-(Linear∘Linear products, LayerNorm and conv taps into the projections, 1/√d into the query,
-the attention and fusion outputs into the trunk), the attention caches each step's key and
-value (one new row per step, not the whole window recomputed), the BiMamba2 over the 7
-tokens is one masked quadratic form per direction (the backward scan anti-causal, so no
-token reversal), and the layouts keep the channel axis last, where onnxruntime's kernels
-are fastest. The state row, oldest first in each part:
+`StepGraph` is written for the graph, not for training: onnxruntime spends ~0.4 µs per kernel
+at batch 1 whatever it computes, so it has few (99 after onnxruntime's own optimisation). The
+weights are folded in float64: one product of the raw inputs feeds every branch (temporal_in
+into the Mamba2 in_proj, the conv taps into it, the tokens' LayerNorm spreads); the relational
+tokens' masked projections and the depthwise conv over them are one product whose rows come
+out in the layouts the scan reads; the BiMamba2 over the 7 tokens is one masked quadratic form
+per direction (the backward scan anti-causal, so no token reversal); 1/√d goes into the query
+and the attention and fusion outputs into the trunk. The attention caches each step's key and
+value (one new row per step, not the whole window recomputed). docs/export.md lists it all.
+
+The state row, oldest first in each part:
 
     window   L rows of [key (h) | 1 (the slot holds a step of this episode, 0 before) | value (h)]
-    conv     the last d_conv − 1 inputs of the temporal Mamba2's causal conv (conv_dim each)
-    ssm      the temporal Mamba2's SSM state (nheads · headdim · d_state)
+    conv     the temporal Mamba2's causal conv as d_conv − 1 partial sums (conv_dim each): part j is
+             what the inputs so far add to the conv output j steps ahead, so a step is one Add
+    ssm      the temporal Mamba2's SSM state, (d_state, d_inner): the layout its update broadcasts in
 
 The model card (models/model_card.py) goes into the graph's metadata_props; it specifies the
 observation completely, with a worked example computed here from sim/observation.py.
@@ -79,6 +84,24 @@ def _f(t: torch.Tensor) -> torch.Tensor:
     return t.detach().double()
 
 
+class _SumOfSquares(torch.autograd.Function):
+    """Σ x² over `axes` (the last by default), kept: one ReduceSumSquare kernel in the graph, not Mul + ReduceMean."""
+
+    @staticmethod
+    def forward(ctx, x, axes=(-1,), keepdim=True):
+        return (x * x).sum(axes, keepdim=keepdim)
+
+    @staticmethod
+    def symbolic(g, x, axes=(-1,), keepdim=True):
+        return g.op("ReduceSumSquare", x, axes_i=list(axes), keepdims_i=int(keepdim))
+
+
+def _root_sum_square(x: torch.Tensor, eps: float, axes=(-1,), keepdim=True) -> torch.Tensor:
+    """sqrt(Σ x² + eps) over `axes`; an RMSNorm's √n goes into the weights that follow."""
+    squares = _SumOfSquares.apply(x, axes, keepdim)
+    return torch.sqrt(squares + eps if eps else squares)
+
+
 class StepGraph(nn.Module):
     """One control step of a MambaPolicy, weights folded (float64, then cast), on one flat state row per pursuer."""
 
@@ -90,17 +113,26 @@ class StepGraph(nn.Module):
         self.has_temporal = net.temporal is not None
         self.has_relational = net.relational is not None
         self.mlp = c.backbone == "mlp"
+        self.uses_mean = self.has_temporal or self.mlp  # the 19 summary features, not just self and evader
+        # the input product reads [self | evader | teammate mean if used | the teammate slots if relational]
+        n_in = TEAMMATES_START + TEAMMATE_DIM * (self.uses_mean + self.has_relational * slots)
         trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
-        head_w = torch.cat([_f(net.mu.weight), _f(net.sigma.weight)])  # (4, h)
-        self._keep("head_w", head_w)
+        self._keep("head_w", torch.cat([_f(net.mu.weight), _f(net.sigma.weight)]))  # (4, h)
         self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
         self.alpha, self.eta = c.alpha, c.eta
         self.kv_width = 2 * h + 1
+        # one product of the raw inputs feeds every branch: its blocks, in order
+        in_w, in_b, self.in_sizes = [], [], []
+
+        def project(weight, bias):  # weight over [self | evader | mean] or over all the columns
+            in_w.append(weight if weight.shape[1] == n_in else F.pad(weight, (0, n_in - weight.shape[1])))
+            in_b.append(bias)
+            self.in_sizes.append(weight.shape[0])
+
         sizes = []
         if self.mlp:
             l1, l2 = net.mlp[0], net.mlp[2]
-            self._keep("mlp1_w", _f(l1.weight))
-            self._keep("mlp1_b", _f(l1.bias))
+            project(_f(l1.weight), _f(l1.bias))
             self._keep("mlp2_w", _f(l2.weight))
             self._keep("mlp2_b", _f(l2.bias))
             self._keep("trunk_w", trunk_w)
@@ -112,25 +144,25 @@ class StepGraph(nn.Module):
             di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
             if m.ngroups != 1:
                 raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
-            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u
+            if k < 3:
+                raise ValueError(f"the step graph needs d_conv ≥ 3, got {k}")
+            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv (taps w_0 … w_{k−1}, w_{k−1} on the
+            # current input) carries partial sums: P_j, j = 1 … k − 1, is what the inputs so far add to the
+            # output j steps ahead, so a step is out = w_{k−1} xbc + b + P_1 and P_j ← w_{k−1−j} xbc + P_{j+1}.
             w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
-            w_in = _f(m.in_proj.weight)
-            wz, wx, wdt = torch.split(w_in, [di, cd, nh])
-            conv_w = _f(m.conv1d.weight)[:, 0]  # (cd, k)
-            conv_b = _f(m.conv1d.bias)
-            nx = w_tin.shape[1]  # 19
-            # x → [z | xbc | conv pre-activation | dt]; the previous conv inputs (oldest first) add
-            # their taps to the conv pre-activation
-            W = torch.cat([wz, wx, conv_w[:, -1:] * wx, wdt]) @ w_tin
-            b = torch.cat([wz @ b_tin, wx @ b_tin, conv_w[:, -1] * (wx @ b_tin) + conv_b, wdt @ b_tin + _f(m.dt_bias)])
-            self._keep("tin_w", W)
-            self._keep("tin_b", b)
-            self._keep("conv_taps", torch.cat([torch.diag(conv_w[:, j]) for j in range(k - 1)]))  # ((k−1)·cd, cd)
-            self._keep("t_A", -torch.exp(_f(m.A_log)))
-            self._keep("t_D", _f(m.D).repeat_interleave(m.headdim))
-            self.t_eps = m.norm.eps
-            # current = W_out (norm weight ∘ n); k, v = W_k current + b_k, …; kv row = [k | 1 | v]
-            w_out = _f(m.out_proj.weight) * _f(m.norm.weight)  # (h, di)
+            wz, wx, wdt = torch.split(_f(m.in_proj.weight), [di, cd, nh])
+            conv_w, conv_b = _f(m.conv1d.weight)[:, 0], _f(m.conv1d.bias)  # (cd, k)
+            taps = [conv_w[:, j:j + 1] * wx for j in range(k - 1, -1, -1)]  # current input's tap first
+            per_channel = torch.arange(di) // m.headdim  # dt of each channel's head: one Δ per channel
+            blocks = [(wz, 0.0), (torch.cat(taps[:-1]), F.pad(conv_b, (0, (k - 2) * cd))), (taps[-1], 0.0),
+                      (wdt[per_channel], _f(m.dt_bias)[per_channel])]  # z | the k − 1 newer taps | tap 0 | Δ
+            for w, b in blocks:
+                project(w @ w_tin, w @ b_tin + b)
+            self._keep("t_A", -torch.exp(_f(m.A_log))[per_channel])
+            self._keep("t_D", _f(m.D)[per_channel])
+            self.t_eps = di * m.norm.eps
+            # current = W_out (norm weight ∘ n) with n = √di · y / sqrt(Σ y² + di·eps); kv row = [k | 1 | v]
+            w_out = _f(m.out_proj.weight) * _f(m.norm.weight) * math.sqrt(di)  # (h, di)
             att = net.fusion
             d = h // att.heads
             cols = [_f(att.k.weight) @ w_out, torch.zeros(1, di, dtype=torch.float64), _f(att.v.weight) @ w_out]
@@ -143,66 +175,105 @@ class StepGraph(nn.Module):
             head_of = torch.arange(h) // d
             self._keep("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
             self._keep("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
-            sizes = [self.kv_width, (lw - 1) * self.kv_width, cd, (k - 2) * cd, nh * m.headdim * ds]
+            sizes = [self.kv_width, (lw - 1) * self.kv_width, (k - 1) * cd, ds * di]
         self.state_sizes = sizes
         if self.has_relational:
-            self._fold_relational(net, trunk_w, trunk_b)
+            project(*self._fold_relational(net, trunk_w, trunk_b, n_in))
+        self._keep("in_w", torch.cat(in_w))
+        self._keep("in_b", torch.cat(in_b))
 
     def _keep(self, name: str, tensor: torch.Tensor) -> None:
         self.register_buffer(name, tensor.contiguous(), persistent=False)
 
-    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor) -> None:
+    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor, n_in: int):
+        """Keep the relational branch's folded weights; returns the token spreads' block of the input product."""
         c = self.config
         h = c.hidden
         fwd, bwd = net.relational, net.relational_reversed
         self.rm = dict(d_inner=fwd.d_inner, conv_dim=fwd.conv_dim, nheads=fwd.nheads, headdim=fwd.headdim,
                        d_state=fwd.d_state, d_conv=fwd.d_conv)
         di, cd, nh, k = fwd.d_inner, fwd.conv_dim, fwd.nheads, fwd.d_conv
-        n_tok = 2 + self.slots
-        # Token t = LayerNorm(W x + b)·γ + β, then both directions' in_proj W_in (bias-free). With the
-        # centred u = C (W x + b), C = I − 11ᵀ/h, LayerNorm(W x + b) = u / s, s = sqrt(mean u² + eps), so
-        #     in_proj(token) = (W_in diag(γ) C W x + W_in diag(γ) C b) / s + W_in β:
-        # the projection acts on the 6, 9 or 4 raw inputs, not on the h-wide tokens.
-        w_in = torch.cat([_f(fwd.in_proj.weight), _f(bwd.in_proj.weight)])  # (2·(di+cd+nh), h)
-        dt_bias = torch.cat([torch.cat([torch.zeros(di + cd, dtype=torch.float64), _f(m.dt_bias)]) for m in (fwd, bwd)])
+        n_tok, width = 2 + self.slots, di + cd + nh
+        # Token t = LayerNorm(W x_t + b)·γ + β, then each direction's in_proj W_in (bias-free). With the
+        # centred u = C (W x_t + b), C = I − 11ᵀ/h, LayerNorm(W x_t + b) = u / s_t, s_t = sqrt(mean u² + eps):
+        #     in_proj(token t) = (W_in diag(γ) C W) x_t r_t + (W_in diag(γ) C b) r_t + W_in β · present_t
+        # with r_t = present_t / s_t (0 for a padded slot), so the masked projections of all the tokens, and
+        # the depthwise conv over them, are one linear map of v = [x_t r_t | r_t | present_t]: one product.
+        first = TEAMMATES_START + TEAMMATE_DIM * self.uses_mean  # where the teammate slots start in the input
+        cols = [range(0, 6), range(6, TEAMMATES_START)] + [
+            range(first + TEAMMATE_DIM * j, first + TEAMMATE_DIM * (j + 1)) for j in range(self.slots)]
+        kinds = ["self_", "evader"] + ["teammate"] * self.slots
+        n_v = n_in + 2 * n_tok
         centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
-        weights, biases, after = [], [], []
-        for kind in ("self_", "evader", "teammate"):
+        # s_t² = mean u² + eps = ‖A [x_t; 1]‖² / h + eps with A = [C W | C b] (h × (n + 1)): the same as
+        # ‖R [x_t; 1]‖² / h + (√eps)² for R = Λ^½ Vᵀ from AᵀA = V Λ Vᵀ: n + 1 ≤ 10 rows per token instead of
+        # h, and a constant row √eps
+        self.spread_rows = 2 + max(len(where) for where in cols)
+        spread_w = torch.zeros(n_tok * self.spread_rows, n_in, dtype=torch.float64)
+        spread_b = torch.zeros(n_tok * self.spread_rows, dtype=torch.float64)
+        rows = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)  # per direction and token: its in_proj
+        spread_of = torch.zeros(n_tok, n_in, dtype=torch.float64)  # r_t onto token t's input columns
+        for t, (kind, where) in enumerate(zip(kinds, cols)):
             w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
+            a = torch.cat([w, b[:, None]], 1)
+            eigenvalues, vectors = torch.linalg.eigh(a.T @ a)
+            root = (eigenvalues.clamp(min=0.0) / h).sqrt()[:, None] * vectors.T  # Σ (root [x; 1])² = mean u²
+            spread_rows = slice(t * self.spread_rows, t * self.spread_rows + len(root))
+            spread_w[spread_rows, list(where)] = root[:, :-1]
+            spread_b[spread_rows] = root[:, -1]
+            spread_b[(t + 1) * self.spread_rows - 1] = math.sqrt(net.token_norm[kind].eps)
+            spread_of[t, list(where)] = 1.0
             norm = net.token_norm[kind]
-            g = w_in * _f(norm.weight)
-            weights.append(torch.cat([g @ w, w]))  # [projection numerator | u]
-            biases.append(torch.cat([g @ b, b]))
-            after.append(w_in @ _f(norm.bias) + dt_bias)
-        self.ln_eps = net.token_norm["self_"].eps
-        self.proj_width = w_in.shape[0]
-        self._keep("se_w", torch.block_diag(weights[0], weights[1]))
-        self._keep("se_b", torch.cat(biases[:2]))
-        self._keep("mate_w", weights[2].T)
-        self._keep("mate_b", biases[2])
-        self._keep("proj_b", torch.stack(after[:2] + after[2:] * self.slots))  # (T, 2·(di+cd+nh))
-        # the depthwise conv over tokens as k shifted copies in one product: forward causal
-        # (tap j reads token i − (k − 1 − j)), backward anti-causal (token i + (k − 1 − j))
-        shifts = torch.zeros(2, k, n_tok, n_tok, dtype=torch.float64)
-        for j in range(k):
-            s = k - 1 - j
-            shifts[0, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), -s)
-            shifts[1, j] = torch.diag(torch.ones(n_tok - s, dtype=torch.float64), s)
-        self.r_taps = k
-        self._keep("r_shift", shifts.permute(0, 2, 1, 3).reshape(2, n_tok, k * n_tok))  # [d, i, (tap, j)]
-        taps = torch.stack([_f(m.conv1d.weight)[:, 0].T for m in (fwd, bwd)])
-        self._keep("r_conv_w", taps[:, :, None, :])  # (2, k, 1, cd)
-        self._keep("r_conv_b", torch.stack([_f(m.conv1d.bias) for m in (fwd, bwd)])[:, None, :])  # (2,1,cd)
-        self._keep("r_A", torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])[:, :, None])  # (2,H,1)
-        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None])  # (2,H,1,1)
+            for d, m in enumerate((fwd, bwd)):
+                w_in = _f(m.in_proj.weight)
+                g = w_in * _f(norm.weight)
+                rows[d, t, :, list(where)] = g @ w
+                rows[d, t, :, n_in + t] = g @ b
+                rows[d, t, :, n_in + n_tok + t] = w_in @ _f(norm.bias) + F.pad(_f(m.dt_bias), (di + cd, 0))
+        self._keep("spread_of", spread_of)
+        # the depthwise conv over tokens: forward causal (tap j reads token i − (k − 1 − j)), backward
+        # anti-causal (token i + (k − 1 − j)); padded slots enter as zeros
+        tokens = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)
+        tokens[:, :, :di], tokens[:, :, di + cd:] = rows[:, :, :di], rows[:, :, di + cd:]
+        bias = torch.zeros(2, n_tok, width, dtype=torch.float64)
+        for d, m in enumerate((fwd, bwd)):
+            taps = _f(m.conv1d.weight)[:, 0]  # (cd, k)
+            bias[d, :, di:di + cd] = _f(m.conv1d.bias)
+            for i in range(n_tok):
+                for j in range(k):
+                    src = i - (k - 1 - j) if d == 0 else i + (k - 1 - j)
+                    if 0 <= src < n_tok:
+                        tokens[d, i, di:di + cd] += taps[:, j:j + 1] * rows[d, src, di:di + cd]
+        # rows in the layouts the scan reads: [z | x] (direction, head, token, 2·headdim), [B | C]
+        # (direction, token, 2·d_state), Δ (direction, head, token)
+        p, ds = fwd.headdim, fwd.d_state
+        d_, h_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok, 2 * p)), indexing="ij")
+        zx = (d_ * n_tok + t_) * width + torch.where(q_ < p, 0, di - p) + h_ * p + q_
+        d_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, n_tok, 2 * ds)), indexing="ij")
+        bc = (d_ * n_tok + t_) * width + 2 * di + q_
+        d_, h_, t_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok)), indexing="ij")
+        delta = (d_ * n_tok + t_) * width + di + cd + h_
+        order = torch.cat([zx.reshape(-1), bc.reshape(-1), delta.reshape(-1)])
+        self.tok_sizes = [zx.numel(), bc.numel(), delta.numel()]
+        self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v)[order])
+        self._keep("tok_b", bias.reshape(-1)[order])
+        eye = torch.eye(n_tok, dtype=torch.float64)
+        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
+        # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
+        # token i (j < k ≤ i forward, i ≤ k < j backward); where j does not reach i the segment is
+        # empty (exp 1) and a 0/1 mask after exp zeroes it: onnxruntime's Exp takes ~8× as long on −inf
         lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
-        self._keep("r_cum", torch.stack([lower.T, lower]))  # cum = a @ r_cum: (2,T,T)
-        inf = torch.tensor(-math.inf, dtype=torch.float64)
-        mask = torch.stack([torch.where(lower > 0, 0.0, inf), torch.where(lower.T > 0, 0.0, inf)])
-        self._keep("r_mask", mask[:, None])  # (2,1,T,T): [i, j], token j reaches token i
-        self.r_eps = fwd.norm.eps
-        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight folded into its out_proj
-        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1)
+        reach = torch.stack([lower, lower.T])  # [d, i, j]: token j reaches token i
+        cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
+        seg = (cum[:, :, :, None] - cum[:, :, None, :]) * reach[:, None]  # [d, k, i, j]
+        # with A folded in, per (direction, head): Δ (M, 2·H·T) → segment sums (M, 2·H·T·T) in one 2-D product
+        a = torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])  # (2, H)
+        blocks = [a[d, hd] * seg[d].reshape(n_tok, n_tok * n_tok) for d in range(2) for hd in range(nh)]
+        self._keep("r_seg", torch.block_diag(*blocks))
+        self._keep("r_reach", reach[:, None])  # (2, 1, T, T)
+        self.r_eps = di * fwd.norm.eps
+        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
+        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1) * math.sqrt(di)
         if self.has_temporal:
             att = net.fusion
             d = h // att.heads
@@ -213,57 +284,49 @@ class StepGraph(nn.Module):
         else:
             self._keep("trunk_w", trunk_w @ w_rel)
             self._keep("trunk_b", trunk_b)
+        return spread_w, spread_b
 
     # ---- the graph ------------------------------------------------------------------
     @staticmethod
     def _silu(x):
         return x * torch.sigmoid(x)
 
-    @staticmethod
-    def _rms(x, eps):
-        return x / torch.sqrt((x * x).mean(-1, keepdim=True) + eps)
-
     def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
         w = teammate_mask.to(self_obs.dtype)  # (M, K)
-        count = w.sum(-1, keepdim=True)
-        se = torch.cat([self_obs, evader_obs], -1)
-        parts = []
-        if self.has_temporal or self.mlp:
-            mean = ((w / count).unsqueeze(-1) * teammates).sum(1)
-        if self.has_temporal:
-            kv_drop, kv_keep, conv_drop, conv_keep, ssm = torch.split(state, self.state_sizes, -1)
+        inputs = [self_obs, evader_obs]
+        if self.uses_mean:
+            inputs.append(((w / w.sum(-1, keepdim=True)).unsqueeze(-1) * teammates).sum(1))
+        if self.has_relational:
+            inputs.append(teammates.reshape(-1, self.slots * TEAMMATE_DIM))
+        inputs = torch.cat(inputs, -1)
+        parts = list(torch.split(F.linear(inputs, self.in_w, self.in_b), self.in_sizes, -1))
+        if self.mlp:
+            hid = self._silu(F.linear(self._silu(parts.pop(0)), self.mlp2_w, self.mlp2_b))
+            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
+        elif self.has_temporal:
             t = self.tm
-            di, cd, nh, p, ds = t["d_inner"], t["conv_dim"], t["nheads"], t["headdim"], t["d_state"]
-            pre = F.linear(torch.cat([se, mean], -1), self.tin_w, self.tin_b)
-            z, xbc_in, conv, dt = torch.split(pre, [di, cd, cd, nh], -1)
-            conv = conv + torch.matmul(torch.cat([conv_drop, conv_keep], -1), self.conv_taps)
-            x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
-            dt = F.softplus(dt)
-            decay = torch.exp(dt * self.t_A)
-            ssm = (ssm.reshape(-1, nh, p, ds) * decay.reshape(-1, nh, 1, 1)
-                   + (x.reshape(-1, nh, p, 1) * dt.reshape(-1, nh, 1, 1)) * b.reshape(-1, 1, 1, ds))
-            y = torch.matmul(ssm.reshape(-1, di, ds), cc.unsqueeze(-1)).reshape(-1, di) + x * self.t_D
-            y = self._rms(y * self._silu(z), self.t_eps)
-            row = F.linear(y, self.kv_w, self.kv_b)
+            di, cd, ds = t["d_inner"], t["conv_dim"], t["d_state"]
+            kv_drop, kv_keep, carried, ssm = torch.split(state, self.state_sizes, -1)
+            z, taps, newest, dt = (parts.pop(0) for _ in range(4))
+            summed = taps + carried  # [conv pre-activation | the carried partial sums, moved on by one]
+            conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1)
+            x, b, cc = torch.split(self._silu(conv.unsqueeze(1)), [di, ds, ds], -1)  # rows (M, 1, ·)
+            dt = F.softplus(dt).unsqueeze(1)  # each channel's head's Δ
+            # the SSM state as (M, d_state, d_inner): h ← exp(Δ A) h + B ⊗ Δ x, y = C h + D x
+            ssm = ssm.reshape(-1, ds, di) * torch.exp(dt * self.t_A) + b.reshape(-1, ds, 1) * (x * dt)
+            y = (torch.matmul(cc, ssm) + x * self.t_D).reshape(-1, di) * self._silu(z)
+            row = F.linear(y / _root_sum_square(y, self.t_eps), self.kv_w, self.kv_b)
             kvw = self.kv_width
             kv_row = row if self.has_relational else row[:, :kvw]
-            new_state = [kv_keep, kv_row, conv_keep, xbc_in, ssm.reshape(-1, nh * p * ds)]
+            new_state = [kv_keep, kv_row, carried, newest, ssm.reshape(-1, ds * di)]
             kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
             h = self.config.hidden
             keys, valid, values = torch.split(kv, [h, 1, h], -1)
-        else:
-            new_state = [state]
-        if self.has_relational:
-            pooled = self._relational(se, teammates, w, count)
-            if self.has_temporal:
+            if self.has_relational:
+                pooled = self._relational(inputs, parts.pop(0), w)
                 query = F.linear(pooled, self.q_w, self.q_b)
-        elif self.has_temporal:
-            query, trunk_cur = torch.split(row[:, kvw:], [self.config.hidden, self.config.hidden], -1)
-        if self.mlp:
-            hid = self._silu(F.linear(torch.cat([se, mean], -1), self.mlp1_w, self.mlp1_b))
-            hid = self._silu(F.linear(hid, self.mlp2_w, self.mlp2_b))
-            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
-        elif self.has_temporal:
+            else:
+                query, trunk_cur = torch.split(row[:, kvw:], [h, h], -1)
             scores = torch.matmul(keys, query.unsqueeze(-1) * self.heads) + torch.log(valid)  # (M, L, H)
             weights = torch.matmul(scores.softmax(1), self.heads.T)  # (M, L, h)
             attended = (weights * values).sum(1)
@@ -272,37 +335,35 @@ class StepGraph(nn.Module):
             else:
                 trunk = trunk_cur + F.linear(attended, self.att_out_w)
         else:
-            trunk = F.linear(pooled, self.trunk_w, self.trunk_b)
+            trunk = F.linear(self._relational(inputs, parts.pop(0), w), self.trunk_w, self.trunk_b)
         head = F.linear(self._silu(trunk), self.head_w, self.head_b)
         mu, sigma = torch.split(head, [2, 2], -1)
-        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, torch.cat(new_state, -1)
+        next_state = torch.cat(new_state, -1) if self.has_temporal else state
+        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, next_state
 
-    def _relational(self, se, teammates, w, count):
+    def _relational(self, inputs, centred, w):
+        """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
         r = self.rm
         di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
-        n_tok, h = 2 + self.slots, self.config.hidden
-        raw = torch.cat([F.linear(se, self.se_w, self.se_b).reshape(-1, 2, self.proj_width + h),
-                         torch.matmul(teammates, self.mate_w) + self.mate_b], 1)  # (M, T, ·)
-        numerator, centred = torch.split(raw, [self.proj_width, h], -1)
-        spread = torch.sqrt((centred * centred).mean(-1, keepdim=True) + self.ln_eps)
-        proj = (numerator / spread + self.proj_b).reshape(-1, n_tok, 2, di + cd + nh)
-        proj = proj.transpose(1, 2)  # (M, 2, T, ·)
-        z, xbc, dt = torch.split(proj, [di, cd, nh], -1)
-        present = F.pad(w, (2, 0), value=1.0).reshape(-1, 1, n_tok, 1)  # self, evader, real teammates
-        taps = ((xbc * present).unsqueeze(2) * self.r_conv_w).reshape(-1, 2, self.r_taps * n_tok, cd)
-        conv = torch.matmul(self.r_shift, taps) + self.r_conv_b  # the taps summed by the product
-        x, b, cc = torch.split(self._silu(conv), [di, ds, ds], -1)
-        dt = (F.softplus(dt) * present).transpose(-1, -2)  # (M, 2, H, T)
-        cum = torch.matmul(dt * self.r_A, self.r_cum)  # (M, 2, H, T)
-        decay = torch.exp(cum.unsqueeze(-1) - cum.unsqueeze(-2) + self.r_mask)  # (M, 2, H, T_i, T_j)
-        cb = torch.matmul(cc, b.transpose(-1, -2))  # (M, 2, T_i, T_j)
-        gain = decay * cb.unsqueeze(2) * dt.unsqueeze(-2)
-        xs = x.reshape(-1, 2, n_tok, nh, p).transpose(2, 3)  # (M, 2, H, T, P)
-        y = (torch.matmul(gain, xs) + xs * self.r_D).transpose(2, 3).reshape(-1, 2, n_tok, di)
-        gated = y * self._silu(z)
-        rms = torch.sqrt((gated * gated).mean(-1, keepdim=True) + self.r_eps)  # (M, 2, T, 1)
+        n_tok = 2 + self.slots
+        present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
+        spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), 0.0, keepdim=False)
+        scale = present / spread
+        v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
+        zx, bc, dt = torch.split(F.linear(v, self.tok_w, self.tok_b), self.tok_sizes, -1)
+        z, x = torch.split(self._silu(zx.reshape(-1, 2, nh, n_tok, 2 * p)), [p, p], -1)  # (M, 2, H, T, P)
+        b, cc = torch.split(self._silu(bc.reshape(-1, 2, 1, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, 1, T, N)
+        present = present.reshape(-1, 1, 1, n_tok, 1)
+        x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
+        dt = F.softplus(dt)  # (M, 2·H·T)
+        decay = torch.exp(torch.matmul(dt, self.r_seg)).reshape(-1, 2, nh, n_tok, n_tok)
+        dt = dt.reshape(-1, 2, nh, 1, n_tok)  # (M, 2, H, 1, T_j)
+        cb = torch.matmul(cc, b.transpose(-1, -2)) * self.r_reach  # (M, 2, 1, T_i, T_j), 0 where j misses i
+        gain = decay * cb * dt + self.r_D
+        gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
         # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
-        share = (present / ((count.reshape(-1, 1, 1, 1) + 2) * rms)).transpose(-1, -2)  # (M, 2, 1, T)
+        rms = _root_sum_square(gated, self.r_eps, axes=(2, 4))  # (M, 2, 1, T, 1)
+        share = (present / (present.sum(3, keepdim=True) * rms)).transpose(-1, -2)  # 1 / (tokens · rms)
         return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 
@@ -344,10 +405,12 @@ def interface_card(graph: StepGraph) -> dict:
                  f"{c.window} rows, oldest first, each [key ({c.hidden}) | 1 if the slot holds a step of this "
                  f"episode, else 0 | value ({c.hidden})]"),
                 ("conv", (t["d_conv"] - 1) * t["conv_dim"],
-                 f"the last {t['d_conv'] - 1} inputs of the temporal Mamba2's causal conv, oldest first, "
-                 f"{t['conv_dim']} each"),
+                 f"the temporal Mamba2's causal conv ({t['d_conv']} taps) as {t['d_conv'] - 1} partial sums of "
+                 f"{t['conv_dim']}: part j (j = 1 … {t['d_conv'] - 1}) is what the inputs so far add to the "
+                 f"output j steps ahead (taps times inputs; the bias not included)"),
                 ("ssm", t["nheads"] * t["headdim"] * t["d_state"],
-                 f"temporal Mamba2 SSM state (heads {t['nheads']}, headdim {t['headdim']}, d_state {t['d_state']})")]
+                 f"temporal Mamba2 SSM state, d_state-major: (d_state {t['d_state']}, d_inner {t['d_inner']}), "
+                 f"channel = head · {t['headdim']} + p")]
         for name, size, text in rows:
             parts.append({"name": name, "offset": offset, "size": size, "layout": text})
             offset += size
