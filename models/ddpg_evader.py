@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..fields import check_keys
 from ..sim.motion import ACTION_BOUND
 from ..sim.observation import EVADER_LAYOUT, EVADER_OBS_DIM, EVADER_OBS_FIELDS, evader_observations
 from ..sim.reward import CAPTURE_REWARD, DISTANCE_WEIGHT, boundary_distance, safety_penalty
@@ -101,17 +102,15 @@ class EvaderTrainConfig:
 def make_evader_config(overrides: list[str] = ()) -> EvaderTrainConfig:
     """The defaults ← `key=value` overrides (values parsed as JSON where they parse)."""
     data = {}
-    known = {f.name for f in dataclasses.fields(EvaderTrainConfig)}
     for item in overrides:
         key, sep, value = item.partition("=")
         if not sep:
             raise ValueError(f"override {item!r} is not key=value")
-        if key not in known:
-            raise ValueError(f"unknown evader config key {key!r}; known: {sorted(known)}")
         try:
             data[key] = json.loads(value)
         except ValueError:
             data[key] = value  # a bare string
+    check_keys(data, EvaderTrainConfig, "evader training config")
     try:
         return EvaderTrainConfig(**data)
     except TypeError as err:

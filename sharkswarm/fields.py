@@ -6,7 +6,7 @@ against the field's annotation (numbers finite, integers not bools, arrays, nest
 optional fields) and builds the dataclass. Errors name the field as `where.key` (array items
 as `where.key[i]`) and are raised as `error` (ValueError unless the caller has its own, such
 as the runtime's ConfigError). Used by runtime/config.py, sim/motion.py, sim/world.py,
-comms/bus.py and models/magrpo.py; standard library only, so the base install stays light.
+comms/bus.py, models/magrpo.py and models/ddpg_evader.py; standard library only, so the base install stays light.
 """
 
 from __future__ import annotations

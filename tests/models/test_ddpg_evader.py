@@ -145,8 +145,8 @@ def test_bad_evader_files_and_names(tmp_path):
         make_evader(f"learned:{SHIPPED_PURSUER}")
     with pytest.raises(ValueError, match="unknown evader"):
         make_evader("shark")
-    with pytest.raises(ValueError, match="unknown evader config key"):
-        dd.make_evader_config(["speed=3"])
+    with pytest.raises(ValueError, match=r"evader training config: unknown key\(s\) \['stpes'\] \(did you mean 'steps'\?\)"):
+        dd.make_evader_config(["stpes=3"])
     with pytest.raises(ValueError, match="not a sharkswarm-ddpg-evader"):
         torch.save({"x": 1}, tmp_path / "x.pt")
         dd.load_evader(tmp_path / "x.pt")
