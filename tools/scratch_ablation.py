@@ -2,6 +2,7 @@
 
     python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 100]
     python tools/scratch_ablation.py eval  [--rows ROW …] [--seeds 1 2] [--episodes 1000] [--seed 2026]
+    python tools/scratch_ablation.py curves [--rows ROW …] [--seeds 1 2] --png FILE
 
 Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
 the literal `paper` preset; runs go to runs/ablation/<row>/seed<k> and resume where they
@@ -9,7 +10,8 @@ stopped (checkpoints), so the grid can be run a piece at a time, several process
 (each on its own rows/seeds). `eval` runs each finished run's best.pt (chosen by its own
 periodic evaluations, on seeds disjoint from the test seeds) on `--episodes` trials of the
 test seed against every evader and prints the table with 95 % Wilson intervals, the mean over
-seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell.
+seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell. `curves` plots
+every run's periodic evaluations and training-episode captures against its CPU time.
 """
 
 from __future__ import annotations
@@ -94,9 +96,40 @@ def eval_rows(args) -> None:
         Path(args.json).write_text(json.dumps(cells, indent=2) + "\n")
 
 
+def plot_curves(args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [*(f"eval_{e}" for e in args.evaders), "success_rate"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
+    for row in args.rows:
+        for seed in args.seeds:
+            log = run_dir(args.root, row, seed) / "log.csv"
+            if not log.is_file():
+                continue
+            rows = list(csv.DictReader(log.open()))
+            for ax, key in zip(axes, panels):
+                pts = [(float(r["cpu_s"]) / 60, float(r[key])) for r in rows if r.get(key) not in ("", None)]
+                if key == "success_rate":  # per update: a running mean over 25 updates
+                    y = np.convolve([p[1] for p in pts], np.ones(25) / 25, mode="valid")
+                    pts = list(zip([p[0] for p in pts][24:], y))
+                if pts:
+                    ax.plot(*zip(*pts), "-" if key == "success_rate" else "o-", ms=3, lw=1, label=f"{row} seed {seed}")
+    for ax, key in zip(axes, panels):
+        ax.set_title(key.replace("eval_", "periodic eval vs ").replace("heuristic", "flee")
+                     .replace("success_rate", "training episodes that capture (25-update mean)"), fontsize=9)
+        ax.set_xlabel("CPU minutes", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.png, dpi=90)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=["train", "eval"])
+    parser.add_argument("command", choices=["train", "eval", "curves"])
     parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=list(ROWS), help="table rows")
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2], help="training seeds")
     parser.add_argument("--updates", type=int, default=100,
@@ -106,8 +139,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2026, help="eval: the test trials' seed (not used in training)")
     parser.add_argument("--evaders", nargs="+", default=EVALUATED, help="eval: evaders")
     parser.add_argument("--json", help="eval: write every cell here")
+    parser.add_argument("--png", help="curves: the figure to write")
     args = parser.parse_args()
-    (train_rows if args.command == "train" else eval_rows)(args)
+    {"train": train_rows, "eval": eval_rows, "curves": plot_curves}[args.command](args)
 
 
 if __name__ == "__main__":
