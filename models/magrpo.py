@@ -11,7 +11,8 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
        "env"   — for each agent i across the G environments of its group (the paper's equation)
        "agent" — across the N agents within each environment (the paper's abstract),
      (with rewards-to-go at each step t separately),
-  5. K epochs of PPO-clip (Eq. 6) against the frozen old policy, Adam, gradient-norm clipping;
+  5. K epochs of PPO-clip (Eq. 6) against the frozen old policy (each epoch in `minibatches`
+     gradient steps over random sets of whole trajectories), Adam, gradient-norm clipping;
      no value network, no GAE; with episode returns every step of an agent's trajectory shares
      its advantage. The ratio ρ is taken on the sampled action, or (`action_logp = "applied"`)
      on the action clipped to [−α, α]² as the world applies it.
@@ -185,7 +186,7 @@ PRESETS = {
     # boundary term off (its spread swamped pursuit's), captures credited to the team, four groups
     # per update, per-step rewards-to-go, and the egocentric observation layout "ego-v2"
     # (sim/observation.py); trained against the flee, random and learned evaders in turn; PPO in 4
-    # minibatches per epoch at CleanRL's lr 3e-4. 1000 updates ≈ 40 min CPU on one core.
+    # minibatches per epoch at CleanRL's lr 3e-4. 1000 updates: 45 min CPU on one core (measured).
     "scratch": dict(group_size=10, groups=4, updates=1000, horizon=60, epochs=4, minibatches=4, lr=3e-4,
                     capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
                     evader="heuristic+random+learned", eval_evaders=["heuristic", "random", "learned"],
