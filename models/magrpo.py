@@ -4,7 +4,7 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
 
   1. sample `groups` initial states; each is copied into G environments (a GRPO group),
   2. roll out T steps with the pursuers' policy, actions a ~ N(μ, σ² + ν²) (ν: exploration
-     noise annealed linearly 0.5 → 0), clipped to [−α, α]² by the world,
+     noise annealed linearly from noise_start to noise_end), clipped to [−α, α]² by the world,
   3. per-agent mean episode return R_g^i = Σ_t r_t^i / T (Algorithm 1) — or, with
      `returns = "reward_to_go"`, the per-step R_g,t^i = Σ_{t' ≥ t} r_t'^i / T,
   4. group-normalised advantage A = (R − mean) / (std + τ) (Eq. 5), in one of two readings:
@@ -82,7 +82,7 @@ def log_fields(cfg: "TrainConfig") -> list[str]:
 class TrainConfig:
     n_pursuers: int = 2
     # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (one per
-    # update, in turn); "mixed" = "heuristic+random"
+    # update, in turn; a name given twice gets twice the updates); "mixed" = "heuristic+random"
     evader: str = "mixed"
     group_size: int = 10  # G: environments per group, all from one initial state
     groups: int = 2  # groups per update (the paper: 1)
@@ -183,14 +183,17 @@ PRESETS = {
                     bc_batch=16, bc_envs=384),
     # From scratch (no imitation, no planner, no critic; docs/results.md "From scratch" measures each
     # deviation from `paper`): the evaluation's 60-step horizon (captures happen in training), the
-    # boundary term off (its spread swamped pursuit's), captures credited to the team, four groups
+    # boundary term off (its spread swamped pursuit's), captures credited to the team, eight groups
     # per update, per-step rewards-to-go, and the egocentric observation layout "ego-v2"
-    # (sim/observation.py); trained against the flee, random and learned evaders in turn; PPO in 4
-    # minibatches per epoch at CleanRL's lr 3e-4. 1000 updates: 45 min CPU on one core (measured).
-    "scratch": dict(group_size=10, groups=4, updates=1000, horizon=60, epochs=4, minibatches=4, lr=3e-4,
-                    capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
-                    evader="heuristic+random+learned", eval_evaders=["heuristic", "random", "learned"],
-                    eval_every=100, eval_episodes=200, policy=dict(observation="ego-v2")),
+    # (sim/observation.py); trained against the flee, learned, flee, learned and random evaders in
+    # turn; PPO in 4 minibatches per epoch at CleanRL's lr 3e-4; the exploration noise annealed
+    # 0.5 → 0.15, not to 0 (below ~0.15 the learned σ has collapsed and the KL of an update blows
+    # up). 500 updates: ≈ 40 min CPU on one core (measured, docs/results.md).
+    "scratch": dict(group_size=10, groups=8, updates=500, horizon=60, epochs=4, minibatches=4, lr=3e-4,
+                    capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_end=0.15,
+                    evader="heuristic+learned+heuristic+learned+random",
+                    eval_evaders=["heuristic", "random", "learned"], eval_every=50, eval_episodes=200,
+                    policy=dict(observation="ego-v2")),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
@@ -582,7 +585,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             return dict(updates=update, wall_s=time.perf_counter() - t0)
         tick = time.perf_counter()
         frac = update / max(cfg.updates - 1, 1)
-        noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing 0.5 → 0
+        noise_std = cfg.noise_start + frac * (cfg.noise_end - cfg.noise_start)  # linear annealing
         if cfg.anneal_lr:
             for group in optimizer.param_groups:
                 group["lr"] = cfg.lr * (1.0 - update / cfg.updates)

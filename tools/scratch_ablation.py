@@ -34,10 +34,16 @@ ROWS = {
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
     "one_group": ("scratch", ["groups=1"]),
+    "four_groups": ("scratch", ["groups=4"]),
+    "noise_to_zero": ("scratch", ["noise_end=0.0"]),
+    "uniform_rotation": ("scratch", ["evader=heuristic+random+learned"]),
     "episode_return": ("scratch", ["returns=episode"]),
     "no_learned_evader": ("scratch", ["evader=mixed"]),
     "one_minibatch": ("scratch", ["minibatches=1"]),
     "paper_lr": ("scratch", ["lr=1e-3"]),
+    # the previous recipe (docs/results.md): 4 groups, 1000 updates, noise to 0, the evaders in equal turns
+    "previous_recipe": ("scratch", ["groups=4", "updates=1000", "noise_end=0.0", "evader=heuristic+random+learned",
+                                    "eval_every=100"]),
     # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
 }
