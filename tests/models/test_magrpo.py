@@ -314,3 +314,12 @@ def test_minibatches_split_each_epoch_over_disjoint_environments(monkeypatch):
         assert all(any(torch.equal(row, env) for row in rows) for env in batch["obs"])
     with pytest.raises(ValueError, match="minibatches"):
         make_config("tiny", overrides=["minibatches=5", "group_size=4", "groups=1"])
+
+
+def test_evaders_given_twice_get_twice_the_updates_and_the_noise_ends_at_its_floor(tmp_path):
+    cfg = make_config("tiny", overrides=["evader=heuristic+learned+heuristic+learned+random", "updates=5",
+                                         "noise_end=0.15"])
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert [r["evader"] for r in rows] == ["heuristic", "learned", "heuristic", "learned", "random"]
+    assert [float(r["noise_std"]) for r in rows] == pytest.approx([0.5, 0.4125, 0.325, 0.2375, 0.15])
