@@ -90,6 +90,7 @@ class TrainConfig:
     horizon: int = 40  # T: steps per training episode
     capture_credit: str = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
     boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
+    distance_reward: str = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
     # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
@@ -260,7 +261,8 @@ def evader_for(cfg: TrainConfig, update: int) -> str:
 
 def world_config(cfg: TrainConfig) -> WorldConfig:
     return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
-                       boundary_weight=cfg.boundary_weight, observation=cfg.policy.observation)
+                       boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
+                       observation=cfg.policy.observation)
 
 
 # ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------

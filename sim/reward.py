@@ -1,7 +1,8 @@
 """Per-pursuer reward r^i = r_cap + r_aux + r_safe (paper, Reward Design).
 
     r_cap  = 12 when the capture happens (to the capturer, or to the whole team)
-    r_aux  = −0.35 · ‖x_i − x_e‖
+    r_aux  = −0.35 · ‖x_i − x_e‖          (distance_reward "own", the paper's)
+             −0.35 · min_j ‖x_j − x_e‖    ("nearest": the team's closest pursuer, to every pursuer)
     r_safe = −{ 0                          |d_i| < 1.85 m
               { 80 (|d_i| − 1.85)          1.85 m ≤ |d_i| < 2 m
               { min(e^(2|d_i| − 4), 12)    |d_i| ≥ 2 m
@@ -16,6 +17,9 @@ half_size − 0.15 and half_size so that a differently sized pool keeps the same
 The term enters the reward with a minus sign. Note the paper's piecewise form drops from
 12 to 1 at |d_i| = 2; we keep it as written (robots are held inside the pool, so
 |d_i| ≥ 2 happens only in contact with a wall).
+
+"nearest" is not in the paper: with each pursuer charged its own distance, a teammate that
+holds back to cut the evader off pays for it, and both close in from the same side.
 """
 
 from __future__ import annotations
@@ -48,14 +52,18 @@ def safety_penalty(d: np.ndarray, half_size: float = 2.0) -> np.ndarray:
 
 def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_credit: np.ndarray,
                     half_size: float = 2.0, metric: str = "chebyshev",
-                    boundary_weight: float = 1.0) -> dict[str, np.ndarray]:
+                    boundary_weight: float = 1.0, distance_reward: str = "own") -> dict[str, np.ndarray]:
     """Reward terms for pursuers (B, N, 2) chasing evaders (B, 2).
 
     capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0;
-    boundary_weight scales r_safe (1: the paper's; 0: off).
+    boundary_weight scales r_safe (1: the paper's; 0: off); distance_reward "own" or "nearest" (above).
     Returns the terms and their sum, each (B, N).
     """
     distance = np.linalg.norm(pursuer_pos - evader_pos[:, None, :], axis=-1)
+    if distance_reward == "nearest":
+        distance = np.broadcast_to(distance.min(axis=1, keepdims=True), distance.shape)
+    elif distance_reward != "own":
+        raise ValueError(f"distance_reward must be 'own' or 'nearest', got {distance_reward!r}")
     r_cap = CAPTURE_REWARD * capture_credit
     r_aux = -DISTANCE_WEIGHT * distance
     r_safe = -boundary_weight * safety_penalty(boundary_distance(pursuer_pos, metric), half_size)

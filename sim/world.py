@@ -47,6 +47,7 @@ class WorldConfig:
     capture_credit: str = "capturer"  # "capturer": r_cap to the pursuer(s) within R_c; "team": to all
     boundary_metric: str = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
     boundary_weight: float = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
+    distance_reward: str = "own"  # r_aux from each pursuer's "own" distance (the paper) or the team's "nearest"
     min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
     start_margin: float = 0.3  # m: initial positions keep this far from the walls
     pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
@@ -66,6 +67,8 @@ class WorldConfig:
             raise ValueError(f"substeps and horizon must be >= 1, got {self.substeps}, {self.horizon}")
         if self.capture_credit not in ("capturer", "team"):
             raise ValueError(f"capture_credit must be 'capturer' or 'team', got {self.capture_credit!r}")
+        if self.distance_reward not in ("own", "nearest"):
+            raise ValueError(f"distance_reward must be 'own' or 'nearest', got {self.distance_reward!r}")
         check_layout(self.observation)
         if self.boundary_metric not in ("chebyshev", "euclidean"):
             raise ValueError(f"boundary_metric must be 'chebyshev' or 'euclidean', got {self.boundary_metric!r}")
@@ -230,7 +233,7 @@ class PoolWorld:
         if cfg.capture_credit == "team":
             credit = np.repeat(terminated[:, None], cfg.n_pursuers, axis=1)
         terms = pursuer_rewards(s.pos[:, : cfg.n_pursuers], s.pos[:, -1], credit.astype(np.float64),
-                                cfg.half_size, cfg.boundary_metric, cfg.boundary_weight)
+                                cfg.half_size, cfg.boundary_metric, cfg.boundary_weight, cfg.distance_reward)
         terms = {k: v * active[:, None] for k, v in terms.items()}
         return StepResult(self.observe(), terms["total"], terminated, truncated, self.done.copy(), terms)
 

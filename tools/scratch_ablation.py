@@ -33,6 +33,7 @@ ROWS = {
     "boundary_on": ("scratch", ["boundary_weight=1.0"]),
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
+    "nearest_distance": ("scratch", ["distance_reward=nearest"]),
     "one_group": ("scratch", ["groups=1"]),
     "four_groups": ("scratch", ["groups=4"]),
     "noise_to_zero": ("scratch", ["noise_end=0.0"]),

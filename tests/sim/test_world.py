@@ -81,6 +81,12 @@ def test_reward_terms_against_hand_computed_values():
     euclid = pursuer_rewards(pursuers, evader, credit, metric="euclidean")
     # Euclidean |d| of (1.5, 1.5) = 2.1213 → min(e^(2·2.1213 − 4), 12) = e^0.2426
     assert euclid["safety"][0, 1] == pytest.approx(-math.exp(2 * math.hypot(1.5, 1.5) - 4))
+    # "nearest": every pursuer is charged the team's closest distance (0.5 m here), nothing else changes
+    nearest = pursuer_rewards(pursuers, evader, credit, distance_reward="nearest")
+    np.testing.assert_allclose(nearest["distance"][0], [-0.175] * 4)
+    np.testing.assert_allclose(nearest["safety"], terms["safety"])
+    with pytest.raises(ValueError, match="distance_reward"):
+        pursuer_rewards(pursuers, evader, credit, distance_reward="mean")
 
 
 def test_safety_penalty_pieces():
@@ -183,7 +189,7 @@ def test_bad_actions_are_refused(actions, match):
 
 @pytest.mark.parametrize("kwargs,match", [
     ({"n_pursuers": 1}, "n_pursuers"), ({"n_pursuers": 7}, "n_pursuers"), ({"dt": 0.0}, "dt"),
-    ({"capture_credit": "all"}, "capture_credit"), ({"half_size": 0.5}, "start distance"),
+    ({"capture_credit": "all"}, "capture_credit"), ({"distance_reward": "mean"}, "distance_reward"), ({"half_size": 0.5}, "start distance"),
 ])
 def test_bad_configs_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -213,3 +219,15 @@ def test_capture_time_counts_from_the_episode_start_when_driven_by_commands():
             break
     # 0.7 m from rest at 0.2 m/s with τ_v = 0.5 s: 0.2 (t − 0.5 (1 − e^(−t/0.5))) = 0.7 → t ≈ 4.0 s
     assert world.capture_time[0] == pytest.approx(4.0, abs=0.1)
+
+
+def test_nearest_distance_reward_charges_both_pursuers_the_closer_ones_distance():
+    start = state_of([[1.0, 0.0], [-1.5, -1.5], [0.0, 0.0]], [0.0, 0.0, 0.0])
+    rewards = {}
+    for reading in ("own", "nearest"):
+        world = PoolWorld(WorldConfig(distance_reward=reading), evader=StillEvader())
+        world.reset(seeds=[0], state=start)
+        rewards[reading] = world.step(np.zeros((1, 2, 2))).terms["distance"][0]
+    distance = -0.35 * np.linalg.norm(world.state.pos[0, :2] - world.state.pos[0, 2], axis=-1)
+    np.testing.assert_allclose(rewards["own"], distance)
+    np.testing.assert_allclose(rewards["nearest"], [distance.max()] * 2)
