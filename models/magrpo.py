@@ -553,7 +553,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         except Exception as err:  # truncated or not a torch file
             raise ValueError(f"checkpoint {str(ckpt_path)!r} is corrupt: {type(err).__name__}: {err}")
         try:
-            if ckpt["config"] != cfg.to_dict():
+            # a field added since the checkpoint was written reads as its default
+            if TrainConfig(**ckpt["config"]).to_dict() != cfg.to_dict():
                 raise ValueError(f"checkpoint {str(ckpt_path)!r} was trained with another config; "
                                  f"use a new --out or the same config")
             team.load_state_dict(ckpt["team"])

@@ -76,6 +76,17 @@ def test_resume_continues_where_it_stopped(tmp_path):
     assert [r["mean_return"] for r in csv.DictReader((tmp_path / "part" / "log.csv").open())] == full
 
 
+def test_a_checkpoint_written_before_a_config_field_existed_resumes_at_its_default(tmp_path):
+    cfg = make_config("tiny", overrides=["updates=4", "checkpoint_every=2"])
+    train(cfg, tmp_path, progress=False, stop_after=2)
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del ckpt["config"]["distance_reward"]  # as written by the code before that field
+    torch.save(ckpt, tmp_path / "checkpoint.pt")
+    assert train(cfg, tmp_path, progress=False)["updates"] == 4
+    with pytest.raises(ValueError, match="another config"):  # not at its default: another run
+        train(make_config("tiny", overrides=["updates=4", "distance_reward=nearest"]), tmp_path, progress=False)
+
+
 def test_behaviour_cloning_reduces_the_imitation_loss(tmp_path):
     from sharkswarm.models.magrpo import bc_collect, bc_fit
     from sharkswarm.models.policy import TeamPolicy

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from sharkswarm.models.magrpo import make_config
+from sharkswarm.models.magrpo import TrainConfig, make_config
 from sharkswarm.models.onnx_policy import OnnxPolicy
 from sharkswarm.models.policy import load_policy
 from sharkswarm.sim.evaders import SHIPPED_EVADER, RandomEvader
@@ -23,8 +23,9 @@ def test_the_from_scratch_policy_used_no_imitation_no_planner_and_no_initial_wei
     metadata = torch.load(SCRATCH, map_location="cpu", weights_only=False)["metadata"]
     config = metadata["config"]
     assert config["bc_rounds"] == 0 and config["init_policy"] == ""
-    # exactly the committed `scratch` preset with its seed: the reproduce command in docs/results.md
-    assert config == make_config("scratch", overrides=[f"seed={config['seed']}"]).to_dict()
+    # exactly the committed `scratch` preset with its seed (fields added since at their defaults):
+    # the reproduce command in docs/results.md
+    assert TrainConfig(**config).to_dict() == make_config("scratch", overrides=[f"seed={config['seed']}"]).to_dict()
     # trained and selected against the committed learned evader, byte for byte
     assert metadata["evader_graphs"]["learned"] == hashlib.sha256(SHIPPED_EVADER.read_bytes()).hexdigest()
 
