@@ -57,7 +57,7 @@ import numpy as np
 import torch
 
 from ..fields import check_keys
-from ..sim.evaders import check_evader, learned_evader_graph, make_evader
+from ..sim.evaders import EvaderMix, check_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
@@ -84,6 +84,9 @@ class TrainConfig:
     # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (one per
     # update, in turn; a name given twice gets twice the updates); "mixed" = "heuristic+random"
     evader: str = "mixed"
+    # how the evaders take turns: one per "update", or one per "group" (the groups of each update take
+    # them in turn, carrying on across updates, so that every update mixes them; not in the paper)
+    evader_turns: str = "update"
     group_size: int = 10  # G: environments per group, all from one initial state
     groups: int = 2  # groups per update (the paper: 1)
     updates: int = 100  # E: episodes of Algorithm 1
@@ -142,6 +145,8 @@ class TrainConfig:
             check_evader(name)
         if not self.eval_evaders:
             raise ValueError("eval_evaders must name at least one evader")
+        if self.evader_turns not in ("update", "group"):
+            raise ValueError(f"evader_turns must be 'update' or 'group', got {self.evader_turns!r}")
         if self.returns not in ("episode", "reward_to_go"):
             raise ValueError(f"returns must be 'episode' or 'reward_to_go', got {self.returns!r}")
         if self.action_logp not in ("sampled", "applied"):
@@ -254,9 +259,20 @@ def training_evaders(cfg: TrainConfig) -> list[str]:
     return ["heuristic", "random"] if cfg.evader == "mixed" else cfg.evader.split("+")
 
 
-def evader_for(cfg: TrainConfig, update: int) -> str:
+def group_evaders(cfg: TrainConfig, update: int) -> list[str]:
+    """The evader of each group of this update (evader_turns)."""
     evaders = training_evaders(cfg)
-    return evaders[update % len(evaders)]
+    if cfg.evader_turns == "update":
+        return [evaders[update % len(evaders)]] * cfg.groups
+    return [evaders[(update * cfg.groups + k) % len(evaders)] for k in range(cfg.groups)]
+
+
+def evader_policy(names: list[str], group_size: int):
+    """One evader policy for groups of group_size environments played by the evaders `names`."""
+    kinds = list(dict.fromkeys(names))
+    if len(kinds) == 1:
+        return make_evader(kinds[0])
+    return EvaderMix([make_evader(k) for k in kinds], np.repeat([kinds.index(n) for n in names], group_size))
 
 
 def world_config(cfg: TrainConfig) -> WorldConfig:
@@ -388,9 +404,9 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     Returns the batch, the returns the advantage is computed from — (groups, G, N) mean episode
     returns R̄ = Σ_t r_t / T, or (groups, G, N, T) rewards-to-go / T — and the diagnostics.
     """
-    evader = evader_for(cfg, update)
+    evaders = group_evaders(cfg, update)
     n, g, b, t_max = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups, cfg.horizon
-    world = PoolWorld(world_config(cfg), b, make_evader(evader))
+    world = PoolWorld(world_config(cfg), b, evader_policy(evaders, g))
     seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
     starts = world.sample_initial_state(seeds[b:])  # one initial state per group
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
@@ -429,7 +445,8 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
                              rewards.sum(-1).reshape(cfg.groups, g, n))
     diagnostics = dict(success_rate=float(world.captured.mean()), mean_speed=speed_sum / max(speed_count, 1),
                        **{f"var_share_{k}": v for k, v in shares.items()})
-    return batch, returns.reshape(cfg.groups, g, *returns.shape[1:]), diagnostics, evader
+    label = evaders[0] if len(set(evaders)) == 1 else "+".join(evaders)
+    return batch, returns.reshape(cfg.groups, g, *returns.shape[1:]), diagnostics, label
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:

@@ -154,6 +154,46 @@ class LearnedEvader:
         return np.clip(action.astype(np.float64), -ACTION_BOUND, ACTION_BOUND)
 
 
+class EvaderMix:
+    """Several evader policies in one batch: environment b is played by evaders[assignment[b]].
+
+    Each policy sees only its own environments (a world view of those rows), so a batch mixes
+    opponents at the cost of running each policy once on its share.
+    """
+
+    name = "mix"
+
+    def __init__(self, evaders: list, assignment):
+        self.evaders = list(evaders)
+        self.assignment = np.asarray(assignment)
+        if self.assignment.ndim != 1 or not np.isin(self.assignment, np.arange(len(self.evaders))).all():
+            raise ValueError(f"evader mix: every environment's assignment must index one of "
+                             f"{len(self.evaders)} evaders, got {self.assignment!r}")
+        self.rows = [np.flatnonzero(self.assignment == k) for k in range(len(self.evaders))]
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        if batch_size != len(self.assignment):
+            raise ValueError(f"evader mix: assigned {len(self.assignment)} environments, the batch has {batch_size}")
+        seeds = np.asarray(seeds)
+        for evader, rows in zip(self.evaders, self.rows):
+            if len(rows):
+                evader.reset(len(rows), seeds[rows], config)
+
+    def act(self, world) -> np.ndarray:
+        actions = np.zeros((len(self.assignment), 2))
+        for evader, rows in zip(self.evaders, self.rows):
+            if len(rows):
+                actions[rows] = evader.act(_WorldRows(world.config, world.state.take(rows)))
+        return actions
+
+
+class _WorldRows:
+    """What an evader policy reads of a world (its config and state), for some of its environments."""
+
+    def __init__(self, config, state):
+        self.config, self.state = config, state
+
+
 EVADERS = {RandomEvader.name: RandomEvader, FleeEvader.name: FleeEvader, LearnedEvader.name: LearnedEvader}
 
 

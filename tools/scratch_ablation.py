@@ -34,6 +34,7 @@ ROWS = {
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
     "nearest_distance": ("scratch", ["distance_reward=nearest"]),
+    "evaders_by_group": ("scratch", ["evader_turns=group"]),
     "one_group": ("scratch", ["groups=1"]),
     "four_groups": ("scratch", ["groups=4"]),
     "noise_to_zero": ("scratch", ["noise_end=0.0"]),

@@ -334,3 +334,25 @@ def test_evaders_given_twice_get_twice_the_updates_and_the_noise_ends_at_its_flo
     rows = list(csv.DictReader((tmp_path / "log.csv").open()))
     assert [r["evader"] for r in rows] == ["heuristic", "learned", "heuristic", "learned", "random"]
     assert [float(r["noise_std"]) for r in rows] == pytest.approx([0.5, 0.4125, 0.325, 0.2375, 0.15])
+
+
+def test_evader_turns_by_group_mix_the_evaders_in_every_update_in_the_same_proportions():
+    from sharkswarm.models.magrpo import group_evaders
+
+    names = "heuristic+learned+heuristic+learned+random"
+    by_update = make_config("tiny", overrides=[f"evader={names}", "groups=4"])
+    by_group = make_config("tiny", overrides=[f"evader={names}", "groups=4", "evader_turns=group"])
+    assert group_evaders(by_update, 1) == ["learned"] * 4
+    assert group_evaders(by_group, 0) == ["heuristic", "learned", "heuristic", "learned"]
+    assert group_evaders(by_group, 1) == ["random", "heuristic", "learned", "heuristic"]
+    over_five = [e for u in range(5) for e in group_evaders(by_group, u)]
+    assert [over_five.count(e) for e in ("heuristic", "learned", "random")] == [8, 8, 4]
+    with pytest.raises(ValueError, match="evader_turns"):
+        make_config("tiny", overrides=["evader_turns=episode"])
+
+
+def test_training_with_the_evaders_mixed_in_each_update(tmp_path):
+    cfg = make_config("tiny", overrides=["evader=heuristic+learned+random", "groups=3", "evader_turns=group"])
+    train(cfg, tmp_path, progress=False)
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert rows[0]["evader"] == "heuristic+learned+random" and math.isfinite(float(rows[-1]["mean_return"]))
