@@ -191,14 +191,15 @@ PRESETS = {
     # deviation from `paper`): the evaluation's 60-step horizon (captures happen in training), the
     # boundary term off (its spread swamped pursuit's), captures credited to the team, eight groups
     # per update, per-step rewards-to-go, and the egocentric observation layout "ego-v2"
-    # (sim/observation.py); trained against the flee, learned, flee, learned and random evaders in
-    # turn; PPO in 4 minibatches per epoch at CleanRL's lr 3e-4; the exploration noise annealed
-    # 0.5 → 0.15, not to 0 (below ~0.15 the learned σ has collapsed and the KL of an update blows
-    # up). 500 updates: ≈ 40 min CPU on one core (measured, docs/results.md).
+    # (sim/observation.py); trained against the flee, learned, flee, learned and random evaders,
+    # mixed in every update (its groups take them in turn); PPO in 4 minibatches per epoch at
+    # CleanRL's lr 3e-4; the exploration noise annealed 0.5 → 0.15, not to 0 (below ~0.15 the
+    # learned σ has collapsed and the KL of an update blows up); best.pt chosen every 25 updates on
+    # 500 trials per evader. 500 updates: ≈ 45 min CPU on one core (measured, docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=500, horizon=60, epochs=4, minibatches=4, lr=3e-4,
                     capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_end=0.15,
-                    evader="heuristic+learned+heuristic+learned+random",
-                    eval_evaders=["heuristic", "random", "learned"], eval_every=50, eval_episodes=200,
+                    evader="heuristic+learned+heuristic+learned+random", evader_turns="group",
+                    eval_evaders=["heuristic", "random", "learned"], eval_every=25, eval_episodes=500,
                     policy=dict(observation="ego-v2")),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,

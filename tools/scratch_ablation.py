@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+# the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
+ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
 ROWS = {
     # the literal paper preset: T = 25, one group, boundary term on, capturer credit, world-v1, lr 1e-3
     "paper": ("paper", []),
@@ -34,7 +36,7 @@ ROWS = {
     "horizon_25": ("scratch", ["horizon=25"]),
     "capturer_credit": ("scratch", ["capture_credit=capturer"]),
     "nearest_distance": ("scratch", ["distance_reward=nearest"]),
-    "evaders_by_group": ("scratch", ["evader_turns=group"]),
+    "evaders_by_update": ("scratch", ONE_EVADER_PER_UPDATE),
     "one_group": ("scratch", ["groups=1"]),
     "four_groups": ("scratch", ["groups=4"]),
     "noise_to_zero": ("scratch", ["noise_end=0.0"]),
@@ -43,9 +45,9 @@ ROWS = {
     "no_learned_evader": ("scratch", ["evader=mixed"]),
     "one_minibatch": ("scratch", ["minibatches=1"]),
     "paper_lr": ("scratch", ["lr=1e-3"]),
-    # the previous recipe (docs/results.md): 4 groups, 1000 updates, noise to 0, the evaders in equal turns
+    # the recipe before (docs/results.md): 4 groups, 1000 updates, noise to 0, the evaders in equal turns
     "previous_recipe": ("scratch", ["groups=4", "updates=1000", "noise_end=0.0", "evader=heuristic+random+learned",
-                                    "eval_every=100"]),
+                                    *ONE_EVADER_PER_UPDATE, "eval_every=100"]),
     # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
 }
