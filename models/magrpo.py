@@ -81,8 +81,8 @@ def log_fields(cfg: "TrainConfig") -> list[str]:
 @dataclass
 class TrainConfig:
     n_pursuers: int = 2
-    # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (one per
-    # update, in turn; a name given twice gets twice the updates); "mixed" = "heuristic+random"
+    # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (taken in
+    # turn, see evader_turns; a name given twice gets twice the turns); "mixed" = "heuristic+random"
     evader: str = "mixed"
     # how the evaders take turns: one per "update", or one per "group" (the groups of each update take
     # them in turn, carrying on across updates, so that every update mixes them; not in the paper)

@@ -18,8 +18,8 @@ The term enters the reward with a minus sign. Note the paper's piecewise form dr
 12 to 1 at |d_i| = 2; we keep it as written (robots are held inside the pool, so
 |d_i| ≥ 2 happens only in contact with a wall).
 
-"nearest" is not in the paper: with each pursuer charged its own distance, a teammate that
-holds back to cut the evader off pays for it, and both close in from the same side.
+"nearest" is not in the paper (and measured worse, docs/results.md): with each pursuer charged
+its own distance, a teammate that holds back to cut the evader off pays for it.
 """
 
 from __future__ import annotations
