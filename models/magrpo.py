@@ -23,6 +23,11 @@ of training episodes that capture, the CPU time, and at each evaluation the succ
 every evader of `eval_evaders`. Presets: `paper` (the paper's numbers), `scratch` (the
 from-scratch recipe, docs/results.md), `default` (the planner-cloning recipe below), `tiny`.
 
+Two additions to step 1 and the reward, off by default (docs/results.md measures them):
+`start_screen` > 0 starts each group from the hardest of that many candidate initial states for
+the current μ (`hard_starts`), and `encirclement_weight` > 0 adds r_enc (sim/reward.py), which
+charges a team whose pursuers all come at the evader from one side.
+
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
 (sim/pursuers.py) or of the privileged look-ahead planner (sim/planner.py), DAgger-style.
@@ -67,7 +72,7 @@ from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_pol
 CHECKPOINT = "checkpoint.pt"
 ROLLOUT_TEACHER = "rollout"
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
-REWARD_TERMS = ("capture", "distance", "safety")  # sim/reward.py
+REWARD_TERMS = ("capture", "distance", "safety", "encirclement")  # sim/reward.py
 LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
               "zero_std_fraction", "entropy", "noise_std", "wall_s", "steps_per_s",
               *(f"var_share_{term}" for term in REWARD_TERMS), "mean_speed", "cpu_s"]
@@ -89,11 +94,16 @@ class TrainConfig:
     evader_turns: str = "update"
     group_size: int = 10  # G: environments per group, all from one initial state
     groups: int = 2  # groups per update (the paper: 1)
+    # Hard starts (not in the paper): each group's initial state is the hardest of this many candidates
+    # for the current deterministic policy against that group's evader (uncaught, then caught latest);
+    # 0 = uniform initial states (the paper's)
+    start_screen: int = 0
     updates: int = 100  # E: episodes of Algorithm 1
     horizon: int = 40  # T: steps per training episode
     capture_credit: str = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
     boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
     distance_reward: str = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
+    encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
     # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
@@ -154,7 +164,7 @@ class TrainConfig:
         teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
         if self.bc_teacher not in teachers:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
-        for name in ("bc_rounds", "bc_screen"):
+        for name in ("bc_rounds", "bc_screen", "start_screen"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         if self.advantage not in ("env", "agent"):
@@ -279,7 +289,7 @@ def evader_policy(names: list[str], group_size: int):
 def world_config(cfg: TrainConfig) -> WorldConfig:
     return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
                        boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
-                       observation=cfg.policy.observation)
+                       encirclement_weight=cfg.encirclement_weight, observation=cfg.policy.observation)
 
 
 # ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------
@@ -399,6 +409,19 @@ def variance_shares(term_returns: dict[str, np.ndarray], total: np.ndarray) -> d
 
 
 @torch.no_grad()
+def hard_starts(team: TeamPolicy, cfg: TrainConfig, update: int, evaders: list[str]):
+    """One initial state per group: of `start_screen` candidates, the one the current μ does worst from
+    against the group's evader — not caught (farthest nearest pursuer at the end first), else caught latest."""
+    k, wcfg = cfg.start_screen, world_config(cfg)
+    world = PoolWorld(wcfg, cfg.groups * k, evader_policy(evaders, k))
+    seeds = np.random.SeedSequence([cfg.seed, update, 1]).generate_state(cfg.groups * k, dtype=np.uint64)
+    rollout(LearnedPursuer(team), world, seeds)  # from the candidates world.sample_initial_state(seeds)
+    gap = np.linalg.norm(world.state.pos[:, :-1] - world.state.pos[:, -1:], axis=-1).min(axis=1)
+    hardness = np.where(world.captured, world.t, wcfg.horizon + gap).reshape(cfg.groups, k)
+    return world.sample_initial_state(seeds[np.arange(cfg.groups) * k + hardness.argmax(axis=1)])
+
+
+@torch.no_grad()
 def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     """Algorithm 1, lines 2–8: G environments per group from one initial state, T steps.
 
@@ -409,7 +432,8 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     n, g, b, t_max = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups, cfg.horizon
     world = PoolWorld(world_config(cfg), b, evader_policy(evaders, g))
     seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
-    starts = world.sample_initial_state(seeds[b:])  # one initial state per group
+    # one initial state per group
+    starts = hard_starts(team, cfg, update, evaders) if cfg.start_screen else world.sample_initial_state(seeds[b:])
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
     state = team.init_state(b, n)
     alpha = cfg.policy.alpha

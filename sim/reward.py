@@ -1,8 +1,9 @@
-"""Per-pursuer reward r^i = r_cap + r_aux + r_safe (paper, Reward Design).
+"""Per-pursuer reward r^i = r_cap + r_aux + r_safe (+ r_enc, not in the paper) (paper, Reward Design).
 
     r_cap  = 12 when the capture happens (to the capturer, or to the whole team)
     r_aux  = −0.35 · ‖x_i − x_e‖          (distance_reward "own", the paper's)
              −0.35 · min_j ‖x_j − x_e‖    ("nearest": the team's closest pursuer, to every pursuer)
+    r_enc  = −w_enc · ‖(1/N) Σ_j u_j‖,  u_j = (x_j − x_e) / ‖x_j − x_e‖   (encirclement; w_enc = 0: off)
     r_safe = −{ 0                          |d_i| < 1.85 m
               { 80 (|d_i| − 1.85)          1.85 m ≤ |d_i| < 2 m
               { min(e^(2|d_i| − 4), 12)    |d_i| ≥ 2 m
@@ -20,6 +21,11 @@ The term enters the reward with a minus sign. Note the paper's piecewise form dr
 
 "nearest" is not in the paper (and measured worse, docs/results.md): with each pursuer charged
 its own distance, a teammate that holds back to cut the evader off pays for it.
+
+r_enc is not in the paper either: the same for every pursuer of a team, it is 0 when the
+pursuers' bearings seen from the evader cancel (two on opposite sides: a pincer) and −w_enc
+when they all come from one side — how the from-scratch policy fails against the learned
+evader, which circles the pool near the walls with both pursuers trailing it (docs/results.md).
 """
 
 from __future__ import annotations
@@ -52,14 +58,19 @@ def safety_penalty(d: np.ndarray, half_size: float = 2.0) -> np.ndarray:
 
 def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_credit: np.ndarray,
                     half_size: float = 2.0, metric: str = "chebyshev",
-                    boundary_weight: float = 1.0, distance_reward: str = "own") -> dict[str, np.ndarray]:
+                    boundary_weight: float = 1.0, distance_reward: str = "own",
+                    encirclement_weight: float = 0.0) -> dict[str, np.ndarray]:
     """Reward terms for pursuers (B, N, 2) chasing evaders (B, 2).
 
     capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0;
-    boundary_weight scales r_safe (1: the paper's; 0: off); distance_reward "own" or "nearest" (above).
+    boundary_weight scales r_safe (1: the paper's; 0: off); distance_reward "own" or "nearest" (above);
+    encirclement_weight is w_enc of r_enc (0: off, the paper's reward).
     Returns the terms and their sum, each (B, N).
     """
-    distance = np.linalg.norm(pursuer_pos - evader_pos[:, None, :], axis=-1)
+    offset = pursuer_pos - evader_pos[:, None, :]
+    distance = np.linalg.norm(offset, axis=-1)
+    bearings = offset / np.maximum(distance, 1e-9)[..., None]
+    alignment = np.linalg.norm(bearings.mean(axis=1), axis=-1)  # ‖(1/N) Σ_j u_j‖ ∈ [0, 1]
     if distance_reward == "nearest":
         distance = np.broadcast_to(distance.min(axis=1, keepdims=True), distance.shape)
     elif distance_reward != "own":
@@ -67,4 +78,6 @@ def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_cre
     r_cap = CAPTURE_REWARD * capture_credit
     r_aux = -DISTANCE_WEIGHT * distance
     r_safe = -boundary_weight * safety_penalty(boundary_distance(pursuer_pos, metric), half_size)
-    return {"capture": r_cap, "distance": r_aux, "safety": r_safe, "total": r_cap + r_aux + r_safe}
+    r_enc = np.broadcast_to(-encirclement_weight * alignment[:, None], distance.shape)
+    return {"capture": r_cap, "distance": r_aux, "safety": r_safe, "encirclement": r_enc,
+            "total": r_cap + r_aux + r_safe + r_enc}

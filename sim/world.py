@@ -48,6 +48,7 @@ class WorldConfig:
     boundary_metric: str = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
     boundary_weight: float = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
     distance_reward: str = "own"  # r_aux from each pursuer's "own" distance (the paper) or the team's "nearest"
+    encirclement_weight: float = 0.0  # w_enc of r_enc (sim/reward.py; not in the paper, 0 = off)
     min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
     start_margin: float = 0.3  # m: initial positions keep this far from the walls
     pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
@@ -58,8 +59,9 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
             raise ValueError(f"n_pursuers must be an integer in {MIN_PURSUERS}–{MAX_PURSUERS}, got {self.n_pursuers!r}")
-        if not (np.isfinite(self.boundary_weight) and self.boundary_weight >= 0):
-            raise ValueError(f"boundary_weight must be a finite number >= 0, got {self.boundary_weight!r}")
+        for name in ("boundary_weight", "encirclement_weight"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
         for name in ("half_size", "dt", "capture_radius"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be a positive number, got {getattr(self, name)!r}")
@@ -233,7 +235,8 @@ class PoolWorld:
         if cfg.capture_credit == "team":
             credit = np.repeat(terminated[:, None], cfg.n_pursuers, axis=1)
         terms = pursuer_rewards(s.pos[:, : cfg.n_pursuers], s.pos[:, -1], credit.astype(np.float64),
-                                cfg.half_size, cfg.boundary_metric, cfg.boundary_weight, cfg.distance_reward)
+                                cfg.half_size, cfg.boundary_metric, cfg.boundary_weight, cfg.distance_reward,
+                                cfg.encirclement_weight)
         terms = {k: v * active[:, None] for k, v in terms.items()}
         return StepResult(self.observe(), terms["total"], terminated, truncated, self.done.copy(), terms)
 

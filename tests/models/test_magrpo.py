@@ -356,3 +356,35 @@ def test_training_with_the_evaders_mixed_in_each_update(tmp_path):
     train(cfg, tmp_path, progress=False)
     rows = list(csv.DictReader((tmp_path / "log.csv").open()))
     assert rows[0]["evader"] == "heuristic+learned+random" and math.isfinite(float(rows[-1]["mean_return"]))
+
+
+def test_hard_starts_pick_each_groups_hardest_candidate_for_the_current_policy():
+    from sharkswarm.models.magrpo import hard_starts, world_config
+    from sharkswarm.models.policy import LearnedPursuer, TeamPolicy
+    from sharkswarm.sim.evaders import make_evader
+    from sharkswarm.sim.world import PoolWorld
+
+    torch.manual_seed(0)
+    cfg = make_config("tiny", overrides=["groups=3", "start_screen=6", "horizon=30", "evader=random+heuristic",
+                                         "evader_turns=group"])
+    team = TeamPolicy(cfg.policy, n_pursuers=2)
+    evaders = ["random", "heuristic", "random"]
+    starts = hard_starts(team, cfg, update=5, evaders=evaders)
+    assert starts.pos.shape == (3, 3, 2)
+    seeds = np.random.SeedSequence([cfg.seed, 5, 1]).generate_state(18, dtype=np.uint64)
+    for g, evader in enumerate(evaders):  # each group's six candidates, played one by one
+        outcomes = []
+        for seed in seeds[6 * g: 6 * g + 6]:
+            world = PoolWorld(world_config(cfg), 1, make_evader(evader))
+            obs = world.reset([seed])
+            start_pos = world.state.pos.copy()
+            pursuer = LearnedPursuer(team)
+            pursuer.reset(1)
+            while not world.done.all():
+                obs = world.step(pursuer.act(obs)).obs
+            gap = np.linalg.norm(world.state.pos[0, :-1] - world.state.pos[0, -1], axis=-1).min()
+            outcomes.append((not world.captured[0], gap if not world.captured[0] else world.t[0], start_pos))
+        hardest = max(range(6), key=lambda k: outcomes[k][:2])
+        np.testing.assert_array_equal(starts.pos[g], outcomes[hardest][2][0])
+    with pytest.raises(ValueError, match="start_screen"):
+        make_config("tiny", overrides=["start_screen=-1"])

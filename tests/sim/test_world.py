@@ -77,6 +77,7 @@ def test_reward_terms_against_hand_computed_values():
     # Chebyshev |d|: 1.9 → 80·0.05 = 4; 1.5 → 0; 2.0 → e^0 = 1; 0.5 → 0.
     np.testing.assert_allclose(terms["safety"][0], [-4.0, 0.0, -1.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(terms["capture"][0], [0, 0, 0, 12.0])
+    np.testing.assert_allclose(terms["encirclement"], 0.0)  # off by default (the paper's reward)
     np.testing.assert_allclose(terms["total"], terms["capture"] + terms["distance"] + terms["safety"])
     euclid = pursuer_rewards(pursuers, evader, credit, metric="euclidean")
     # Euclidean |d| of (1.5, 1.5) = 2.1213 → min(e^(2·2.1213 − 4), 12) = e^0.2426
@@ -87,6 +88,22 @@ def test_reward_terms_against_hand_computed_values():
     np.testing.assert_allclose(nearest["safety"], terms["safety"])
     with pytest.raises(ValueError, match="distance_reward"):
         pursuer_rewards(pursuers, evader, credit, distance_reward="mean")
+
+
+def test_encirclement_term_is_zero_for_a_pincer_and_minus_its_weight_from_one_side():
+    evader = np.zeros((3, 2))
+    pursuers = np.array([[[1.0, 0.0], [-0.5, 0.0]],    # opposite sides: bearings cancel
+                         [[1.0, 0.0], [0.3, 0.0]],     # both to the east
+                         [[1.0, 0.0], [0.0, 2.0]]])    # 90° apart: ‖(u1 + u2) / 2‖ = 1/√2
+    terms = pursuer_rewards(pursuers, evader, np.zeros((3, 2)), encirclement_weight=0.4)
+    np.testing.assert_allclose(terms["encirclement"], [[0.0, 0.0], [-0.4, -0.4], [-0.4 / math.sqrt(2)] * 2],
+                               atol=1e-12)
+    np.testing.assert_allclose(terms["total"], terms["capture"] + terms["distance"] + terms["safety"]
+                               + terms["encirclement"])
+    world = PoolWorld(WorldConfig(encirclement_weight=0.4))
+    world.reset(seeds=[3])
+    result = world.step(np.zeros((1, 2, 2)))
+    assert result.terms["encirclement"][0, 0] == result.terms["encirclement"][0, 1] < 0  # one value per team
 
 
 def test_safety_penalty_pieces():
@@ -190,6 +207,7 @@ def test_bad_actions_are_refused(actions, match):
 @pytest.mark.parametrize("kwargs,match", [
     ({"n_pursuers": 1}, "n_pursuers"), ({"n_pursuers": 7}, "n_pursuers"), ({"dt": 0.0}, "dt"),
     ({"capture_credit": "all"}, "capture_credit"), ({"distance_reward": "mean"}, "distance_reward"), ({"half_size": 0.5}, "start distance"),
+    ({"encirclement_weight": -0.1}, "encirclement_weight"), ({"encirclement_weight": float("nan")}, "encirclement_weight"),
 ])
 def test_bad_configs_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
