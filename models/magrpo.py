@@ -121,6 +121,10 @@ class TrainConfig:
     advantage: str = "env"  # "env" or "agent" (see the module docstring)
     noise_start: float = 0.5
     noise_end: float = 0.0
+    # ρ of the exploration noise ν across steps: ν_t = ν (ρ ξ_{t−1} + √(1 − ρ²) ε_t), so every step keeps
+    # the marginal N(μ, σ² + ν²) while the noise persists ~1/(1 − ρ) steps (a swim in one direction
+    # instead of a jitter; SB3's gSDE has the same aim); 0 = independent per step. Not in the paper.
+    noise_correlation: float = 0.0
     shared: bool = True  # one network for all pursuers (False: one per pursuer)
     seed: int = 1
     eval_every: int = 20  # updates between evaluations (0: only at the end)
@@ -179,8 +183,9 @@ class TrainConfig:
         if self.group_size < 2 and self.advantage == "env":
             raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
         if not (self.lr > 0 and self.bc_lr > 0 and 0 < self.clip < 1 and self.tau > 0
-                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0):
-            raise ValueError("lr, bc_lr, tau must be > 0, clip in (0, 1), noise_start/noise_end/bc_noise >= 0")
+                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0 and 0 <= self.noise_correlation < 1):
+            raise ValueError("lr, bc_lr, tau must be > 0, clip in (0, 1), noise_start/noise_end/bc_noise >= 0, "
+                             "noise_correlation in [0, 1)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -408,6 +413,12 @@ def variance_shares(term_returns: dict[str, np.ndarray], total: np.ndarray) -> d
             for k, r in term_returns.items()}
 
 
+def ar1_noise(previous: torch.Tensor | None, rho: float, like: torch.Tensor) -> torch.Tensor:
+    """ξ_t = ρ ξ_{t−1} + √(1 − ρ²) ε_t, ξ_0 = ε_0: unit variance at every step, correlation ρ^k at lag k."""
+    fresh = torch.randn_like(like)
+    return fresh if previous is None else rho * previous + (1 - rho**2) ** 0.5 * fresh
+
+
 @torch.no_grad()
 def hard_starts(team: TeamPolicy, cfg: TrainConfig, update: int, evaders: list[str]):
     """One initial state per group: of `start_screen` candidates, the one the current μ does worst from
@@ -445,7 +456,11 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         mu, sigma, state = team.step(obs_t, state)
         dist = gaussian(mu, sigma, noise_std)
-        action = dist.sample()
+        if cfg.noise_correlation:  # a = μ + σ ε + ν ξ_t
+            xi = ar1_noise(None if t == 0 else xi, cfg.noise_correlation, mu)
+            action = mu + sigma * torch.randn_like(mu) + noise_std * xi
+        else:
+            action = dist.sample()
         if cfg.action_logp == "applied":
             action = action.clamp(-alpha, alpha)  # what the world applies
         all_obs.append(obs_t)

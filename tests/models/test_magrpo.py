@@ -388,3 +388,31 @@ def test_hard_starts_pick_each_groups_hardest_candidate_for_the_current_policy()
         np.testing.assert_array_equal(starts.pos[g], outcomes[hardest][2][0])
     with pytest.raises(ValueError, match="start_screen"):
         make_config("tiny", overrides=["start_screen=-1"])
+
+
+def test_correlated_exploration_noise_keeps_the_marginal_and_persists(monkeypatch):
+    from sharkswarm.models import magrpo
+    from sharkswarm.models.policy import TeamPolicy
+
+    torch.manual_seed(0)
+    xi, steps = None, []
+    for _ in range(40):
+        xi = magrpo.ar1_noise(xi, 0.9, torch.zeros(20_000))
+        steps.append(xi)
+    xi = torch.stack(steps)
+    assert xi[0].std() == pytest.approx(1, abs=0.03) and xi[-1].std() == pytest.approx(1, abs=0.03)
+    assert float((xi[:-1] * xi[1:]).mean()) == pytest.approx(0.9, abs=0.02)
+    assert float((xi[:-5] * xi[5:]).mean()) == pytest.approx(0.9**5, abs=0.03)
+    # in training: with μ = 0 and a negligible σ the applied noise is ν ξ_t (ν = noise_start at update 0)
+    monkeypatch.setattr(TeamPolicy, "step", lambda self, obs, state: (torch.zeros(*obs.shape[:2], 2),
+                                                                      torch.full((*obs.shape[:2], 2), 1e-4), state))
+    for rho, lag1 in ((0.95, 0.95), (0.0, 0.0)):
+        cfg = make_config("tiny", overrides=["group_size=50", "groups=4", "horizon=30", "noise_start=0.5",
+                                             f"noise_correlation={rho}"])
+        team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+        batch, *_ = magrpo.collect(team, cfg, 0, noise_std=0.5)
+        a = batch["actions"][:, :, :8]  # (B, N, T, 2), before any episode ends
+        assert float(a.std()) == pytest.approx(0.5, abs=0.03)
+        assert float((a[:, :, :-1] * a[:, :, 1:]).mean() / a.var()) == pytest.approx(lag1, abs=0.05)
+    with pytest.raises(ValueError, match="noise_correlation"):
+        make_config("tiny", overrides=["noise_correlation=1.0"])
