@@ -50,6 +50,16 @@ ROWS = {
                                     *ONE_EVADER_PER_UPDATE, "eval_every=100"]),
     # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
+    # additions screened against the learned evader's escape (docs/results.md; seed 1, the preset's budget,
+    # stopped by hand at 200–250 updates)
+    "encirclement": ("scratch", ["encirclement_weight=0.35"]),
+    "hard_starts": ("scratch", ["start_screen=4"]),
+    "correlated_noise": ("scratch", ["noise_correlation=0.9"]),
+    "correlated_noise_095": ("scratch", ["noise_correlation=0.95"]),
+    "unshared": ("scratch", ["shared=false"]),
+    "sixteen_groups": ("scratch", ["groups=16", "minibatches=8", "eval_every=15"]),
+    "groups_of_20": ("scratch", ["group_size=20", "groups=4"]),
+    "horizon_120": ("scratch", ["horizon=120", "updates=250", "eval_every=13"]),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 
