@@ -23,10 +23,11 @@ of training episodes that capture, the CPU time, and at each evaluation the succ
 every evader of `eval_evaders`. Presets: `paper` (the paper's numbers), `scratch` (the
 from-scratch recipe, docs/results.md), `default` (the planner-cloning recipe below), `tiny`.
 
-Two additions to step 1 and the reward, off by default (docs/results.md measures them):
+Additions to steps 1–2 and the reward, off by default (docs/results.md measures them):
 `start_screen` > 0 starts each group from the hardest of that many candidate initial states for
-the current μ (`hard_starts`), and `encirclement_weight` > 0 adds r_enc (sim/reward.py), which
-charges a team whose pursuers all come at the evader from one side.
+the current μ (`hard_starts`); `noise_correlation` > 0 makes ν persist across steps (`ar1_noise`);
+`encirclement_weight` > 0 adds r_enc (sim/reward.py), which charges a team whose pursuers all come
+at the evader from one side; `distance_lead` > 0 measures r_aux to the evader's point ahead.
 
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer
@@ -104,6 +105,7 @@ class TrainConfig:
     boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
     distance_reward: str = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
     encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
+    distance_lead: float = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
     # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
@@ -294,7 +296,8 @@ def evader_policy(names: list[str], group_size: int):
 def world_config(cfg: TrainConfig) -> WorldConfig:
     return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
                        boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
-                       encirclement_weight=cfg.encirclement_weight, observation=cfg.policy.observation)
+                       encirclement_weight=cfg.encirclement_weight, distance_lead=cfg.distance_lead,
+                       observation=cfg.policy.observation)
 
 
 # ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------

@@ -3,6 +3,7 @@
     r_cap  = 12 when the capture happens (to the capturer, or to the whole team)
     r_aux  = −0.35 · ‖x_i − x_e‖          (distance_reward "own", the paper's)
              −0.35 · min_j ‖x_j − x_e‖    ("nearest": the team's closest pursuer, to every pursuer)
+             (with a lead of λ s, x_e is the evader's point ahead x_e + λ v_e, held inside the pool)
     r_enc  = −w_enc · ‖(1/N) Σ_j u_j‖,  u_j = (x_j − x_e) / ‖x_j − x_e‖   (encirclement; w_enc = 0: off)
     r_safe = −{ 0                          |d_i| < 1.85 m
               { 80 (|d_i| − 1.85)          1.85 m ≤ |d_i| < 2 m
@@ -59,18 +60,21 @@ def safety_penalty(d: np.ndarray, half_size: float = 2.0) -> np.ndarray:
 def pursuer_rewards(pursuer_pos: np.ndarray, evader_pos: np.ndarray, capture_credit: np.ndarray,
                     half_size: float = 2.0, metric: str = "chebyshev",
                     boundary_weight: float = 1.0, distance_reward: str = "own",
-                    encirclement_weight: float = 0.0) -> dict[str, np.ndarray]:
+                    encirclement_weight: float = 0.0, distance_target: np.ndarray | None = None
+                    ) -> dict[str, np.ndarray]:
     """Reward terms for pursuers (B, N, 2) chasing evaders (B, 2).
 
     capture_credit (B, N): 1 for a pursuer credited with a capture this step, else 0;
     boundary_weight scales r_safe (1: the paper's; 0: off); distance_reward "own" or "nearest" (above);
-    encirclement_weight is w_enc of r_enc (0: off, the paper's reward).
+    encirclement_weight is w_enc of r_enc (0: off, the paper's reward); distance_target (B, 2): the
+    point r_aux measures to instead of the evader (its lead point; None: the evader).
     Returns the terms and their sum, each (B, N).
     """
     offset = pursuer_pos - evader_pos[:, None, :]
-    distance = np.linalg.norm(offset, axis=-1)
-    bearings = offset / np.maximum(distance, 1e-9)[..., None]
+    bearings = offset / np.maximum(np.linalg.norm(offset, axis=-1), 1e-9)[..., None]
     alignment = np.linalg.norm(bearings.mean(axis=1), axis=-1)  # ‖(1/N) Σ_j u_j‖ ∈ [0, 1]
+    target = evader_pos if distance_target is None else distance_target
+    distance = np.linalg.norm(pursuer_pos - target[:, None, :], axis=-1)
     if distance_reward == "nearest":
         distance = np.broadcast_to(distance.min(axis=1, keepdims=True), distance.shape)
     elif distance_reward != "own":

@@ -49,6 +49,7 @@ class WorldConfig:
     boundary_weight: float = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
     distance_reward: str = "own"  # r_aux from each pursuer's "own" distance (the paper) or the team's "nearest"
     encirclement_weight: float = 0.0  # w_enc of r_enc (sim/reward.py; not in the paper, 0 = off)
+    distance_lead: float = 0.0  # s: r_aux measured to the evader's point this far ahead (not in the paper; 0 = off)
     min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
     start_margin: float = 0.3  # m: initial positions keep this far from the walls
     pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
@@ -59,7 +60,7 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
             raise ValueError(f"n_pursuers must be an integer in {MIN_PURSUERS}–{MAX_PURSUERS}, got {self.n_pursuers!r}")
-        for name in ("boundary_weight", "encirclement_weight"):
+        for name in ("boundary_weight", "encirclement_weight", "distance_lead"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
         for name in ("half_size", "dt", "capture_radius"):
@@ -234,9 +235,12 @@ class PoolWorld:
         self.done |= terminated | truncated
         if cfg.capture_credit == "team":
             credit = np.repeat(terminated[:, None], cfg.n_pursuers, axis=1)
+        lead = None
+        if cfg.distance_lead:  # the evader's point ahead, held inside the pool
+            lead = np.clip(s.pos[:, -1] + cfg.distance_lead * s.vel[:, -1], -cfg.half_size, cfg.half_size)
         terms = pursuer_rewards(s.pos[:, : cfg.n_pursuers], s.pos[:, -1], credit.astype(np.float64),
                                 cfg.half_size, cfg.boundary_metric, cfg.boundary_weight, cfg.distance_reward,
-                                cfg.encirclement_weight)
+                                cfg.encirclement_weight, lead)
         terms = {k: v * active[:, None] for k, v in terms.items()}
         return StepResult(self.observe(), terms["total"], terminated, truncated, self.done.copy(), terms)
 

@@ -90,7 +90,7 @@ def test_reward_terms_against_hand_computed_values():
         pursuer_rewards(pursuers, evader, credit, distance_reward="mean")
 
 
-def test_encirclement_term_is_zero_for_a_pincer_and_minus_its_weight_from_one_side():
+def test_encirclement_term_and_the_lead_point_of_the_distance_term():
     evader = np.zeros((3, 2))
     pursuers = np.array([[[1.0, 0.0], [-0.5, 0.0]],    # opposite sides: bearings cancel
                          [[1.0, 0.0], [0.3, 0.0]],     # both to the east
@@ -100,6 +100,8 @@ def test_encirclement_term_is_zero_for_a_pincer_and_minus_its_weight_from_one_si
                                atol=1e-12)
     np.testing.assert_allclose(terms["total"], terms["capture"] + terms["distance"] + terms["safety"]
                                + terms["encirclement"])
+    ahead = pursuer_rewards(pursuers, evader, np.zeros((3, 2)), distance_target=np.array([[1.0, 0.0]] * 3))
+    np.testing.assert_allclose(ahead["distance"], [[0.0, -0.35 * 1.5], [0.0, -0.35 * 0.7], [0.0, -0.35 * math.sqrt(5)]])
     world = PoolWorld(WorldConfig(encirclement_weight=0.4))
     world.reset(seeds=[3])
     result = world.step(np.zeros((1, 2, 2)))
@@ -207,7 +209,7 @@ def test_bad_actions_are_refused(actions, match):
 @pytest.mark.parametrize("kwargs,match", [
     ({"n_pursuers": 1}, "n_pursuers"), ({"n_pursuers": 7}, "n_pursuers"), ({"dt": 0.0}, "dt"),
     ({"capture_credit": "all"}, "capture_credit"), ({"distance_reward": "mean"}, "distance_reward"), ({"half_size": 0.5}, "start distance"),
-    ({"encirclement_weight": -0.1}, "encirclement_weight"), ({"encirclement_weight": float("nan")}, "encirclement_weight"),
+    ({"encirclement_weight": -0.1}, "encirclement_weight"), ({"distance_lead": -1.0}, "distance_lead"), ({"encirclement_weight": float("nan")}, "encirclement_weight"),
 ])
 def test_bad_configs_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -249,3 +251,14 @@ def test_nearest_distance_reward_charges_both_pursuers_the_closer_ones_distance(
     distance = -0.35 * np.linalg.norm(world.state.pos[0, :2] - world.state.pos[0, 2], axis=-1)
     np.testing.assert_allclose(rewards["own"], distance)
     np.testing.assert_allclose(rewards["nearest"], [distance.max()] * 2)
+
+
+def test_distance_lead_measures_to_the_evaders_point_ahead_held_in_the_pool():
+    world = PoolWorld(WorldConfig(distance_lead=3.0))
+    world.reset(seeds=[4])
+    for _ in range(4):  # under way, so that the evader has a velocity
+        result = world.step(np.zeros((1, 2, 2)))
+    s = world.state
+    aim = np.clip(s.pos[0, -1] + 3.0 * s.vel[0, -1], -2.0, 2.0)
+    assert np.linalg.norm(s.vel[0, -1]) > 0.05
+    np.testing.assert_allclose(result.terms["distance"][0], -0.35 * np.linalg.norm(s.pos[0, :2] - aim, axis=-1))
