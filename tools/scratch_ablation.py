@@ -60,6 +60,8 @@ ROWS = {
     "sixteen_groups": ("scratch", ["groups=16", "minibatches=8", "eval_every=15"]),
     "groups_of_20": ("scratch", ["group_size=20", "groups=4"]),
     "horizon_120": ("scratch", ["horizon=120", "updates=250", "eval_every=13"]),
+    "distance_lead_2": ("scratch", ["distance_lead=2.0"]),
+    "distance_lead_4": ("scratch", ["distance_lead=4.0"]),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 
