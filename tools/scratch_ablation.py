@@ -62,6 +62,7 @@ ROWS = {
     "horizon_120": ("scratch", ["horizon=120", "updates=250", "eval_every=13"]),
     "distance_lead_2": ("scratch", ["distance_lead=2.0"]),
     "distance_lead_4": ("scratch", ["distance_lead=4.0"]),
+    "combined": ("scratch", ["encirclement_weight=0.35", "start_screen=4", "distance_lead=2.0"]),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 
