@@ -127,19 +127,18 @@ def plot_curves(args) -> None:
 
     panels = [*(f"eval_{e}" for e in args.evaders), "success_rate"]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
-    for row in args.rows:
-        for seed in args.seeds:
-            log = run_dir(args.root, row, seed) / "log.csv"
-            if not log.is_file():
-                continue
-            rows = list(csv.DictReader(log.open()))
-            for ax, key in zip(axes, panels):
-                pts = [(float(r["cpu_s"]) / 60, float(r[key])) for r in rows if r.get(key) not in ("", None)]
-                if key == "success_rate":  # per update: a running mean over 25 updates
-                    y = np.convolve([p[1] for p in pts], np.ones(25) / 25, mode="valid")
-                    pts = list(zip([p[0] for p in pts][24:], y))
-                if pts:
-                    ax.plot(*zip(*pts), "-" if key == "success_rate" else "o-", ms=3, lw=1, label=f"{row} seed {seed}")
+    runs = [(row, seed) for row in args.rows for seed in args.seeds if (run_dir(args.root, row, seed) / "log.csv").is_file()]
+    for k, (row, seed) in enumerate(runs):
+        style = dict(color=plt.cm.tab10(k % 10), ls="-" if k < 10 else "--")  # ten colours, then the same dashed
+        rows = list(csv.DictReader((run_dir(args.root, row, seed) / "log.csv").open()))
+        for ax, key in zip(axes, panels):
+            pts = [(float(r["cpu_s"]) / 60, float(r[key])) for r in rows if r.get(key) not in ("", None)]
+            if key == "success_rate":  # per update: a running mean over 25 updates
+                y = np.convolve([p[1] for p in pts], np.ones(25) / 25, mode="valid")
+                pts = list(zip([p[0] for p in pts][24:], y))
+            if pts:
+                marker = {} if key == "success_rate" else dict(marker="o", ms=3)
+                ax.plot(*zip(*pts), lw=1, label=f"{row} seed {seed}", **marker, **style)
     for ax, key in zip(axes, panels):
         ax.set_title(key.replace("eval_", "periodic eval vs ").replace("heuristic", "flee")
                      .replace("success_rate", "training episodes that capture (25-update mean)"), fontsize=9)
