@@ -23,10 +23,12 @@ The term enters the reward with a minus sign. Note the paper's piecewise form dr
 "nearest" is not in the paper (and measured worse, docs/results.md): with each pursuer charged
 its own distance, a teammate that holds back to cut the evader off pays for it.
 
-r_enc is not in the paper either: the same for every pursuer of a team, it is 0 when the
-pursuers' bearings seen from the evader cancel (two on opposite sides: a pincer) and −w_enc
-when they all come from one side — how the from-scratch policy fails against the learned
-evader, which circles the pool near the walls with both pursuers trailing it (docs/results.md).
+r_enc and the lead point are not in the paper either (both off by default). r_enc, the same
+for every pursuer of a team, is 0 when the pursuers' bearings seen from the evader cancel (two
+on opposite sides: a pincer) and −w_enc when they all come from one side; the lead point
+charges a trailing pursuer for where the evader is going. Both answer how the from-scratch
+policy fails against the learned evader, which circles the pool near the walls with both
+pursuers trailing it (docs/results.md).
 """
 
 from __future__ import annotations
