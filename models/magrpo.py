@@ -455,12 +455,13 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     rewards = np.zeros((b, n, t_max))
     term_returns = {k: np.zeros((b, n)) for k in REWARD_TERMS}
     speed_sum, speed_count = 0.0, 0
+    xi = None  # the correlated part of the exploration noise (noise_correlation)
     for t in range(t_max):
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         mu, sigma, state = team.step(obs_t, state)
         dist = gaussian(mu, sigma, noise_std)
         if cfg.noise_correlation:  # a = μ + σ ε + ν ξ_t
-            xi = ar1_noise(None if t == 0 else xi, cfg.noise_correlation, mu)
+            xi = ar1_noise(xi, cfg.noise_correlation, mu)
             action = mu + sigma * torch.randn_like(mu) + noise_std * xi
         else:
             action = dist.sample()
