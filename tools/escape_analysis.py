@@ -14,6 +14,7 @@ seed that no test table uses.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
@@ -51,16 +52,18 @@ def main() -> None:
     parser.add_argument("--planner", type=int, default=0, help="run the planner from this many failed starts")
     args = parser.parse_args()
 
+    # one run at twice the horizon: its first `horizon` steps are the trials at the horizon
     config = WorldConfig(n_pursuers=args.pursuers, horizon=args.horizon)  # each pursuer gets its own layout
-    result, trials = evaluate(args.pursuer, args.evader, config, args.episodes, args.seed)
-    longer, _ = evaluate(args.pursuer, args.evader, WorldConfig(n_pursuers=args.pursuers, horizon=2 * args.horizon),
-                         args.episodes, args.seed)
-    print(result.summary())
-    print(f"with twice the time ({2 * args.horizon} steps): {100 * longer.success_rate:.1f} %")
-    failed = np.flatnonzero(~trials.captured)
+    longer, trials = evaluate(args.pursuer, args.evader, replace(config, horizon=2 * args.horizon), args.episodes,
+                              args.seed)
+    in_time = trials.captured & (trials.steps <= args.horizon)
+    print(f"{args.pursuer} ×{args.pursuers} vs {args.evader}, {args.episodes} trials of seed {args.seed}: "
+          f"{100 * in_time.mean():.1f} % in {args.horizon} steps, {100 * longer.success_rate:.1f} % in "
+          f"{2 * args.horizon}")
+    failed = np.flatnonzero(~in_time)
     if not len(failed):
         return
-    stats = escape_statistics(trials.positions, failed, args.pursuers)
+    stats = escape_statistics(trials.positions[: args.horizon + 1], failed, args.pursuers)
     print(f"{len(failed)} failures, medians over their last half: " + ", ".join(f"{k} {v:.2f}" for k, v in stats.items()))
     if args.planner:
         starts = episode_seeds(args.seed, args.episodes)[failed[: args.planner]]
