@@ -642,6 +642,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     if start == 0 or not log_path.exists():
         with log_path.open("w", newline="") as f:
             csv.writer(f).writerow(fields)
+    else:  # drop the rows logged after the checkpoint: those updates run again
+        with log_path.open(newline="") as f:
+            kept = list(csv.reader(f))[1:]
+        with log_path.open("w", newline="") as f:
+            csv.writer(f).writerows([fields] + [r for r in kept if len(r) == len(fields) and int(r[0]) <= start])
     bar = tqdm(range(start, cfg.updates), initial=start, total=cfg.updates, disable=not progress, desc="MAGRPO")
     for update in bar:
         if stop_after is not None and update - start >= stop_after:

@@ -76,6 +76,21 @@ def test_resume_continues_where_it_stopped(tmp_path):
     assert [r["mean_return"] for r in csv.DictReader((tmp_path / "part" / "log.csv").open())] == full
 
 
+def test_a_run_killed_after_its_checkpoint_logs_each_update_once_on_resume(tmp_path):
+    cfg = make_config("tiny", overrides=["updates=4", "checkpoint_every=2"])
+    train(cfg, tmp_path / "full", progress=False)
+    full = [r["mean_return"] for r in csv.DictReader((tmp_path / "full" / "log.csv").open())]
+    part = tmp_path / "part"
+    train(cfg, part, progress=False, stop_after=2)
+    at_two = (part / "checkpoint.pt").read_bytes()
+    train(cfg, part, progress=False, stop_after=1)  # update 3 logged ...
+    (part / "checkpoint.pt").write_bytes(at_two)  # ... then killed before its checkpoint
+    train(cfg, part, progress=False)
+    rows = list(csv.DictReader((part / "log.csv").open()))
+    assert [r["update"] for r in rows] == ["1", "2", "3", "4"]
+    assert [r["mean_return"] for r in rows] == full
+
+
 def test_a_checkpoint_written_before_a_config_field_existed_resumes_at_its_default(tmp_path):
     cfg = make_config("tiny", overrides=["updates=4", "checkpoint_every=2"])
     train(cfg, tmp_path, progress=False, stop_after=2)
