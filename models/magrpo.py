@@ -6,7 +6,8 @@ One file, top to bottom, in the manner of CleanRL's ppo_continuous_action.py. Pe
   2. roll out T steps with the pursuers' policy, actions a ~ N(μ, σ² + ν²) (ν: exploration
      noise annealed linearly from noise_start to noise_end), clipped to [−α, α]² by the world,
   3. per-agent mean episode return R_g^i = Σ_t r_t^i / T (Algorithm 1) — or, with
-     `returns = "reward_to_go"`, the per-step R_g,t^i = Σ_{t' ≥ t} r_t'^i / T,
+     `returns = "reward_to_go"`, the per-step R_g,t^i = Σ_{t' ≥ t} γ^(t'−t) r_t'^i / T (γ = `discount`, 1 in
+     the paper),
   4. group-normalised advantage A = (R − mean) / (std + τ) (Eq. 5), in one of two readings:
        "env"   — for each agent i across the G environments of its group (the paper's equation)
        "agent" — across the N agents within each environment (the paper's abstract),
@@ -110,6 +111,9 @@ class TrainConfig:
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
     returns: str = "episode"
+    # γ of the reward-to-go, Σ_{t' ≥ t} γ^(t'−t) r_t' / T: below 1 a capture counts for more the sooner
+    # it comes (not in the paper's MAGRPO, which sums undiscounted; its baselines use 0.99); 1 = the sum
+    discount: float = 1.0
     # the action whose log-probability enters the ratio ρ: the Gaussian "sampled" one, or the one
     # the world "applied" (clipped to [−α, α]², which is also what is stored and replayed)
     action_logp: str = "sampled"
@@ -165,6 +169,10 @@ class TrainConfig:
             raise ValueError(f"evader_turns must be 'update' or 'group', got {self.evader_turns!r}")
         if self.returns not in ("episode", "reward_to_go"):
             raise ValueError(f"returns must be 'episode' or 'reward_to_go', got {self.returns!r}")
+        if not 0 < self.discount <= 1:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
+        if self.discount < 1 and self.returns != "reward_to_go":
+            raise ValueError("discount < 1 needs returns = 'reward_to_go' (an episode return is not discounted)")
         if self.action_logp not in ("sampled", "applied"):
             raise ValueError(f"action_logp must be 'sampled' or 'applied', got {self.action_logp!r}")
         teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
@@ -212,9 +220,13 @@ PRESETS = {
     # mixed in every update (its groups take them in turn); PPO in 4 minibatches per epoch at
     # CleanRL's lr 3e-4; the exploration noise annealed 0.5 → 0.15, not to 0 (below ~0.15 the
     # learned σ has collapsed and the KL of an update blows up); best.pt chosen every 25 updates on
-    # 500 trials per evader. 500 updates: ≈ 45 min CPU on one core (measured, docs/results.md).
+    # 500 trials per evader. Three additions against the learned evader's orbit (none in the paper):
+    # an encirclement term, each group started from the hardest of 4 candidate states, and the
+    # distance term measured to the evader's point 2 s ahead. 500 updates: ≈ 45 min CPU on one core
+    # (measured, docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=500, horizon=60, epochs=4, minibatches=4, lr=3e-4,
                     capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_end=0.15,
+                    encirclement_weight=0.35, start_screen=4, distance_lead=2.0,
                     evader="heuristic+learned+heuristic+learned+random", evader_turns="group",
                     eval_evaders=["heuristic", "random", "learned"], eval_every=25, eval_episodes=500,
                     policy=dict(observation="ego-v2")),
@@ -422,6 +434,14 @@ def ar1_noise(previous: torch.Tensor | None, rho: float, like: torch.Tensor) -> 
     return fresh if previous is None else rho * previous + (1 - rho**2) ** 0.5 * fresh
 
 
+def reward_to_go(rewards: np.ndarray, discount: float) -> np.ndarray:
+    """Σ_{t' ≥ t} γ^(t'−t) r_t' along the last axis, as R_t = r_t + γ R_{t+1}."""
+    returns = rewards.copy()
+    for t in range(rewards.shape[-1] - 2, -1, -1):
+        returns[..., t] += discount * returns[..., t + 1]
+    return returns
+
+
 @torch.no_grad()
 def hard_starts(team: TeamPolicy, cfg: TrainConfig, update: int, evaders: list[str]):
     """One initial state per group: of `start_screen` candidates, the one the current μ does worst from
@@ -482,7 +502,7 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     if cfg.returns == "episode":
         returns = rewards.sum(-1) / t_max  # R̄_g^i = R_g^i / T
     else:
-        returns = np.flip(np.cumsum(np.flip(rewards, -1), -1), -1) / t_max  # Σ_{t' ≥ t} r_t' / T
+        returns = reward_to_go(rewards, cfg.discount) / t_max  # Σ_{t' ≥ t} γ^(t'−t) r_t' / T
     batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2), old_logp=torch.stack(logps, 2),
                  mask=torch.stack(active, 1)[:, None, :].expand(b, n, t_max).float())
     shares = variance_shares({k: v.reshape(cfg.groups, g, n) for k, v in term_returns.items()},

@@ -25,6 +25,15 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
+# the recipe until 2026-12-15 16:30 UTC: without the three additions against the learned evader's orbit
+ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0"]
+
+
+def before_additions(*changes: str) -> tuple[str, list[str]]:
+    """A row of the screen: the recipe without the three additions, with `changes`."""
+    return "scratch", [*ADDITIONS_OFF, *changes]
+
+
 ROWS = {
     # the literal paper preset: T = 25, one group, boundary term on, capturer credit, world-v1, lr 1e-3
     "paper": ("paper", []),
@@ -50,19 +59,23 @@ ROWS = {
                                     *ONE_EVADER_PER_UPDATE, "eval_every=100"]),
     # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
-    # additions screened against the learned evader's escape (docs/results.md; seed 1, the preset's budget,
-    # stopped by hand at 200–250 updates)
-    "encirclement": ("scratch", ["encirclement_weight=0.35"]),
-    "hard_starts": ("scratch", ["start_screen=4"]),
-    "correlated_noise": ("scratch", ["noise_correlation=0.9"]),
-    "correlated_noise_095": ("scratch", ["noise_correlation=0.95"]),
-    "unshared": ("scratch", ["shared=false"]),
-    "sixteen_groups": ("scratch", ["groups=16", "minibatches=8", "eval_every=15"]),
-    "groups_of_20": ("scratch", ["group_size=20", "groups=4"]),
-    "horizon_120": ("scratch", ["horizon=120", "updates=250", "eval_every=13"]),
-    "distance_lead_2": ("scratch", ["distance_lead=2.0"]),
-    "distance_lead_4": ("scratch", ["distance_lead=4.0"]),
-    "combined": ("scratch", ["encirclement_weight=0.35", "start_screen=4", "distance_lead=2.0"]),
+    # each addition against the learned evader's orbit switched off
+    "no_encirclement": ("scratch", ["encirclement_weight=0.0"]),
+    "no_hard_starts": ("scratch", ["start_screen=0"]),
+    "no_distance_lead": ("scratch", ["distance_lead=0.0"]),
+    # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
+    # preset's budget, stopped by hand at 200–250 updates); all three at once is `scratch`
+    "before_additions": before_additions(),
+    "encirclement": before_additions("encirclement_weight=0.35"),
+    "hard_starts": before_additions("start_screen=4"),
+    "correlated_noise": before_additions("noise_correlation=0.9"),
+    "correlated_noise_095": before_additions("noise_correlation=0.95"),
+    "unshared": before_additions("shared=false"),
+    "sixteen_groups": before_additions("groups=16", "minibatches=8", "eval_every=15"),
+    "groups_of_20": before_additions("group_size=20", "groups=4"),
+    "horizon_120": before_additions("horizon=120", "updates=250", "eval_every=13"),
+    "distance_lead_2": before_additions("distance_lead=2.0"),
+    "distance_lead_4": before_additions("distance_lead=4.0"),
 }
 EVALUATED = ["random", "heuristic", "learned"]
 

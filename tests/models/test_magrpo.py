@@ -23,6 +23,17 @@ def test_advantage_readings():
     assert np.allclose(adv_agent.sum(axis=2), 0.0) and (adv_agent[0, :, 0] < 0).all() and zero_agent == 0.0
 
 
+def test_discounted_reward_to_go_by_hand():
+    from sharkswarm.models.magrpo import reward_to_go
+
+    rewards = np.array([[1.0, 0.0, 2.0], [0.0, 12.0, 0.0]])
+    assert np.allclose(reward_to_go(rewards, 1.0), [[3.0, 2.0, 2.0], [12.0, 12.0, 0.0]])
+    assert np.allclose(reward_to_go(rewards, 0.5), [[1.5, 1.0, 2.0], [6.0, 12.0, 0.0]])
+    for bad in (["discount=0"], ["discount=1.5"], ["discount=0.9", "returns=episode"]):
+        with pytest.raises(ValueError, match="discount"):
+            make_config("tiny", overrides=bad)
+
+
 def test_config_layers_and_errors(tmp_path):
     cfg = make_config("paper", overrides=["advantage=agent", "policy.window=8", "lr=0.002"])
     assert (cfg.group_size, cfg.updates, cfg.horizon, cfg.advantage, cfg.policy.window, cfg.lr) == \
@@ -246,7 +257,7 @@ def test_reward_to_go_applied_actions_and_ego_layout(tmp_path):
     from sharkswarm.models.policy import TeamPolicy
 
     cfg = make_config("tiny", overrides=["returns=reward_to_go", "action_logp=applied", "noise_start=3.0",
-                                         "policy.observation=ego-v2", "boundary_weight=0"])
+                                         "policy.observation=ego-v2", "boundary_weight=0", "discount=0.9"])
     team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
     batch, returns, diagnostics, _ = magrpo.collect(team, cfg, 0, noise_std=3.0)
     assert returns.shape == (cfg.groups, cfg.group_size, cfg.n_pursuers, cfg.horizon)
