@@ -63,6 +63,9 @@ ROWS = {
     "no_encirclement": ("scratch", ["encirclement_weight=0.0"]),
     "no_hard_starts": ("scratch", ["start_screen=0"]),
     "no_distance_lead": ("scratch", ["distance_lead=0.0"]),
+    # a discounted reward-to-go (γ per 0.5 s step; the paper's MAGRPO sums undiscounted)
+    "discount_098": ("scratch", ["discount=0.98"]),
+    "discount_095": ("scratch", ["discount=0.95"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `scratch`
     "before_additions": before_additions(),
