@@ -24,8 +24,8 @@ of training episodes that capture, the CPU time, and at each evaluation the succ
 every evader of `eval_evaders`. Presets: `paper` (the paper's numbers), `scratch` (the
 from-scratch recipe, docs/results.md), `default` (the planner-cloning recipe below), `tiny`.
 
-Additions to steps 1–2 and the reward, off by default and all but `noise_correlation` on in
-`scratch` (docs/results.md measures them):
+Additions to steps 1–3 and the reward, off by default and all but `noise_correlation` on in
+`scratch` (docs/results.md measures them): `discount` < 1 discounts the reward-to-go of step 3;
 `start_screen` > 0 starts each group from the hardest of that many candidate initial states for
 the current μ (`hard_starts`); `noise_correlation` > 0 makes ν persist across steps (`ar1_noise`);
 `encirclement_weight` > 0 adds r_enc (sim/reward.py), which charges a team whose pursuers all come
@@ -221,13 +221,14 @@ PRESETS = {
     # mixed in every update (its groups take them in turn); PPO in 4 minibatches per epoch at
     # CleanRL's lr 3e-4; the exploration noise annealed 0.5 → 0.15, not to 0 (below ~0.15 the
     # learned σ has collapsed and the KL of an update blows up); best.pt chosen every 25 updates on
-    # 500 trials per evader. Three additions against the learned evader's orbit (none in the paper):
-    # an encirclement term, each group started from the hardest of 4 candidate states, and the
-    # distance term measured to the evader's point 2 s ahead. 500 updates: 42–43 min CPU on one core
-    # (measured, docs/results.md).
+    # 500 trials per evader. Four additions against the learned evader's orbit (none in the paper):
+    # an encirclement term, each group started from the hardest of 4 candidate states, the distance
+    # term measured to the evader's point 2 s ahead, and the reward-to-go discounted by γ = 0.95 per
+    # step (a sooner capture counts for more). 500 updates: 39–43 min CPU on one core (measured,
+    # docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=500, horizon=60, epochs=4, minibatches=4, lr=3e-4,
                     capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_end=0.15,
-                    encirclement_weight=0.35, start_screen=4, distance_lead=2.0,
+                    encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
                     evader="heuristic+learned+heuristic+learned+random", evader_turns="group",
                     eval_evaders=["heuristic", "random", "learned"], eval_every=25, eval_episodes=500,
                     policy=dict(observation="ego-v2")),

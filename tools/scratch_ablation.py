@@ -25,8 +25,8 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
-# the recipe until 2026-12-15 16:30 UTC: without the three additions against the learned evader's orbit
-ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0"]
+# the recipe until 2026-12-15 16:30 UTC: without the additions against the learned evader's orbit
+ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0", "discount=1.0"]
 
 
 def before_additions(*changes: str) -> tuple[str, list[str]]:
@@ -63,11 +63,11 @@ ROWS = {
     "no_encirclement": ("scratch", ["encirclement_weight=0.0"]),
     "no_hard_starts": ("scratch", ["start_screen=0"]),
     "no_distance_lead": ("scratch", ["distance_lead=0.0"]),
-    # a discounted reward-to-go (γ per 0.5 s step; the paper's MAGRPO sums undiscounted)
+    # the reward-to-go undiscounted (the paper's sum; the recipe 16:30–18:00 UTC), or γ = 0.98 per 0.5 s step
+    "no_discount": ("scratch", ["discount=1.0"]),
     "discount_098": ("scratch", ["discount=0.98"]),
-    "discount_095": ("scratch", ["discount=0.95"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
-    # preset's budget, stopped by hand at 200–250 updates); all three at once is `scratch`
+    # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),
     "encirclement": before_additions("encirclement_weight=0.35"),
     "hard_starts": before_additions("start_screen=4"),
