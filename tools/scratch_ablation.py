@@ -30,7 +30,7 @@ ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0
 
 
 def before_additions(*changes: str) -> tuple[str, list[str]]:
-    """A row of the screen: the recipe without the three additions, with `changes`."""
+    """A row of the screen: the recipe without its additions against the orbit, with `changes`."""
     return "scratch", [*ADDITIONS_OFF, *changes]
 
 
