@@ -3,8 +3,9 @@
     python tools/escape_analysis.py --pursuer models/policies/m2grpo_scratch.pt --evader learned \
         --episodes 300 --seed 777 [--planner 8]
 
-Runs the trials at the evaluation's horizon and at twice it (are the failures slow captures or
-escapes?), then for the failed trials of the first: where the evader and the pursuers are over
+Runs the trials once at twice the evaluation's horizon and reads the capture rate at the horizon
+from the same run (are the failures slow captures or escapes?), then for the trials not caught
+by the horizon: where the evader and the pursuers are over
 the last half of the episode (median distance from the pool centre, laps the evader swims round
 the centre, the angle between the two nearest pursuers seen from the evader), and optionally the
 privileged planner started from the first `--planner` failed starts. Validation seeds only: use a
