@@ -125,14 +125,19 @@ def _distribution(requirement: str) -> str:
 
 def _third_party_imports() -> dict[str, set[str]]:
     """file (relative to the root) → top-level modules it imports (lazily too) that are neither stdlib nor ours."""
-    import re
+    import ast
 
     setup = _pyproject()["tool"]["setuptools"]
-    pattern = re.compile(r"^\s*(?:from|import)\s+([A-Za-z_]\w*)", re.M)
     found = {}
     for folder in set(setup["package-dir"].values()):
         for path in (ROOT / folder).rglob("*.py"):
-            modules = set(pattern.findall(path.read_text())) - set(sys.stdlib_module_names) - {"sharkswarm"}
+            imported = set()
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):  # import statements, not text that reads like one
+                if isinstance(node, ast.Import):
+                    imported.update(alias.name.split(".")[0] for alias in node.names)
+                elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                    imported.add(node.module.split(".")[0])
+            modules = imported - set(sys.stdlib_module_names) - {"sharkswarm"}
             if modules:
                 found[str(path.relative_to(ROOT))] = modules
     return found
