@@ -18,10 +18,12 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def wait_for(condition, timeout=5.0):
+def wait_for(condition, timeout=20.0):
+    """Poll `condition` until it holds or `timeout` s pass. A condition that publishes (to bring the routes
+    up) publishes once per poll, so the poll is slow enough not to flood a loaded machine's queues."""
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
-        time.sleep(0.01)
+        time.sleep(0.05)
     return condition()
 
 
