@@ -66,6 +66,11 @@ ROWS = {
     # the reward-to-go undiscounted (the paper's sum; the recipe 16:30–18:00 UTC), or γ = 0.98 per 0.5 s step
     "no_discount": ("scratch", ["discount=1.0"]),
     "discount_098": ("scratch", ["discount=0.98"]),
+    # candidates against the recipe's plateau vs the learned evader (docs/results.md; seed 1 first)
+    "discount_090": ("scratch", ["discount=0.9"]),
+    "anneal_lr": ("scratch", ["anneal_lr=true"]),
+    "encirclement_07": ("scratch", ["encirclement_weight=0.7"]),
+    "start_screen_8": ("scratch", ["start_screen=8"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),
