@@ -1,13 +1,14 @@
 """The from-scratch design-choice table of docs/results.md: train each row's seeds, then evaluate them.
 
-    python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 100]
+    python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 100] [--stop-at 300]
     python tools/scratch_ablation.py eval  [--rows ROW …] [--seeds 1 2] [--episodes 1000] [--seed 2026]
     python tools/scratch_ablation.py curves [--rows ROW …] [--seeds 1 2] --png FILE
 
 Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
 the literal `paper` preset; runs go to runs/ablation/<row>/seed<k> and resume where they
 stopped (checkpoints), so the grid can be run a piece at a time, several processes at once
-(each on its own rows/seeds). `eval` runs each finished run's best.pt (chosen by its own
+(each on its own rows/seeds); `--stop-at N` stops each run after update N of its schedule (the
+same command without it carries on: a shorter budget on the preset's own schedules). `eval` runs each finished run's best.pt (chosen by its own
 periodic evaluations, on seeds disjoint from the test seeds) on `--episodes` trials of the
 test seed against every evader and prints the table with 95 % Wilson intervals, the mean over
 seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell. `curves` plots
@@ -104,8 +105,22 @@ def train_rows(args) -> None:
             budget = [f"updates={args.updates}"] if args.updates and row != "paper" else []
             cfg = make_config(preset, overrides=[*overrides, *budget, f"seed={seed}"])
             out = run_dir(args.root, row, seed)
+            done = updates_done(out)
+            if args.stop_at and done >= args.stop_at:
+                print(f"{row} seed {seed}: {out} stopped at update {done}", flush=True)
+                continue
             print(f"{row} seed {seed}: {out}", flush=True)
-            train(cfg, out, progress=False)
+            train(cfg, out, progress=False, stop_after=args.stop_at - done if args.stop_at else None)
+
+
+def updates_done(out: Path) -> int:
+    """The update a run's checkpoint was written after (0 without one)."""
+    import torch
+
+    from sharkswarm.models.magrpo import CHECKPOINT
+
+    path = out / CHECKPOINT
+    return torch.load(path, map_location="cpu", weights_only=False)["update"] if path.is_file() else 0
 
 
 def eval_rows(args) -> None:
@@ -114,28 +129,29 @@ def eval_rows(args) -> None:
 
     cells = []
     print(f"best.pt of each run, {args.episodes} trials of seed {args.seed} per evader, 2 pursuers, 60 steps\n")
-    print("| row | seed | " + " | ".join(f"vs {e}" for e in args.evaders) + " | CPU min |")
-    print("|---|---|" + "---|" * len(args.evaders) + "---|")
+    print("| row | seed | " + " | ".join(f"vs {e}" for e in args.evaders) + " | updates | CPU min |")
+    print("|---|---|" + "---|" * len(args.evaders) + "---|---|")
     for row in args.rows:
         per_seed = []
         for seed in args.seeds:
             out = run_dir(args.root, row, seed)
-            if not (out / "policy.pt").is_file():
-                print(f"| {row} | {seed} | (not finished) |")
+            if not (out / "best.pt").is_file():
+                print(f"| {row} | {seed} | (no best.pt yet) |")
                 continue
             rates = {}
             for evader in args.evaders:
                 r, _ = evaluate(str(out / "best.pt"), evader, WorldConfig(), episodes=args.episodes, seed=args.seed)
                 rates[evader] = (r.success_rate, r.ci_low, r.ci_high)
-            cpu = float(list(csv.DictReader((out / "log.csv").open()))[-1]["cpu_s"]) / 60
+            last = list(csv.DictReader((out / "log.csv").open()))[-1]
+            updates, cpu = int(last["update"]), float(last["cpu_s"]) / 60
             per_seed.append(rates)
-            cells.append(dict(row=row, seed=seed, cpu_min=cpu, **{e: v for e, v in rates.items()}))
+            cells.append(dict(row=row, seed=seed, updates=updates, cpu_min=cpu, **{e: v for e, v in rates.items()}))
             print(f"| {row} | {seed} | " + " | ".join(f"{100 * p:.1f} % ({100 * lo:.1f}–{100 * hi:.1f})"
-                                                      for p, lo, hi in rates.values()) + f" | {cpu:.0f} |",
+                                                      for p, lo, hi in rates.values()) + f" | {updates} | {cpu:.0f} |",
                   flush=True)
         if len(per_seed) > 1:
             means = [np.mean([s[e][0] for s in per_seed]) for e in args.evaders]
-            print(f"| {row} | mean | " + " | ".join(f"**{100 * m:.1f} %**" for m in means) + " | |")
+            print(f"| {row} | mean | " + " | ".join(f"**{100 * m:.1f} %**" for m in means) + " | | |")
     if args.json:
         Path(args.json).write_text(json.dumps(cells, indent=2) + "\n")
 
@@ -177,6 +193,8 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2], help="training seeds")
     parser.add_argument("--updates", type=int, default=100,
                         help="MAGRPO updates per run (0: the preset's; the paper row always runs as written)")
+    parser.add_argument("--stop-at", type=int, default=0,
+                        help="train: stop each run after this update of its schedule (0: run it to the end)")
     parser.add_argument("--root", type=Path, default=Path("runs/ablation"), help="where the runs go")
     parser.add_argument("--episodes", type=int, default=1000, help="eval: trials per cell")
     parser.add_argument("--seed", type=int, default=2026, help="eval: the test trials' seed (not used in training)")
