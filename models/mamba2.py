@@ -150,8 +150,9 @@ class Mamba2(nn.Module):
         """Split the conv output into x (…, H, P), B, C (…, H, N) with B, C shared per group; Δ and A."""
         x, b, c = torch.split(xbc, [self.d_inner, self.ngroups * self.d_state, self.ngroups * self.d_state], -1)
         x = x.unflatten(-1, (self.nheads, self.headdim))
-        group_of_head = torch.arange(self.nheads, device=xbc.device) // (self.nheads // self.ngroups)
-        b, c = (t.unflatten(-1, (self.ngroups, self.d_state))[..., group_of_head, :] for t in (b, c))
+        per_group = (self.ngroups, self.nheads // self.ngroups, self.d_state)  # group g serves heads g·H/G …
+        b, c = (t.unflatten(-1, (self.ngroups, 1, self.d_state)).expand(*t.shape[:-1], *per_group).flatten(-3, -2)
+                for t in (b, c))
         dt = F.softplus(dt + self.dt_bias)
         a = -torch.exp(self.A_log.float())  # fp32 as in the reference; promoted to the input's dtype below
         return x, b, c, dt, a
@@ -168,12 +169,14 @@ class Mamba2(nn.Module):
                 return_state: bool = True) -> tuple[Tensor, tuple[Tensor, Tensor] | None]:
         """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state
         (None with return_state=False, which lets a one-chunk sequence skip the state passing)."""
-        conv_state, ssm_state = state if state is not None else self.zero_state_like(u)
-        if state is None and not return_state:
-            ssm_state = None  # zeros, and no final state wanted
         z, xbc, dt = self._split(self.in_proj(u))
-        # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state.
-        xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)  # (B, conv_dim, d_conv − 1 + L)
+        # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state (zeros without one).
+        if state is None:
+            xbc = F.pad(xbc.transpose(1, 2), (self.d_conv - 1, 0))  # (B, conv_dim, d_conv − 1 + L)
+            ssm_state = self.zero_state_like(u)[1] if return_state else None  # None: no final state wanted
+        else:
+            conv_state, ssm_state = state
+            xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)
         new_conv_state = xbc[:, :, -self.d_conv:]
         xbc = F.silu(self._causal_conv(xbc)).transpose(1, 2)
         x, b, c, dt, a = self._ssm_inputs(xbc, dt)

@@ -112,7 +112,7 @@ EXTRA_USERS = {
     "env": {"sim/env.py"},
     "train": {"models/magrpo.py", "models/mamba2.py", "models/policy.py", "models/export.py", "models/cli.py",
               "models/ddpg_evader.py", "tools/scratch_ablation.py",
-              "tools/bench_policy_step.py"},
+              "tools/bench_policy_step.py", "tools/bench_learner.py"},
     "dev": {"tools/bench_foxglove.py"},
 }
 
