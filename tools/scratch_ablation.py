@@ -7,9 +7,10 @@
 Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
 the literal `paper` preset; runs go to runs/ablation/<row>/seed<k> and resume where they
 stopped (checkpoints), so the grid can be run a piece at a time, several processes at once
-(each on its own rows/seeds); `--stop-at N` stops each run after update N of its schedule (the
-same command without it carries on: a shorter budget on the preset's own schedules). `eval` runs each finished run's best.pt (chosen by its own
-periodic evaluations, on seeds disjoint from the test seeds) on `--episodes` trials of the
+(each on its own rows/seeds); `--stop-at N` stops each run after update N of its schedule (a
+shorter budget on the preset's own schedules; the same command without it carries on). `eval`
+runs each run's best.pt (chosen by its own periodic evaluations, on seeds disjoint from the
+test seeds; a stopped run's is the best up to where it stopped) on `--episodes` trials of the
 test seed against every evader and prints the table with 95 % Wilson intervals, the mean over
 seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell. `curves` plots
 every run's periodic evaluations and training-episode captures against its CPU time.
