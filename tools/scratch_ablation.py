@@ -106,12 +106,14 @@ def train_rows(args) -> None:
             budget = [f"updates={args.updates}"] if args.updates and row != "paper" else []
             cfg = make_config(preset, overrides=[*overrides, *budget, f"seed={seed}"])
             out = run_dir(args.root, row, seed)
-            done = updates_done(out)
-            if args.stop_at and done >= args.stop_at:
-                print(f"{row} seed {seed}: {out} stopped at update {done}", flush=True)
-                continue
+            stop_after = None
+            if args.stop_at:  # the updates left to run up to --stop-at
+                stop_after = args.stop_at - updates_done(out)
+                if stop_after <= 0:
+                    print(f"{row} seed {seed}: {out} stopped at update {args.stop_at - stop_after}", flush=True)
+                    continue
             print(f"{row} seed {seed}: {out}", flush=True)
-            train(cfg, out, progress=False, stop_after=args.stop_at - done if args.stop_at else None)
+            train(cfg, out, progress=False, stop_after=stop_after)
 
 
 def updates_done(out: Path) -> int:
