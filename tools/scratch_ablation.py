@@ -75,6 +75,7 @@ ROWS = {
     "start_screen_8": ("scratch", ["start_screen=8"]),
     # the hour the issue allows (500 updates take ~35 CPU min since the Mamba2 speed-up), lr annealed to 0
     "long_anneal": ("scratch", ["updates=700", "anneal_lr=true"]),
+    "constant_lr_700": ("scratch", ["updates=700", "anneal_lr=false"]),  # its off-row: the 700 updates alone
     # more of the training against the learned evader: flee / learned / random 30 / 60 / 10 % (the recipe's 40 / 40 / 20)
     "learned_heavy": ("scratch", ["evader=" + "+".join(["heuristic", "learned", "learned"] * 3 + ["random"])]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
