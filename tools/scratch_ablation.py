@@ -27,13 +27,21 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
+# the recipe until 2026-12-15 23:00 UTC: 500 updates at a constant lr (every run of docs/results.md
+# made before then but the 100-update design table)
+CONSTANT_LR_500 = ["updates=500", "anneal_lr=false"]
 # the recipe until 2026-12-15 16:30 UTC: without the additions against the learned evader's orbit
 ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0", "discount=1.0"]
 
 
+def constant_lr_500(*changes: str) -> tuple[str, list[str]]:
+    """A row run on the recipe of 16:30–23:00 UTC (500 updates at a constant lr), with `changes`."""
+    return "scratch", [*CONSTANT_LR_500, *changes]
+
+
 def before_additions(*changes: str) -> tuple[str, list[str]]:
     """A row of the screen: the recipe without its additions against the orbit, with `changes`."""
-    return "scratch", [*ADDITIONS_OFF, *changes]
+    return constant_lr_500(*ADDITIONS_OFF, *changes)
 
 
 ROWS = {
@@ -52,7 +60,7 @@ ROWS = {
     "four_groups": ("scratch", ["groups=4"]),
     "noise_to_zero": ("scratch", ["noise_end=0.0"]),
     "uniform_rotation": ("scratch", ["evader=heuristic+random+learned"]),
-    "episode_return": ("scratch", ["returns=episode"]),
+    "episode_return": ("scratch", ["returns=episode", "discount=1.0"]),  # an episode return is undiscounted
     "no_learned_evader": ("scratch", ["evader=mixed"]),
     "one_minibatch": ("scratch", ["minibatches=1"]),
     "paper_lr": ("scratch", ["lr=1e-3"]),
@@ -61,23 +69,26 @@ ROWS = {
                                     *ONE_EVADER_PER_UPDATE, "eval_every=100"]),
     # a reading the paper leaves open
     "applied_logp": ("scratch", ["action_logp=applied"]),
-    # each addition against the learned evader's orbit switched off
-    "no_encirclement": ("scratch", ["encirclement_weight=0.0"]),
-    "no_hard_starts": ("scratch", ["start_screen=0"]),
-    "no_distance_lead": ("scratch", ["distance_lead=0.0"]),
+    # the recipe of 16:30–23:00 UTC (the final-recipe table's runs/g16/disc095_s*), and each of its
+    # additions against the learned evader's orbit switched off
+    "constant_lr_500": constant_lr_500(),
+    "no_encirclement": constant_lr_500("encirclement_weight=0.0"),
+    "no_hard_starts": constant_lr_500("start_screen=0"),
+    "no_distance_lead": constant_lr_500("distance_lead=0.0"),
     # the reward-to-go undiscounted (the paper's sum; the recipe 16:30–18:00 UTC), or γ = 0.98 per 0.5 s step
-    "no_discount": ("scratch", ["discount=1.0"]),
-    "discount_098": ("scratch", ["discount=0.98"]),
-    # candidates against the recipe's plateau vs the learned evader (docs/results.md; seed 1 first)
-    "discount_090": ("scratch", ["discount=0.9"]),
-    "anneal_lr": ("scratch", ["anneal_lr=true"]),
-    "encirclement_07": ("scratch", ["encirclement_weight=0.7"]),
-    "start_screen_8": ("scratch", ["start_screen=8"]),
-    # the hour the issue allows (500 updates take ~35 CPU min since the Mamba2 speed-up), lr annealed to 0
-    "long_anneal": ("scratch", ["updates=700", "anneal_lr=true"]),
-    "constant_lr_700": ("scratch", ["updates=700", "anneal_lr=false"]),  # its off-row: the 700 updates alone
+    "no_discount": constant_lr_500("discount=1.0"),
+    "discount_098": constant_lr_500("discount=0.98"),
+    # candidates against that recipe's plateau vs the learned evader (docs/results.md; seed 1 first)
+    "discount_090": constant_lr_500("discount=0.9"),
+    "anneal_lr": constant_lr_500("anneal_lr=true"),  # lr 3e-4 → 0 over the 500 updates
+    "encirclement_07": constant_lr_500("encirclement_weight=0.7"),
+    "start_screen_8": constant_lr_500("start_screen=8"),
     # more of the training against the learned evader: flee / learned / random 30 / 60 / 10 % (the recipe's 40 / 40 / 20)
-    "learned_heavy": ("scratch", ["evader=" + "+".join(["heuristic", "learned", "learned"] * 3 + ["random"])]),
+    "learned_heavy": constant_lr_500("evader=" + "+".join(["heuristic", "learned", "learned"] * 3 + ["random"])),
+    # the hour the issue allows (500 updates took ~35 CPU min after the Mamba2 speed-up), lr annealed to 0:
+    # the candidate that became `scratch` at 23:00 UTC (runs/cand/long_anneal), and its 700 updates alone
+    "long_anneal": ("scratch", ["updates=700", "anneal_lr=true"]),
+    "constant_lr_700": ("scratch", ["updates=700", "anneal_lr=false"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),
