@@ -228,8 +228,7 @@ PRESETS = {
     # CleanRL's PPO): 51–55 min CPU on one core (measured, docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=700, anneal_lr=True, horizon=60, epochs=4,
                     minibatches=4, lr=3e-4, capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
-                    noise_end=0.15,
-                    encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
+                    noise_end=0.15, encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
                     evader="heuristic+learned+heuristic+learned+random", evader_turns="group",
                     eval_evaders=["heuristic", "random", "learned"], eval_every=25, eval_episodes=500,
                     policy=dict(observation="ego-v2")),

@@ -124,10 +124,11 @@ def train_rows(args) -> None:
             out = run_dir(args.root, row, seed)
             stop_after = None
             if args.stop_at:  # the updates left to run up to --stop-at
-                stop_after = args.stop_at - updates_done(out)
-                if stop_after <= 0:
-                    print(f"{row} seed {seed}: {out} stopped at update {args.stop_at - stop_after}", flush=True)
+                done = updates_done(out)
+                if done >= args.stop_at:
+                    print(f"{row} seed {seed}: {out} stopped at update {done}", flush=True)
                     continue
+                stop_after = args.stop_at - done
             print(f"{row} seed {seed}: {out}", flush=True)
             train(cfg, out, progress=False, stop_after=stop_after)
 
