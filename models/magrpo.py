@@ -122,6 +122,10 @@ class TrainConfig:
     minibatches: int = 1  # gradient steps per epoch, each on a random 1/minibatches of the environments
     lr: float = 1e-3
     anneal_lr: bool = False  # lr falls linearly to 0 over the updates (as CleanRL's PPO); False: constant
+    # β of an exponential moving average of the policy's weights, θ̄ ← β θ̄ + (1 − β) θ after every update
+    # (Polyak averaging; not in the paper): the periodic evaluations, best.pt and policy.pt are θ̄, while
+    # the episodes are still played by θ; 0 = off (the policy itself is evaluated and saved)
+    policy_average: float = 0.0
     clip: float = 0.2  # ε
     max_grad_norm: float = 0.5
     tau: float = 1e-4  # τ of Eq. 5
@@ -194,9 +198,10 @@ class TrainConfig:
         if self.group_size < 2 and self.advantage == "env":
             raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
         if not (self.lr > 0 and self.bc_lr > 0 and 0 < self.clip < 1 and self.tau > 0
-                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0 and 0 <= self.noise_correlation < 1):
+                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0 and 0 <= self.noise_correlation < 1
+                and 0 <= self.policy_average < 1):
             raise ValueError("lr, bc_lr, tau must be > 0, clip in (0, 1), noise_start/noise_end/bc_noise >= 0, "
-                             "noise_correlation in [0, 1)")
+                             "noise_correlation and policy_average in [0, 1)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -617,6 +622,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     torch.manual_seed(cfg.seed)
     team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
     optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr)
+    # θ̄ (policy_average): what is evaluated and saved; None = θ itself
+    average = (torch.optim.swa_utils.AveragedModel(team, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(
+        cfg.policy_average)) if cfg.policy_average else None)
     start, best = 0, -1.0
     ckpt_path, log_path = out / CHECKPOINT, out / "log.csv"
 
@@ -627,6 +635,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
 
     def checkpoint(update: int) -> None:
         torch.save(dict(config=cfg.to_dict(), team=team.state_dict(), optimizer=optimizer.state_dict(),
+                        average=average.state_dict() if average else None,
                         torch_rng=torch.get_rng_state(), update=update, best=best, cpu_s=cpu_s()), ckpt_path)
 
     resumed = resume and ckpt_path.exists()
@@ -642,6 +651,8 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
                                  f"use a new --out or the same config")
             team.load_state_dict(ckpt["team"])
             optimizer.load_state_dict(ckpt["optimizer"])
+            if average:
+                average.load_state_dict(ckpt["average"])
             torch.set_rng_state(ckpt["torch_rng"])
             start, best, cpu_before = ckpt["update"], ckpt["best"], ckpt.get("cpu_s", 0.0)
         except (KeyError, TypeError, RuntimeError) as err:
@@ -686,20 +697,23 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         adv = torch.as_tensor(advantages.reshape(-1, *advantages.shape[2:]), dtype=torch.float32)
         team.train()
         stats = ppo_update(team, optimizer, batch, adv, cfg, noise_std)
+        if average:
+            average.update_parameters(team)  # θ̄ ← β θ̄ + (1 − β) θ (θ̄ = θ after the first update)
+        evaluated = average.module if average else team
         mean_return = float(returns.mean() if cfg.returns == "episode" else returns[..., 0].mean())
         row = dict(update=update + 1, evader=evader, mean_return=mean_return, zero_std_fraction=zero_std,
                    noise_std=noise_std, **diagnostics, **stats, **{f"eval_{name}": "" for name in cfg.eval_evaders})
         last = update + 1 == cfg.updates
         if last or (cfg.eval_every and (update + 1) % cfg.eval_every == 0):
-            team.eval()
+            evaluated.eval()
             for name in cfg.eval_evaders:
-                ok, total = evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
+                ok, total = evaluate_policy(evaluated, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
                                             seed=10_000 + update)
                 row[f"eval_{name}"] = ok / total
             score = sum(row[f"eval_{name}"] for name in cfg.eval_evaders)
             if score > best:
                 best = score
-                save_policy(team, out / "best.pt", update=update + 1,
+                save_policy(evaluated, out / "best.pt", update=update + 1,
                             **{f"eval_{name}": row[f"eval_{name}"] for name in cfg.eval_evaders}, **prov)
         elapsed = time.perf_counter() - tick
         row.update(wall_s=time.perf_counter() - t0, cpu_s=cpu_s(),
@@ -710,6 +724,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
                         kl=f"{stats['approx_kl']:.4f}")
         if (update + 1) % cfg.checkpoint_every == 0 or last:
             checkpoint(update + 1)
-    save_policy(team, out / "policy.pt", updates=cfg.updates, **prov)
+    save_policy(average.module if average else team, out / "policy.pt", updates=cfg.updates, **prov)
     plot_log(log_path, out / "curves.png")
     return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)

@@ -89,6 +89,11 @@ ROWS = {
     # the candidate that became `scratch` at 23:00 UTC (runs/cand/long_anneal), and its 700 updates alone
     "long_anneal": ("scratch", ["updates=700", "anneal_lr=true"]),
     "constant_lr_700": ("scratch", ["updates=700", "anneal_lr=false"]),
+    # candidates against the 700-update recipe's swings vs the learned evader (docs/results.md; seed 1 first):
+    # the evaluated and shipped policy a moving average of the weights (β = 0.98, ~50 updates), and the same
+    # CPU hour spent on fresh episodes (2 PPO epochs instead of 4: 2.5 against 3.9 CPU s an update, measured)
+    "policy_average": ("scratch", ["policy_average=0.98"]),
+    "two_epochs": ("scratch", ["epochs=2", "updates=1100"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),
