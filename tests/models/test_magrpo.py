@@ -442,3 +442,33 @@ def test_correlated_exploration_noise_keeps_the_marginal_and_persists(monkeypatc
         assert float((a[:, :, :-1] * a[:, :, 1:]).mean() / a.var()) == pytest.approx(lag1, abs=0.05)
     with pytest.raises(ValueError, match="noise_correlation"):
         make_config("tiny", overrides=["noise_correlation=1.0"])
+
+
+def test_policy_average_is_the_moving_average_of_the_weights_and_leaves_training_alone(tmp_path, monkeypatch):
+    from sharkswarm.models import magrpo
+
+    after_each_update = []
+    ppo_update = magrpo.ppo_update
+
+    def spy(team, *args, **kwargs):
+        stats = ppo_update(team, *args, **kwargs)
+        after_each_update.append({k: v.clone() for k, v in team.state_dict().items()})
+        return stats
+
+    monkeypatch.setattr(magrpo, "ppo_update", spy)
+    beta = 0.6
+    averaged = make_config("tiny", overrides=["updates=4", f"policy_average={beta}"])
+    train(averaged, tmp_path / "a", progress=False, stop_after=2)  # interrupted and resumed
+    train(averaged, tmp_path / "a", progress=False)
+    weights = after_each_update[:]
+    train(make_config("tiny", overrides=["updates=4"]), tmp_path / "plain", progress=False)
+    assert all(torch.equal(weights[k][name], after_each_update[4 + k][name]) for k in range(4) for name in weights[0])
+    expected = {name: w.clone() for name, w in weights[0].items()}  # θ̄ = θ after the first update
+    for w in weights[1:]:
+        expected = {name: beta * expected[name] + (1 - beta) * w[name] for name in expected}
+    for saved in ("policy.pt", "best.pt"):  # best.pt: the only evaluation is after the last update
+        got = load_policy(tmp_path / "a" / saved).state_dict()
+        assert all(torch.allclose(got[name], expected[name], atol=1e-6) for name in expected)
+    assert any(not torch.equal(got[name], weights[-1][name]) for name in expected)  # not θ itself
+    with pytest.raises(ValueError, match="policy_average"):
+        make_config("tiny", overrides=["policy_average=1.0"])
