@@ -27,9 +27,11 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
-# the recipe until 2026-12-15 23:00 UTC: 500 updates at a constant lr (every run of docs/results.md
-# made before then but the 100-update design table)
-CONSTANT_LR_500 = ["updates=500", "anneal_lr=false"]
+# the recipe 2026-12-15 23:00 UTC – 2026-12-18 23:50 UTC: 4 PPO epochs, 700 updates, the lr annealed to 0
+FOUR_EPOCHS_700 = ["epochs=4", "updates=700"]
+# the recipe until 2026-12-15 23:00 UTC: 500 updates at a constant lr, 4 epochs (every run of
+# docs/results.md made before then but the 100-update design table)
+CONSTANT_LR_500 = ["epochs=4", "updates=500", "anneal_lr=false"]
 # the recipe until 2026-12-15 16:30 UTC: without the additions against the learned evader's orbit
 ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0", "discount=1.0"]
 
@@ -87,12 +89,13 @@ ROWS = {
     "learned_heavy": constant_lr_500("evader=" + "+".join(["heuristic", "learned", "learned"] * 3 + ["random"])),
     # the hour the issue allows (500 updates took ~35 CPU min after the Mamba2 speed-up), lr annealed to 0:
     # the candidate that became `scratch` at 23:00 UTC (runs/cand/long_anneal), and its 700 updates alone
-    "long_anneal": ("scratch", ["updates=700", "anneal_lr=true"]),
-    "constant_lr_700": ("scratch", ["updates=700", "anneal_lr=false"]),
+    "long_anneal": ("scratch", [*FOUR_EPOCHS_700, "anneal_lr=true"]),
+    "constant_lr_700": ("scratch", [*FOUR_EPOCHS_700, "anneal_lr=false"]),
     # candidates against the 700-update recipe's swings vs the learned evader (docs/results.md; seed 1 first):
     # the evaluated and shipped policy a moving average of the weights (β = 0.98, ~50 updates), and the same
-    # CPU hour spent on fresh episodes (2 PPO epochs instead of 4: 2.5 against 3.9 CPU s an update, measured)
-    "policy_average": ("scratch", ["policy_average=0.98"]),
+    # CPU hour spent on fresh episodes (2 PPO epochs instead of 4: 2.5 against 3.9 CPU s an update, measured;
+    # the candidate that became `scratch` on 2026-12-18)
+    "policy_average": ("scratch", [*FOUR_EPOCHS_700, "policy_average=0.98"]),
     "two_epochs": ("scratch", ["epochs=2", "updates=1100"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`

@@ -19,12 +19,16 @@ def test_a_run_stopped_at_an_update_carries_on_where_it_stopped(tmp_path, monkey
     assert [int(r["update"]) for r in csv.DictReader((out / "log.csv").open())] == [1, 2, 3, 4]
 
 
-def test_every_row_builds_a_config_and_the_runs_made_before_the_700_update_recipe_keep_theirs():
+def test_every_row_builds_a_config_and_the_runs_made_before_the_recipe_keep_theirs():
     from sharkswarm.models.magrpo import make_config
 
     configs = {row: make_config(preset, overrides=overrides) for row, (preset, overrides) in scratch_ablation.ROWS.items()}
-    assert configs["long_anneal"].to_dict() == make_config("scratch").to_dict()  # the candidate that became the recipe
-    old = make_config("scratch", overrides=["updates=500", "anneal_lr=false"]).to_dict()
+    assert configs["two_epochs"].to_dict() == make_config("scratch").to_dict()  # the candidate that became the recipe
+    # the recipe before it, and its candidate (runs/cand/long_anneal, runs/cand/policy_average)
+    before = make_config("scratch", overrides=["epochs=4", "updates=700"]).to_dict()
+    assert configs["long_anneal"].to_dict() == before
+    assert {k for k, v in configs["policy_average"].to_dict().items() if v != before[k]} == {"policy_average"}
+    old = make_config("scratch", overrides=["epochs=4", "updates=500", "anneal_lr=false"]).to_dict()
     assert configs["constant_lr_500"].to_dict() == old
     assert {k for k, v in configs["no_discount"].to_dict().items() if v != old[k]} == {"discount"}
     assert (configs["anneal_lr"].updates, configs["anneal_lr"].anneal_lr) == (500, True)
