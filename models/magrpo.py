@@ -30,6 +30,7 @@ Additions to steps 1–3 and the reward, off by default and all but `noise_corre
 the current μ (`hard_starts`); `noise_correlation` > 0 makes ν persist across steps (`ar1_noise`);
 `encirclement_weight` > 0 adds r_enc (sim/reward.py), which charges a team whose pursuers all come
 at the evader from one side; `distance_lead` > 0 measures r_aux to the evader's point ahead.
+Off in `scratch` too: `policy_average` > 0 evaluates and saves a moving average of the weights.
 
 Optional warm start before step 1 (an addition to the paper; `bc_rounds` > 0, used by the
 tuned `default` preset, not by `paper`): behaviour cloning of a heuristic pursuer

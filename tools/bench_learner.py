@@ -1,6 +1,7 @@
 """Benchmark: one PPO minibatch of the `scratch` preset, forward + backward (docs/benchmarks.md, "Learner").
 
-The PPO epochs are ≈ 75 % of a `scratch` update's CPU time, and the relational BiMamba2 over
+The PPO epochs are ≈ 70 % of an update's CPU time at K = 4 (the 700-update recipe) and ≈ 55 % at
+the `scratch` preset's K = 2 (2026-12-18: 3.9 against 2.5 CPU s an update), and the relational BiMamba2 over
 every step's N + 1 tokens ≈ 80 % of the policy's forward + backward. This times that pass
 (one torch thread; a minibatch is a quarter of the update's 80 episodes: 20 × 2 pursuers ×
 60 steps) for the working tree's models/mamba2.py and, interleaved in the same process, for

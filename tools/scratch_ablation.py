@@ -27,7 +27,7 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
-# the recipe 2026-12-15 23:00 UTC – 2026-12-18 23:50 UTC: 4 PPO epochs, 700 updates, the lr annealed to 0
+# the recipe 2026-12-15 23:00 UTC – 2026-12-18 23:55 UTC: 4 PPO epochs, 700 updates, the lr annealed to 0
 FOUR_EPOCHS_700 = ["epochs=4", "updates=700"]
 # the recipe until 2026-12-15 23:00 UTC: 500 updates at a constant lr, 4 epochs (every run of
 # docs/results.md made before then but the 100-update design table)
