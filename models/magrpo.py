@@ -231,7 +231,7 @@ PRESETS = {
     # an encirclement term, each group started from the hardest of 4 candidate states, the distance
     # term measured to the evader's point 2 s ahead, and the reward-to-go discounted by γ = 0.95 per
     # step (a sooner capture counts for more). 1100 updates of 2 PPO epochs each (fresh episodes rather
-    # than 4 epochs on fewer) with the lr annealed linearly to 0 (as CleanRL's PPO): ~49 min CPU on one
+    # than 4 epochs on fewer) with the lr annealed linearly to 0 (as CleanRL's PPO): 49–56 min CPU on one
     # core (measured, docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=1100, anneal_lr=True, horizon=60, epochs=2,
                     minibatches=4, lr=3e-4, capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
