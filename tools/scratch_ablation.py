@@ -97,6 +97,11 @@ ROWS = {
     # the candidate that became `scratch` on 2026-12-18)
     "policy_average": ("scratch", [*FOUR_EPOCHS_700, "policy_average=0.98"]),
     "two_epochs": ("scratch", ["epochs=2", "updates=1100"]),
+    # candidates against the 1100-update recipe's plateau vs the learned evader (docs/results.md; seed 1
+    # first): half the training groups against it (flee / learned / random 33 / 50 / 17 %, the recipe's
+    # 40 / 40 / 20), and twice the gradient steps on the same episodes at about the same CPU (8 minibatches)
+    "learned_half": ("scratch", ["evader=heuristic+learned+learned+heuristic+learned+random"]),
+    "minibatches_8": ("scratch", ["minibatches=8"]),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),
