@@ -3,6 +3,7 @@
     python tools/scratch_ablation.py train [--rows ROW …] [--seeds 1 2] [--updates 100] [--stop-at 300]
     python tools/scratch_ablation.py eval  [--rows ROW …] [--seeds 1 2] [--episodes 1000] [--seed 2026]
     python tools/scratch_ablation.py curves [--rows ROW …] [--seeds 1 2] --png FILE
+    python tools/scratch_ablation.py late   [--rows ROW …] [--seeds 1 2] [--from-update 725]
 
 Each row is the `scratch` preset (models/magrpo.py) with one choice switched back (or on), or
 the literal `paper` preset; runs go to runs/ablation/<row>/seed<k> and resume where they
@@ -13,7 +14,10 @@ runs each run's best.pt (chosen by its own periodic evaluations, on seeds disjoi
 test seeds; a stopped run's is the best up to where it stopped) on `--episodes` trials of the
 test seed against every evader and prints the table with 95 % Wilson intervals, the mean over
 seeds and the CPU time of each run (log.csv's cpu_s); `--json` keeps every cell. `curves` plots
-every run's periodic evaluations and training-episode captures against its CPU time.
+every run's periodic evaluations and training-episode captures against its CPU time. `late`
+prints the mean of each run's periodic evaluations from `--from-update` on, per evader: the
+plateau a run settles at, without the luck of picking its best evaluation (the adoption rule's
+measure since 2026-12-19).
 """
 
 from __future__ import annotations
@@ -189,6 +193,35 @@ def eval_rows(args) -> None:
         Path(args.json).write_text(json.dumps(cells, indent=2) + "\n")
 
 
+def late_means(log_csv: Path, from_update: int, evaders: list[str]) -> tuple[dict[str, float], int]:
+    """The mean of the periodic evaluations at updates >= from_update, per evader, and how many there were."""
+    rows = [r for r in csv.DictReader(log_csv.open())
+            if int(r["update"]) >= from_update and all(r.get(f"eval_{e}") not in ("", None) for e in evaders)]
+    if not rows:
+        raise ValueError(f"{log_csv}: no periodic evaluation at update >= {from_update}")
+    return {e: float(np.mean([float(r[f"eval_{e}"]) for r in rows])) for e in evaders}, len(rows)
+
+
+def print_late(args) -> None:
+    print(f"mean of the periodic evaluations from update {args.from_update} on\n")
+    print("| row | seed | " + " | ".join(f"vs {e}" for e in args.evaders) + " | evaluations | updates | CPU min |")
+    print("|---|---|" + "---|" * len(args.evaders) + "---|---|---|")
+    for row in args.rows:
+        per_seed = []
+        for seed in args.seeds:
+            log_csv = run_dir(args.root, row, seed) / "log.csv"
+            if not log_csv.is_file():
+                continue
+            means, count = late_means(log_csv, args.from_update, args.evaders)
+            last = list(csv.DictReader(log_csv.open()))[-1]
+            per_seed.append(means)
+            print(f"| {row} | {seed} | " + " | ".join(f"{100 * m:.2f} %" for m in means.values())
+                  + f" | {count} | {last['update']} | {float(last['cpu_s']) / 60:.1f} |")
+        if len(per_seed) > 1:
+            print(f"| {row} | mean | " + " | ".join(f"**{100 * np.mean([s[e] for s in per_seed]):.2f} %**"
+                                                    for e in args.evaders) + " | | | |")
+
+
 def plot_curves(args) -> None:
     import matplotlib
 
@@ -221,7 +254,7 @@ def plot_curves(args) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=["train", "eval", "curves"])
+    parser.add_argument("command", choices=["train", "eval", "curves", "late"])
     parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=list(ROWS), help="table rows")
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2], help="training seeds")
     parser.add_argument("--updates", type=int, default=100,
@@ -234,8 +267,9 @@ def main() -> None:
     parser.add_argument("--evaders", nargs="+", default=EVALUATED, help="eval: evaders")
     parser.add_argument("--json", help="eval: write every cell here")
     parser.add_argument("--png", help="curves: the figure to write")
+    parser.add_argument("--from-update", type=int, default=725, help="late: the first update averaged")
     args = parser.parse_args()
-    {"train": train_rows, "eval": eval_rows, "curves": plot_curves}[args.command](args)
+    {"train": train_rows, "eval": eval_rows, "curves": plot_curves, "late": print_late}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -33,3 +33,17 @@ def test_every_row_builds_a_config_and_the_runs_made_before_the_recipe_keep_thei
     assert {k for k, v in configs["no_discount"].to_dict().items() if v != old[k]} == {"discount"}
     assert (configs["anneal_lr"].updates, configs["anneal_lr"].anneal_lr) == (500, True)
     assert (configs["constant_lr_700"].updates, configs["constant_lr_700"].anneal_lr) == (700, False)
+
+
+def test_the_late_mean_averages_the_periodic_evaluations_from_an_update_on(tmp_path):
+    import pytest
+
+    log_csv = tmp_path / "log.csv"
+    with log_csv.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["update", "cpu_s", "eval_learned", "eval_random"])
+        writer.writerows([[1, 1.0, 0.5, 0.9], [2, 2.0, "", ""], [3, 3.0, 0.7, 1.0], [4, 4.0, 0.9, 0.8]])
+    means, count = scratch_ablation.late_means(log_csv, 3, ["learned", "random"])
+    assert count == 2 and means == pytest.approx({"learned": 0.8, "random": 0.9})
+    with pytest.raises(ValueError, match="no periodic evaluation at update >= 5"):
+        scratch_ablation.late_means(log_csv, 5, ["learned"])
