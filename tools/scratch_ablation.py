@@ -106,6 +106,8 @@ ROWS = {
     # 40 / 40 / 20), and twice the gradient steps on the same episodes at about the same CPU (8 minibatches)
     "learned_half": ("scratch", ["evader=heuristic+learned+learned+heuristic+learned+random"]),
     "minibatches_8": ("scratch", ["minibatches=8"]),
+    # the recipe before the evaders were mixed in every update (runs/y/g8_s*, shipped 2026-12-15 09:30)
+    "before_mixing": before_additions(*ONE_EVADER_PER_UPDATE),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the
     # preset's budget, stopped by hand at 200–250 updates); all three at once is `no_discount`
     "before_additions": before_additions(),

@@ -31,6 +31,9 @@ def test_every_row_builds_a_config_and_the_runs_made_before_the_recipe_keep_thei
     old = make_config("scratch", overrides=["epochs=4", "updates=500", "anneal_lr=false"]).to_dict()
     assert configs["constant_lr_500"].to_dict() == old
     assert {k for k, v in configs["no_discount"].to_dict().items() if v != old[k]} == {"discount"}
+    before_additions = configs["before_additions"].to_dict()
+    assert {k for k, v in configs["before_mixing"].to_dict().items() if v != before_additions[k]} == {
+        "evader_turns", "eval_every", "eval_episodes"}
     assert (configs["anneal_lr"].updates, configs["anneal_lr"].anneal_lr) == (500, True)
     assert (configs["constant_lr_700"].updates, configs["constant_lr_700"].anneal_lr) == (700, False)
 
