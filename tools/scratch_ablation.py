@@ -31,11 +31,13 @@ import numpy as np
 
 # the recipe until 2026-12-15 13:00 UTC: one evader per update, best.pt every 50 updates on 200 trials
 ONE_EVADER_PER_UPDATE = ["evader_turns=update", "eval_every=50", "eval_episodes=200"]
+# the training evaders until 2026-12-19: flee / learned / random 40 / 40 / 20 %
+FLEE_LEARNED_40_40 = "evader=heuristic+learned+heuristic+learned+random"
 # the recipe 2026-12-15 23:00 UTC – 2026-12-18 23:55 UTC: 4 PPO epochs, 700 updates, the lr annealed to 0
-FOUR_EPOCHS_700 = ["epochs=4", "updates=700"]
+FOUR_EPOCHS_700 = ["epochs=4", "updates=700", FLEE_LEARNED_40_40]
 # the recipe until 2026-12-15 23:00 UTC: 500 updates at a constant lr, 4 epochs (every run of
 # docs/results.md made before then but the 100-update design table)
-CONSTANT_LR_500 = ["epochs=4", "updates=500", "anneal_lr=false"]
+CONSTANT_LR_500 = ["epochs=4", "updates=500", "anneal_lr=false", FLEE_LEARNED_40_40]
 # the recipe until 2026-12-15 16:30 UTC: without the additions against the learned evader's orbit
 ADDITIONS_OFF = ["encirclement_weight=0.0", "start_screen=0", "distance_lead=0.0", "discount=1.0"]
 
@@ -100,12 +102,13 @@ ROWS = {
     # CPU hour spent on fresh episodes (2 PPO epochs instead of 4: 2.5 against 3.9 CPU s an update, measured;
     # the candidate that became `scratch` on 2026-12-18)
     "policy_average": ("scratch", [*FOUR_EPOCHS_700, "policy_average=0.98"]),
-    "two_epochs": ("scratch", ["epochs=2", "updates=1100"]),
+    "two_epochs": ("scratch", ["epochs=2", "updates=1100", FLEE_LEARNED_40_40]),
     # candidates against the 1100-update recipe's plateau vs the learned evader (docs/results.md; seed 1
     # first): half the training groups against it (flee / learned / random 33 / 50 / 17 %, the recipe's
-    # 40 / 40 / 20), and twice the gradient steps on the same episodes at about the same CPU (8 minibatches)
+    # 40 / 40 / 20; the candidate that became `scratch` on 2026-12-19), and twice the gradient steps on
+    # the same episodes at about the same CPU (8 minibatches)
     "learned_half": ("scratch", ["evader=heuristic+learned+learned+heuristic+learned+random"]),
-    "minibatches_8": ("scratch", ["minibatches=8"]),
+    "minibatches_8": ("scratch", ["minibatches=8", FLEE_LEARNED_40_40]),
     # the recipe before the evaders were mixed in every update (runs/y/g8_s*, shipped 2026-12-15 09:30)
     "before_mixing": before_additions(*ONE_EVADER_PER_UPDATE),
     # the screen (docs/results.md): the recipe before the additions, then one change each (seed 1, the

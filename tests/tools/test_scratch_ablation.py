@@ -23,12 +23,18 @@ def test_every_row_builds_a_config_and_the_runs_made_before_the_recipe_keep_thei
     from sharkswarm.models.magrpo import make_config
 
     configs = {row: make_config(preset, overrides=overrides) for row, (preset, overrides) in scratch_ablation.ROWS.items()}
-    assert configs["two_epochs"].to_dict() == make_config("scratch").to_dict()  # the candidate that became the recipe
-    # the recipe before it, and its candidate (runs/cand/long_anneal, runs/cand/policy_average)
-    before = make_config("scratch", overrides=["epochs=4", "updates=700"]).to_dict()
+    recipe = make_config("scratch").to_dict()
+    assert configs["learned_half"].to_dict() == recipe  # the candidate that became the recipe
+    # the recipe before it (flee / learned / random 40 / 40 / 20 %), and its other candidate
+    earlier = configs["two_epochs"].to_dict()
+    assert {k for k, v in earlier.items() if v != recipe[k]} == {"evader"}
+    assert earlier["evader"] == "heuristic+learned+heuristic+learned+random"
+    assert {k for k, v in configs["minibatches_8"].to_dict().items() if v != earlier[k]} == {"minibatches"}
+    # the recipe before those, and its candidate (runs/cand/long_anneal, runs/cand/policy_average)
+    before = {**earlier, "epochs": 4, "updates": 700}
     assert configs["long_anneal"].to_dict() == before
     assert {k for k, v in configs["policy_average"].to_dict().items() if v != before[k]} == {"policy_average"}
-    old = make_config("scratch", overrides=["epochs=4", "updates=500", "anneal_lr=false"]).to_dict()
+    old = {**earlier, "epochs": 4, "updates": 500, "anneal_lr": False}
     assert configs["constant_lr_500"].to_dict() == old
     assert {k for k, v in configs["no_discount"].to_dict().items() if v != old[k]} == {"discount"}
     before_additions = configs["before_additions"].to_dict()
