@@ -225,9 +225,9 @@ PRESETS = {
     # per update, per-step rewards-to-go, and the egocentric observation layout "ego-v2"
     # (sim/observation.py); trained against the flee, learned, learned, flee, learned and random
     # evaders (33 / 50 / 17 %), mixed in every update (its groups take them in turn); PPO in 4
-    # minibatches per epoch at CleanRL's lr 3e-4; the exploration noise annealed 0.5 → 0.15, not to 0 (below ~0.15 the
-    # learned σ has collapsed and the KL of an update blows up); best.pt chosen every 25 updates on
-    # 500 trials per evader. Four additions against the learned evader's orbit (none in the paper):
+    # minibatches per epoch at CleanRL's lr 3e-4; the exploration noise annealed 0.5 → 0.15, not to
+    # 0 (below ~0.15 the learned σ has collapsed and the KL of an update blows up); best.pt chosen
+    # every 25 updates on 500 trials per evader. Four additions against the learned evader's orbit (none in the paper):
     # an encirclement term, each group started from the hardest of 4 candidate states, the distance
     # term measured to the evader's point 2 s ahead, and the reward-to-go discounted by γ = 0.95 per
     # step (a sooner capture counts for more). 1100 updates of 2 PPO epochs each (fresh episodes rather
