@@ -35,12 +35,14 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..fields import check_keys
+from .. import fields
+from ..fields import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
 from ..sim.motion import ACTION_BOUND
 from ..sim.observation import EVADER_LAYOUT, EVADER_OBS_DIM, EVADER_OBS_FIELDS, evader_observations
 from ..sim.reward import CAPTURE_REWARD, DISTANCE_WEIGHT, boundary_distance, safety_penalty
@@ -57,41 +59,33 @@ LOG_FIELDS = ["step", "transitions", "critic_loss", "actor_q", "wall_s", "cpu_s"
 class EvaderTrainConfig:
     n_pursuers: int = 2
     pursuers: str = "intercept+pure_pursuit"  # opponents in turn ("+"-joined heuristics or policy files)
-    envs: int = 32  # B worlds stepped in lockstep
-    steps: int = 6000  # lockstep steps of the B worlds
-    horizon: int = 60  # control steps per episode (30 s)
-    learning_starts: int = 300  # lockstep steps of uniform random actions before learning
-    critic_warmup: int = 0  # then this many lockstep steps updating the critic only (a started actor keeps its skill)
-    buffer_size: int = 300_000
-    batch_size: int = 256
-    updates_per_step: int = 4
-    gamma: float = 0.97  # per 0.5 s step: a horizon of ~16 s
-    tau: float = 0.005
-    actor_lr: float = 3e-4
-    critic_lr: float = 1e-3
-    exploration_noise: float = 0.3  # σ of the Gaussian action noise, in units of α
-    hidden: int = 128
+    envs: PositiveInt = 32  # B worlds stepped in lockstep
+    steps: PositiveInt = 6000  # lockstep steps of the B worlds
+    horizon: PositiveInt = 60  # control steps per episode (30 s)
+    learning_starts: NonNegativeInt = 300  # lockstep steps of uniform random actions before learning
+    critic_warmup: NonNegativeInt = 0  # then this many lockstep steps updating the critic only (a started actor keeps its skill)
+    buffer_size: PositiveInt = 300_000
+    batch_size: PositiveInt = 256
+    updates_per_step: PositiveInt = 4
+    gamma: Annotated[float, Range(gt=0, lt=1)] = 0.97  # per 0.5 s step: a horizon of ~16 s
+    tau: Annotated[float, Range(gt=0, le=1)] = 0.005
+    actor_lr: PositiveFloat = 3e-4
+    critic_lr: PositiveFloat = 1e-3
+    exploration_noise: NonNegativeFloat = 0.3  # σ of the Gaussian action noise, in units of α
+    hidden: PositiveInt = 128
     distance_weight: float = DISTANCE_WEIGHT
     capture_penalty: float = CAPTURE_REWARD
     boundary_weight: float = 1.0
     seed: int = 1
-    eval_every: int = 500  # lockstep steps between evaluations
-    eval_episodes: int = 200
+    eval_every: PositiveInt = 500  # lockstep steps between evaluations
+    eval_episodes: PositiveInt = 200
     # start from an evader file's actor, or a run's checkpoint.pt (actor, critic, targets and optimisers:
     # a self-play round continues that run against new opponents, with a fresh replay buffer); "" = fresh
     init_evader: str = ""
 
     def __post_init__(self) -> None:
+        fields.check(self, "evader training config")
         WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon)
-        for name in ("envs", "steps", "horizon", "batch_size", "updates_per_step", "buffer_size", "hidden",
-                     "eval_every", "eval_episodes"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not (0 < self.gamma < 1 and 0 < self.tau <= 1 and self.actor_lr > 0 and self.critic_lr > 0
-                and self.exploration_noise >= 0 and self.learning_starts >= 0 and self.critic_warmup >= 0):
-            raise ValueError("need 0 < gamma < 1, 0 < tau <= 1, learning rates > 0, exploration_noise >= 0, "
-                             "learning_starts >= 0, critic_warmup >= 0")
         if not self.pursuers:
             raise ValueError("pursuers must name at least one opponent")
 
@@ -100,21 +94,9 @@ class EvaderTrainConfig:
 
 
 def make_evader_config(overrides: list[str] = ()) -> EvaderTrainConfig:
-    """The defaults ← `key=value` overrides (values parsed as JSON where they parse)."""
-    data = {}
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"override {item!r} is not key=value")
-        try:
-            data[key] = json.loads(value)
-        except ValueError:
-            data[key] = value  # a bare string
-    check_keys(data, EvaderTrainConfig, "evader training config")
-    try:
-        return EvaderTrainConfig(**data)
-    except TypeError as err:
-        raise ValueError(f"bad evader config: {err}")
+    """The defaults ← `key=value` overrides, each read as its field's type."""
+    where = "evader training config"
+    return fields.from_table(EvaderTrainConfig, fields.overrides(overrides, EvaderTrainConfig, where), where)
 
 
 def mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:

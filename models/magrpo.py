@@ -57,15 +57,18 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
 
-from ..fields import check_keys
+from .. import fields
+from ..fields import Fraction, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
 from ..sim.evaders import EvaderMix, check_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.world import PoolWorld, WorldConfig
@@ -95,114 +98,91 @@ class TrainConfig:
     evader: str = "mixed"
     # how the evaders take turns: one per "update", or one per "group" (the groups of each update take
     # them in turn, carrying on across updates, so that every update mixes them; not in the paper)
-    evader_turns: str = "update"
-    group_size: int = 10  # G: environments per group, all from one initial state
-    groups: int = 2  # groups per update (the paper: 1)
+    evader_turns: Literal["update", "group"] = "update"
+    group_size: PositiveInt = 10  # G: environments per group, all from one initial state
+    groups: PositiveInt = 2  # groups per update (the paper: 1)
     # Hard starts (not in the paper): each group's initial state is the hardest of this many candidates
     # for the current deterministic policy against that group's evader (uncaught, then caught latest);
     # 0 = uniform initial states (the paper's)
-    start_screen: int = 0
-    updates: int = 100  # E: episodes of Algorithm 1
-    horizon: int = 40  # T: steps per training episode
-    capture_credit: str = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
+    start_screen: NonNegativeInt = 0
+    updates: PositiveInt = 100  # E: episodes of Algorithm 1
+    horizon: PositiveInt = 40  # T: steps per training episode
+    capture_credit: Literal["capturer", "team"] = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
     boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
-    distance_reward: str = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
+    distance_reward: Literal["own", "nearest"] = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
     encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
     distance_lead: float = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
     # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
-    returns: str = "episode"
+    returns: Literal["episode", "reward_to_go"] = "episode"
     # γ of the reward-to-go, Σ_{t' ≥ t} γ^(t'−t) r_t' / T: below 1 a capture counts for more the sooner
     # it comes (not in the paper's MAGRPO, which sums undiscounted; its baselines use 0.99); 1 = the sum
-    discount: float = 1.0
+    discount: Annotated[float, Range(gt=0, le=1)] = 1.0
     # the action whose log-probability enters the ratio ρ: the Gaussian "sampled" one, or the one
     # the world "applied" (clipped to [−α, α]², which is also what is stored and replayed)
-    action_logp: str = "sampled"
-    epochs: int = 4  # K
-    minibatches: int = 1  # gradient steps per epoch, each on a random 1/minibatches of the environments
-    lr: float = 1e-3
+    action_logp: Literal["sampled", "applied"] = "sampled"
+    epochs: PositiveInt = 4  # K
+    minibatches: PositiveInt = 1  # gradient steps per epoch, each on a random 1/minibatches of the environments
+    lr: PositiveFloat = 1e-3
     anneal_lr: bool = False  # lr falls linearly to 0 over the updates (as CleanRL's PPO); False: constant
     # β of an exponential moving average of the policy's weights, θ̄ ← β θ̄ + (1 − β) θ after every update
     # (Polyak averaging; not in the paper): the periodic evaluations, best.pt and policy.pt are θ̄, while
     # the episodes are still played by θ; 0 = off (the policy itself is evaluated and saved)
-    policy_average: float = 0.0
-    clip: float = 0.2  # ε
+    policy_average: Fraction = 0.0
+    clip: Annotated[float, Range(gt=0, lt=1)] = 0.2  # ε
     max_grad_norm: float = 0.5
-    tau: float = 1e-4  # τ of Eq. 5
-    advantage: str = "env"  # "env" or "agent" (see the module docstring)
-    noise_start: float = 0.5
-    noise_end: float = 0.0
+    tau: PositiveFloat = 1e-4  # τ of Eq. 5
+    advantage: Literal["env", "agent"] = "env"  # "env" or "agent" (see the module docstring)
+    noise_start: NonNegativeFloat = 0.5
+    noise_end: NonNegativeFloat = 0.0
     # ρ of the exploration noise ν across steps: ν_t = ν (ρ ξ_{t−1} + √(1 − ρ²) ε_t), so every step keeps
     # the marginal N(μ, σ² + ν²) while the noise persists ~1/(1 − ρ) steps (a swim in one direction
     # instead of a jitter; SB3's gSDE has the same aim); 0 = independent per step. Not in the paper.
-    noise_correlation: float = 0.0
+    noise_correlation: Fraction = 0.0
     shared: bool = True  # one network for all pursuers (False: one per pursuer)
     seed: int = 1
     eval_every: int = 20  # updates between evaluations (0: only at the end)
-    eval_episodes: int = 100
-    eval_horizon: int = 60
-    eval_evaders: list = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
+    eval_episodes: PositiveInt = 100
+    eval_horizon: PositiveInt = 60
+    eval_evaders: list[str] = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
     checkpoint_every: int = 50
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
-    bc_rounds: int = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
+    bc_rounds: NonNegativeInt = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
     # a heuristic pursuer of sim/pursuers.py, "planner" (sim/planner.py) or "rollout" (the planner
     # continuing with the policy being trained: policy improvement by rollout; start it from init_policy)
     bc_teacher: str = "intercept"
-    bc_envs: int = 256  # environments per round (half against each evader)
-    bc_noise: float = 0.3  # action noise of the rollouts (state coverage)
-    bc_updates: int = 150  # Adam steps per round on the pooled data
-    bc_batch: int = 64  # trajectories per step
-    bc_lr: float = 1e-3
+    bc_envs: PositiveInt = 256  # environments per round (half against each evader)
+    bc_noise: NonNegativeFloat = 0.3  # action noise of the rollouts (state coverage)
+    bc_updates: PositiveInt = 150  # Adam steps per round on the pooled data
+    bc_batch: PositiveInt = 64  # trajectories per step
+    bc_lr: PositiveFloat = 1e-3
     # Hard-state focus: each round, screen this many candidate initial states (per evader, at
     # least its environments) with the current policy and start the round's environments from
     # those it fails from first; 0 = uniform starts.
-    bc_screen: int = 0
+    bc_screen: NonNegativeInt = 0
     # Fine-tuning: start from this policy file's weights (same architecture) instead of from
     # scratch; a warm start, if any, then continues from them; "" = off.
     init_policy: str = ""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
-        if isinstance(self.policy, dict):
-            self.policy = PolicyConfig(**self.policy)
+        fields.check(self, "training config")
         world_config(self)  # checks the world's fields
-        for name in training_evaders(self) + list(self.eval_evaders):
+        for name in training_evaders(self) + self.eval_evaders:
             check_evader(name)
         if not self.eval_evaders:
             raise ValueError("eval_evaders must name at least one evader")
-        if self.evader_turns not in ("update", "group"):
-            raise ValueError(f"evader_turns must be 'update' or 'group', got {self.evader_turns!r}")
-        if self.returns not in ("episode", "reward_to_go"):
-            raise ValueError(f"returns must be 'episode' or 'reward_to_go', got {self.returns!r}")
-        if not 0 < self.discount <= 1:
-            raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
         if self.discount < 1 and self.returns != "reward_to_go":
             raise ValueError("discount < 1 needs returns = 'reward_to_go' (an episode return is not discounted)")
-        if self.action_logp not in ("sampled", "applied"):
-            raise ValueError(f"action_logp must be 'sampled' or 'applied', got {self.action_logp!r}")
         teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
         if self.bc_teacher not in teachers:
             raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
-        for name in ("bc_rounds", "bc_screen", "start_screen"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
-        if self.advantage not in ("env", "agent"):
-            raise ValueError(f"advantage must be 'env' or 'agent', got {self.advantage!r}")
-        for name in ("group_size", "groups", "updates", "epochs", "minibatches", "eval_episodes", "eval_horizon",
-                     "bc_envs", "bc_updates", "bc_batch"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
         if self.minibatches > self.group_size * self.groups:
             raise ValueError(f"minibatches ({self.minibatches}) must not exceed the environments per update "
                              f"(group_size × groups = {self.group_size * self.groups})")
         if self.group_size < 2 and self.advantage == "env":
             raise ValueError("advantage 'env' normalises over the group: group_size must be >= 2")
-        if not (self.lr > 0 and self.bc_lr > 0 and 0 < self.clip < 1 and self.tau > 0
-                and self.noise_start >= 0 <= self.noise_end and self.bc_noise >= 0 and 0 <= self.noise_correlation < 1
-                and 0 <= self.policy_average < 1):
-            raise ValueError("lr, bc_lr, tau must be > 0, clip in (0, 1), noise_start/noise_end/bc_noise >= 0, "
-                             "noise_correlation and policy_average in [0, 1)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -249,8 +229,7 @@ def make_config(preset: str = "default", file: str | Path | None = None, overrid
     """Preset ← config file (JSON or TOML) ← `key=value` overrides (dotted keys for policy.*)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
-    data = json.loads(json.dumps(PRESETS[preset]))
-    layers = []
+    layers = [PRESETS[preset]]
     if file is not None:
         path = Path(file)
         if not path.is_file():
@@ -264,33 +243,8 @@ def make_config(preset: str = "default", file: str | Path | None = None, overrid
                 layers.append(json.loads(text))
         except ValueError as err:
             raise ValueError(f"config file {str(path)!r} is not valid {path.suffix.lstrip('.') or 'JSON'}: {err}")
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"override {item!r} is not key=value")
-        try:
-            value = json.loads(value)
-        except ValueError:
-            pass  # a bare string
-        layer: dict = {}
-        *parents, last = key.split(".")
-        node = layer
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[last] = value
-        layers.append(layer)
-    for layer in layers:
-        for key, value in layer.items():
-            if key == "policy" and isinstance(value, dict):
-                data.setdefault("policy", {}).update(value)
-            else:
-                data[key] = value
-    check_keys(data, TrainConfig, "training config")
-    check_keys(data.get("policy", {}), PolicyConfig, "policy")
-    try:
-        return TrainConfig(**data)
-    except TypeError as err:
-        raise ValueError(f"bad config: {err}")
+    layers.append(fields.overrides(overrides, TrainConfig, "training config"))
+    return fields.from_table(TrainConfig, functools.reduce(fields.merge, layers, {}), "training config")
 
 
 def training_evaders(cfg: TrainConfig) -> list[str]:

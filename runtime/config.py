@@ -14,11 +14,12 @@ import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
 import tomli_w
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.fields import from_table
+from sharkswarm.fields import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range, from_table, merge, overrides
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
@@ -26,13 +27,13 @@ from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
 from sharkswarm.vision.tracker import TrackerConfig
 
 MOCK = "mock"
-ROLES = ("pursuer", "evader")
 EVADER_POLICIES = ("heuristic", "random", "learned")  # or "learned:FILE.onnx"
 DEFAULT_PROFILES = {"pursuer": PURSUER_PROFILE, "evader": EVADER_PROFILE}
 GEOFENCE_MARGIN_M = 0.5  # the geofence lies at most this far beyond the walls
 MIN_START_DISTANCE_M = WorldConfig.min_start_distance  # pursuers start at least this far from the evader
 MAX_WIRE_OMEGA_HZ = 0xFFFF / rf.OMEGA_SCALE  # what a SET_CPG frame can carry
 MAX_WIRE_OFFSET_RAD = 0x7FFF / rf.OFFSET_SCALE
+MarkerId = Annotated[int, Range(ge=0, le=49)]  # DICT_4X4_50 markers
 NODE_CONNECT_TIMEOUT_S = 30.0  # a standalone node waits this long for the router unless bus.connect_timeout
 
 
@@ -43,18 +44,18 @@ class ConfigError(ValueError):
 @dataclass(frozen=True)
 class PoolSection:
     name: str = "pool"  # bus pool name (key prefix chunk)
-    half_size: float = 2.0  # m: walls at |x| = |y| = half_size
-    capture_radius: float = 0.3  # m
-    horizon_s: float = 30.0  # s: an episode ends here without capture
-    dt: float | None = None  # s: control period; None = the model card's
+    half_size: PositiveFloat = 2.0  # m: walls at |x| = |y| = half_size
+    capture_radius: PositiveFloat = 0.3  # m
+    horizon_s: PositiveFloat = 30.0  # s: an episode ends here without capture
+    dt: PositiveFloat | None = None  # s: control period; None = the model card's
 
 
 @dataclass(frozen=True)
 class RobotConfig:
-    id: int
-    role: str  # pursuer | evader
-    marker: int | None = None  # ArUco id; None = the robot id
-    radio_address: int | None = None  # RF address; None = the robot id
+    id: MarkerId
+    role: Literal["pursuer", "evader"]
+    marker: MarkerId | None = None  # ArUco id; None = the robot id
+    radio_address: Annotated[int, Range(ge=0, le=rf.MAX_ROBOT_ID)] | None = None  # RF address; None = the robot id
     profile: str | dict = ""  # "" = the role's default, a TOML file, or an inline table
     yaw_offset: float = 0.0  # rad: marker heading → robot heading
 
@@ -70,12 +71,12 @@ class RobotConfig:
 @dataclass(frozen=True)
 class CameraSection:
     source: str = MOCK  # "mock", a camera index ("0"), a URL or a video file
-    fps: float = 20.0  # mock camera frame rate; for files, their own
-    width: int = 960
-    height: int = 540
+    fps: PositiveFloat = 20.0  # mock camera frame rate; for files, their own
+    width: PositiveInt = 960
+    height: PositiveInt = 540
     calibration: str = ""  # calibration file; "" with the mock camera = its true calibration
-    noise_std: float = 0.0  # mock camera sensor noise (DN)
-    blur_sigma_px: float = 0.5
+    noise_std: NonNegativeFloat = 0.0  # mock camera sensor noise (DN)
+    blur_sigma_px: NonNegativeFloat = 0.5
 
 
 @dataclass(frozen=True)
@@ -87,30 +88,30 @@ class PolicySection:
 @dataclass(frozen=True)
 class RadioSection:
     port: str = MOCK  # "mock" or a serial device / pyserial URL
-    repeat_period: float = 0.1  # s between repeats of a robot's command
-    failsafe_timeout: float = 1.0  # s: the mock firmware's failsafe
-    connect_timeout_s: float = 2.0  # s: a live run refuses to start if the port is not open by then
-    telemetry_stale_s: float = 0.5  # s without a reply from a robot → its telemetry is stale
+    repeat_period: PositiveFloat = 0.1  # s between repeats of a robot's command
+    failsafe_timeout: PositiveFloat = 1.0  # s: the mock firmware's failsafe
+    connect_timeout_s: PositiveFloat = 2.0  # s: a live run refuses to start if the port is not open by then
+    telemetry_stale_s: PositiveFloat = 0.5  # s without a reply from a robot → its telemetry is stale
     keys: str = "rf-keys"  # folder of RF key files (`shark-runtime keys init`); a real radio needs it
 
 
 @dataclass(frozen=True)
 class SafetySection:
-    stale_track_s: float = 0.3  # stop a robot whose last sighting is older
-    camera_timeout_s: float = 0.3  # wall-clock s without any tracks → stop every robot
+    stale_track_s: PositiveFloat = 0.3  # stop a robot whose last sighting is older
+    camera_timeout_s: PositiveFloat = 0.3  # wall-clock s without any tracks → stop every robot
     geofence_m: float = 2.15  # stop a robot tracked beyond |x| or |y| of this
-    max_command_rate_hz: float = 10.0  # per robot; faster commands are dropped
-    max_omega_hz: float | None = None  # None = the robot's profile max_frequency
-    max_offset_rad: float | None = None  # None = the robot's profile max_offset
+    max_command_rate_hz: PositiveFloat = 10.0  # per robot; faster commands are dropped
+    max_omega_hz: PositiveFloat | None = None  # None = the robot's profile max_frequency
+    max_offset_rad: PositiveFloat | None = None  # None = the robot's profile max_offset
 
 
 @dataclass(frozen=True)
 class RunSection:
-    episodes: int = 3
-    seed: int = 0
+    episodes: PositiveInt = 3
+    seed: NonNegativeInt = 0
     realtime: bool = False  # mock: pace to the wall clock
-    lockstep_timeout_s: float = 1.0  # mock: wait this long for a tick's commands
-    start_timeout_s: float = 10.0  # give up on nodes that never acknowledge an episode's (repeated) START
+    lockstep_timeout_s: PositiveFloat = 1.0  # mock: wait this long for a tick's commands
+    start_timeout_s: PositiveFloat = 10.0  # give up on nodes that never acknowledge an episode's (repeated) START
 
 
 @dataclass(frozen=True)
@@ -205,16 +206,7 @@ class RuntimeConfig:
         return config
 
     def validate(self) -> None:
-        """Cross-field checks and physical sense (types and finiteness are checked on construction)."""
-        for i, r in enumerate(self.robots):
-            if r.role not in ROLES:
-                raise ConfigError(f"robots[{i}].role: must be one of {ROLES}, got {r.role!r}")
-            if not 0 <= r.id <= 49:
-                raise ConfigError(f"robots[{i}].id: must be in 0–49 (DICT_4X4_50 markers), got {r.id}")
-            if r.marker is not None and not 0 <= r.marker <= 49:
-                raise ConfigError(f"robots[{i}].marker: must be in 0–49 (DICT_4X4_50 markers), got {r.marker}")
-            if r.radio_address is not None and not 0 <= r.radio_address <= rf.MAX_ROBOT_ID:
-                raise ConfigError(f"robots[{i}].radio_address: must be in 0–{rf.MAX_ROBOT_ID}, got {r.radio_address}")
+        """Cross-field checks and files (each field's type and range is checked on construction)."""
         roles = [r.role for r in self.robots]
         if roles.count("evader") != 1:
             raise ConfigError(f"robots: need exactly one evader, got {roles.count('evader')}")
@@ -247,31 +239,6 @@ class RuntimeConfig:
         if self.is_mock != (self.radio.port == MOCK):
             raise ConfigError("radio.port: the mock camera and the mock radio go together "
                               f"(camera.source = {self.camera.source!r}, radio.port = {self.radio.port!r})")
-        positive = {"pool.half_size": self.pool.half_size, "pool.capture_radius": self.pool.capture_radius,
-                    "pool.horizon_s": self.pool.horizon_s, "camera.fps": self.camera.fps,
-                    "safety.stale_track_s": self.safety.stale_track_s,
-                    "safety.camera_timeout_s": self.safety.camera_timeout_s,
-                    "safety.max_command_rate_hz": self.safety.max_command_rate_hz,
-                    "radio.repeat_period": self.radio.repeat_period,
-                    "radio.failsafe_timeout": self.radio.failsafe_timeout,
-                    "radio.connect_timeout_s": self.radio.connect_timeout_s,
-                    "radio.telemetry_stale_s": self.radio.telemetry_stale_s,
-                    "run.lockstep_timeout_s": self.run.lockstep_timeout_s,
-                    "run.start_timeout_s": self.run.start_timeout_s}
-        for name, value in (("pool.dt", self.pool.dt), ("safety.max_omega_hz", self.safety.max_omega_hz),
-                            ("safety.max_offset_rad", self.safety.max_offset_rad)):
-            if value is not None:
-                positive[name] = value
-        for name, value in positive.items():
-            if not value > 0:
-                raise ConfigError(f"{name}: must be > 0, got {value}")
-        for name, value in (("camera.width", self.camera.width), ("camera.height", self.camera.height)):
-            if value < 1:
-                raise ConfigError(f"{name}: must be >= 1 pixel, got {value}")
-        for name, value in (("camera.noise_std", self.camera.noise_std),
-                            ("camera.blur_sigma_px", self.camera.blur_sigma_px), ("run.seed", self.run.seed)):
-            if value < 0:
-                raise ConfigError(f"{name}: must be >= 0, got {value}")
         h = self.pool.half_size
         if not h <= self.safety.geofence_m <= h + GEOFENCE_MARGIN_M:
             raise ConfigError(f"safety.geofence_m: {self.safety.geofence_m} m must lie between the walls "
@@ -287,8 +254,6 @@ class RuntimeConfig:
         if self.safety.max_offset_rad is not None and self.safety.max_offset_rad > MAX_WIRE_OFFSET_RAD:
             raise ConfigError(f"safety.max_offset_rad: {self.safety.max_offset_rad} rad is above the RF "
                               f"protocol's {MAX_WIRE_OFFSET_RAD:g} rad")
-        if self.run.episodes < 1:
-            raise ConfigError(f"run.episodes: must be >= 1, got {self.run.episodes}")
         if "mode" in self.bus or "pool" in self.bus:
             raise ConfigError("bus: the runtime sets mode (the supervisor or one-process run is the router, every "
                               "other node its client) and pool (pool.name); remove bus."
@@ -315,8 +280,9 @@ def check_devices(config: RuntimeConfig) -> None:
             raise ConfigError(f"radio.port: {port} is not a serial device")
 
 
-def load_config(path: str | Path) -> RuntimeConfig:
-    """Read and validate a pool TOML file; relative paths in it resolve next to it."""
+def load_config(path: str | Path, overrides: list[str] = ()) -> RuntimeConfig:
+    """Read and validate a pool TOML file, `section.key=value` overrides over it; relative paths in it
+    resolve next to it."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
@@ -325,18 +291,24 @@ def load_config(path: str | Path) -> RuntimeConfig:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: not valid TOML ({err})") from None
     try:
-        return RuntimeConfig.from_dict(data, base_dir=path.parent)
+        return RuntimeConfig.from_dict(merge(data, _overrides(overrides)), base_dir=path.parent)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
 
 
-def mock_config(n_pursuers: int = 2, **sections) -> RuntimeConfig:
-    """The embedded `--mock` configuration: ids 0…N−1 pursuers, N the evader, mock camera and radio."""
+def mock_config(n_pursuers: int = 2, overrides: list[str] = (), **sections) -> RuntimeConfig:
+    """The embedded `--mock` configuration: ids 0…N−1 pursuers, N the evader, mock camera and radio;
+    `sections` and then the `section.key=value` overrides over it."""
     robots = [{"id": i, "role": "pursuer"} for i in range(n_pursuers)] + [{"id": n_pursuers, "role": "evader"}]
-    return RuntimeConfig.from_dict({"robots": robots, **sections})
+    return RuntimeConfig.from_dict(merge({"robots": robots, **sections}, _overrides(overrides)))
 
 
 # ---- typed construction -------------------------------------------------------------
+def _overrides(items: list[str]) -> dict:
+    """Command-line `section.key=value` items as a table (sharkswarm/fields.py), errors as ConfigError."""
+    return overrides(items, RuntimeConfig, "", ConfigError)
+
+
 def _build(cls, data, where: str):
     """A section from its table, keys and types checked (sharkswarm/fields.py), errors as ConfigError."""
     return from_table(cls, data, where, ConfigError, hidden=("base_dir",))

@@ -1,22 +1,67 @@
-"""Config tables → frozen dataclasses, checked against the dataclass: the one validation of keys and types.
+"""Config tables and `key=value` overrides → dataclasses, checked against the dataclass's annotations.
 
-`check_keys(data, cls, where)` refuses a key that is not a field of `cls`, naming it (and the
-field it was probably meant to be); `from_table(cls, data, where)` also checks every value
-against the field's annotation (numbers finite, integers not bools, arrays, nested tables,
-optional fields) and builds the dataclass. Errors name the field as `where.key` (array items
-as `where.key[i]`) and are raised as `error` (ValueError unless the caller has its own, such
-as the runtime's ConfigError). Used by runtime/config.py, sim/motion.py, sim/world.py,
-comms/bus.py, models/magrpo.py and models/ddpg_evader.py; standard library only, so the base install stays light.
+The one validation scheme of every config (runtime, trainer, evader trainer, world, bus): a
+field's annotation says what it takes, and errors name the field as `where.key` (array items
+as `where.key[i]`), raised as `error` (ValueError unless the caller has its own, such as the
+runtime's ConfigError).
+
+- `from_table(cls, data, where)` builds the dataclass from a parsed table (TOML, JSON): unknown
+  keys are refused naming the field probably meant (`check_keys`), every value is checked
+  against its annotation (numbers finite, integers not bools, arrays, nested tables, optional
+  fields, `Literal` choices, `Annotated` ranges such as `PositiveInt`).
+- `check(obj, where)` runs the same checks on a constructed dataclass (its `__post_init__` calls
+  it, so that direct construction is checked too) and stores the converted values.
+- `overrides(items, cls, where)` reads command-line `key=value` items (dotted keys into nested
+  tables) as a table, each value read from its text as its field's type: `lr=3e-4`,
+  `eval_evaders=heuristic,random` (an array: comma-separated or JSON), `policy.window=8`.
+
+Per-field rules live in the annotations; a class's `__post_init__` keeps only the rules that
+join several fields. Standard library only, so the base install stays light.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
+import json
 import math
 import types
 import typing
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Iterable
+
+
+@dataclass(frozen=True)
+class Range:
+    """Bounds of a number, written into its annotation: `Annotated[float, Range(gt=0)]`."""
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+
+    def check(self, value, name: str, error: type[Exception]) -> None:
+        bounds = [(self.ge, ">=", value >= (self.ge or 0)), (self.gt, ">", value > (self.gt or 0)),
+                  (self.le, "<=", value <= (self.le or 0)), (self.lt, "<", value < (self.lt or 0))]
+        for bound, sign, ok in bounds:
+            if bound is not None and not ok:
+                raise error(f"{name}: must be {self.text()}, got {value!r}")
+
+    def text(self) -> str:
+        if self.ge is not None and self.le is not None:
+            return f"in {self.ge:g}–{self.le:g}"
+        low = [f"{s} {b:g}" for b, s in ((self.ge, ">="), (self.gt, ">")) if b is not None]
+        high = [f"{s} {b:g}" for b, s in ((self.le, "<="), (self.lt, "<")) if b is not None]
+        return " and ".join(low + high)
+
+
+PositiveInt = Annotated[int, Range(ge=1)]
+NonNegativeInt = Annotated[int, Range(ge=0)]
+PositiveFloat = Annotated[float, Range(gt=0)]
+NonNegativeFloat = Annotated[float, Range(ge=0)]
+Fraction = Annotated[float, Range(ge=0, lt=1)]  # [0, 1)
 
 
 def check_keys(data: dict, cls, where: str = "", error: type[Exception] = ValueError,
@@ -41,10 +86,10 @@ def from_table(cls, data, where: str = "", error: type[Exception] = ValueError, 
     if not isinstance(data, dict):
         raise error(f"{where or 'config'}: expected a table, got {type(data).__name__}")
     check_keys(data, cls, where, error, hidden)
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     values = {}
     for f in dataclasses.fields(cls):
-        name = f"{where}.{f.name}" if where else f.name
+        name = _join(where, f.name)
         if f.name not in data:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 raise error(f"{name}: missing")
@@ -53,23 +98,100 @@ def from_table(cls, data, where: str = "", error: type[Exception] = ValueError, 
     return cls(**values)
 
 
+def check(obj, where: str = "", error: type[Exception] = ValueError) -> None:
+    """Check every field of the dataclass instance `obj` against its annotation; store the converted values."""
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        if f.init:
+            object.__setattr__(obj, f.name, _value(hints[f.name], getattr(obj, f.name), _join(where, f.name), error))
+
+
+def overrides(items: Iterable[str], cls, where: str = "", error: type[Exception] = ValueError) -> dict:
+    """`key=value` items as a nested table over the dataclass `cls`, each value read as its field's type."""
+    table: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise error(f"override {item!r} is not key=value")
+        node, kind, name = table, cls, where
+        *parents, last = key.split(".")
+        for part in parents:
+            kind, name = _field_kind(kind, part, name, error), _join(name, part)
+            if not (dataclasses.is_dataclass(_base(kind)) or _base(kind) is dict):
+                raise error(f"{name}: is not a table (give {name}=VALUE)")
+            node = node.setdefault(part, {})
+        kind, name = _field_kind(kind, last, name, error), _join(name, last)
+        node[last] = _from_text(kind, text, name, error)
+    return table
+
+
+def merge(base: dict, layer: dict) -> dict:
+    """`base` with `layer` over it, nested tables merged key by key."""
+    out = dict(base)
+    for key, value in layer.items():
+        out[key] = merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+# ---- the checks ---------------------------------------------------------------------
+@functools.cache
+def _hints(cls) -> dict:
+    return typing.get_type_hints(cls, include_extras=True)
+
+
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def _base(kind):
+    """The type under Annotated and Optional."""
+    if typing.get_origin(kind) is Annotated:
+        return _base(typing.get_args(kind)[0])
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(kind) if a is not type(None)]
+        return _base(options[0]) if len(options) == 1 else kind
+    return typing.get_origin(kind) or kind
+
+
+def _field_kind(cls, key: str, where: str, error: type[Exception]):
+    """The annotation of field `key` of `cls` (a dataclass); None (anything) inside a plain table."""
+    cls = _base(cls)
+    if not dataclasses.is_dataclass(cls):
+        return None
+    check_keys({key: None}, cls, where, error)
+    return _hints(cls)[key]
+
+
 def _value(kind, value, name: str, error: type[Exception]):
     origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin is Annotated:
+        value = _value(args[0], value, name, error)
+        for rule in kind.__metadata__:
+            rule.check(value, name, error)
+        return value
+    if origin is typing.Literal:
+        if value not in args:
+            raise error(f"{name}: must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return value
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
         options = [a for a in args if a is not type(None)]
+        errors = []
         for option in options:
             try:
                 return _value(option, value, name, error)
-            except error:
-                continue
+            except error as err:
+                errors.append(str(err))
+        if len(options) == 1:
+            raise error(errors[0])
         raise error(f"{name}: expected {' or '.join(_type_name(a) for a in options)}, "
                     f"got {type(value).__name__} {value!r}")
-    if origin is tuple:
+    if origin in (tuple, list):
         if not isinstance(value, (list, tuple)):
-            raise error(f"{name}: expected an array, got {type(value).__name__}")
-        return tuple(_value(args[0], v, f"{name}[{i}]", error) for i, v in enumerate(value))
+            raise error(f"{name}: expected an array, got {type(value).__name__} {value!r}")
+        items = [_value(args[0], v, f"{name}[{i}]", error) for i, v in enumerate(value)] if args else list(value)
+        return origin(items)
     if dataclasses.is_dataclass(kind):
         return value if isinstance(value, kind) else from_table(kind, value, name, error)
     if kind is Path:
@@ -80,11 +202,59 @@ def _value(kind, value, name: str, error: type[Exception]):
         if not math.isfinite(value):
             raise error(f"{name}: must be a finite number, got {value!r}")
         return float(value)
-    if kind is int and isinstance(value, bool) or not isinstance(value, kind):
+    if kind is int and isinstance(value, bool) or not isinstance(value, origin or kind):
         raise error(f"{name}: expected {_type_name(kind)}, got {type(value).__name__} {value!r}")
     return value
 
 
+def _from_text(kind, text: str, name: str, error: type[Exception]):
+    """An override's text as a value of `kind` (checked later by `_value`, which names the field)."""
+    base = _base(kind)
+    if kind is not None and type(None) in typing.get_args(kind) and text.lower() in ("none", "null"):
+        return None
+    if base is bool:
+        lowered = text.lower()
+        if lowered not in ("true", "false"):
+            raise error(f"{name}: expected true or false, got {text!r}")
+        return lowered == "true"
+    if base in (int, float):
+        try:
+            return base(text)
+        except ValueError:
+            raise error(f"{name}: expected {_type_name(base)}, got {text!r}") from None
+    if base in (list, tuple):
+        if text.startswith("["):
+            return _json(text, name, error)
+        item = (typing.get_args(_unannotated(kind)) or (str,))[0]
+        return [_from_text(item, part, f"{name}[{i}]", error) for i, part in enumerate(text.split(","))] if text else []
+    if dataclasses.is_dataclass(base):
+        raise error(f"{name}: is a table; set its fields as {name}.KEY=VALUE")
+    if base in (str, Path, typing.Literal):
+        return text
+    try:  # a plain table's value (anything): JSON where it parses, else the text
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def _unannotated(kind):
+    while typing.get_origin(kind) is Annotated or (typing.get_origin(kind) in (typing.Union, types.UnionType)):
+        kind = typing.get_args(kind)[0]
+    return kind
+
+
+def _json(text: str, name: str, error: type[Exception]):
+    try:
+        return json.loads(text)
+    except ValueError as err:
+        raise error(f"{name}: not a JSON array ({err}): {text!r}") from None
+
+
 def _type_name(kind) -> str:
+    kind = _unannotated(kind)
+    if typing.get_origin(kind) is typing.Literal:
+        return "one of " + ", ".join(map(repr, typing.get_args(kind)))
+    if typing.get_origin(kind) in (list, tuple):
+        return "an array"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false",
             dict: "a table"}.get(kind, getattr(kind, "__name__", str(kind)))

@@ -69,6 +69,75 @@ def test_a_value_of_the_wrong_type_is_named(build, bad, message):
     assert message in str(err.value)
 
 
+def _evader_training(items):
+    pytest.importorskip("torch")
+    from sharkswarm.models.ddpg_evader import make_evader_config
+
+    return make_evader_config(items)
+
+
+def _training_items(items):
+    pytest.importorskip("torch")
+    from sharkswarm.models.magrpo import make_config
+
+    return make_config("tiny", overrides=items)
+
+
+def _runtime_items(items):
+    from sharkswarm.runtime.config import mock_config
+
+    return mock_config(2, items)
+
+
+@pytest.mark.parametrize("build, items, message", [
+    (_training_items, ["lr=abc"], "training config.lr: expected a number, got 'abc'"),
+    (_training_items, ["epochs=two"], "training config.epochs: expected an integer, got 'two'"),
+    (_training_items, ["epochs=0"], "training config.epochs: must be >= 1, got 0"),
+    (_training_items, ["anneal_lr=yes"], "training config.anneal_lr: expected true or false, got 'yes'"),
+    (_training_items, ["advantage=team"], "training config.advantage: must be one of 'env', 'agent', got 'team'"),
+    (_training_items, ["clip=1.5"], "training config.clip: must be > 0 and < 1, got 1.5"),
+    (_training_items, ["policy.window=wide"], "training config.policy.window: expected an integer, got 'wide'"),
+    (_training_items, ["policy=3"], "training config.policy: is a table"),
+    (_training_items, ["lr.x=3"], "training config.lr: is not a table"),
+    (_evader_training, ["gamma=high"], "evader training config.gamma: expected a number, got 'high'"),
+    (_evader_training, ["steps=1.5"], "evader training config.steps: expected an integer, got '1.5'"),
+    (_evader_training, ["tau=0"], "evader training config.tau: must be > 0 and <= 1, got 0.0"),
+    (_runtime_items, ["run.episodes=many"], "run.episodes: expected an integer, got 'many'"),
+    (_runtime_items, ["camera.fps=-5"], "camera.fps: must be > 0, got -5.0"),
+    (_runtime_items, ["safety.geofence=2"], "safety: unknown key(s) ['geofence'] (did you mean 'geofence_m'?)"),
+], ids=lambda v: v if isinstance(v, str) else None)
+def test_a_bad_override_names_the_field_and_the_expected_type(build, items, message):
+    with pytest.raises(ValueError) as err:
+        build(items)
+    assert message in str(err.value)
+
+
+def test_a_list_field_takes_one_name_a_comma_list_or_a_json_array():
+    """`eval_evaders=heuristic` is the one-element list, not its characters."""
+    assert _training_items(["eval_evaders=heuristic"]).eval_evaders == ["heuristic"]
+    assert _training_items(["eval_evaders=heuristic,random"]).eval_evaders == ["heuristic", "random"]
+    assert _training_items(['eval_evaders=["learned"]']).eval_evaders == ["learned"]
+    with pytest.raises(ValueError, match="unknown evader 'heuristc'"):
+        _training_items(["eval_evaders=heuristc"])
+
+
+def test_overrides_reach_nested_and_plain_tables():
+    config = _runtime_items(["run.lockstep_timeout_s=2", "tracker.gate_chi2=20", "safety.max_omega_hz=none"])
+    assert config.run.lockstep_timeout_s == 2.0 and config.tracker_config().gate_chi2 == 20
+    assert config.safety.max_omega_hz is None
+    training = _training_items(["policy.observation=ego-v2", "init_policy=", "seed=7"])
+    assert (training.policy.observation, training.init_policy, training.seed) == ("ego-v2", "", 7)
+
+
+def test_direct_construction_is_checked_by_the_same_scheme():
+    pytest.importorskip("torch")
+    from sharkswarm.models.magrpo import TrainConfig
+
+    with pytest.raises(ValueError, match="training config.lr: must be > 0, got -1"):
+        TrainConfig(lr=-1)
+    assert TrainConfig(policy={"window": 4}).policy.window == 4  # a checkpoint's saved table
+
+
 def test_tables_round_trip_and_nested_tables_are_built():
     from sharkswarm.sim.motion import MotionProfile
     from sharkswarm.sim.world import WorldConfig
