@@ -2,42 +2,122 @@
 
 from __future__ import annotations
 
-import argparse
+import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
+import click
+
+from ..cli import CONTEXT, Group, ListOption, run
 from ..sim.evaders import EVADERS, check_evader
 from ..sim.world import WorldConfig
 from . import evaluate as ev
 from .onnx_policy import SHIPPED_PURSUER
 
-
-def _world_config(args) -> WorldConfig:
-    return WorldConfig(n_pursuers=args.pursuers, horizon=args.horizon)
-
-
-def cmd_eval(args) -> int:
-    config = _world_config(args)
-    result, trials = ev.evaluate(args.pursuer, args.evader, config, episodes=args.episodes, seed=args.seed)
-    print(result.summary())
-    if args.json:
-        ev.write_json(result, args.json)
-    if args.plot:
-        ev.plot_trajectories(trials, config, args.plot, title=result.summary())
-    return 0
+EVADER_HELP = f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx"
+PURSUER_HELP = (f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference), planner:FILE.pt (the planner "
+                "continuing with that policy) or a policy file")
 
 
-def cmd_demo(args) -> int:
-    """One simulated pursuit with the best pursuer available; prints the outcome, writes a PNG."""
-    config = _world_config(args)
-    result, trials = ev.evaluate(args.pursuer, args.evader, config, episodes=1, seed=args.seed)
+def _evader(ctx, param, value):
+    """check_evader as a click callback (one name or a tuple of them)."""
+    try:
+        return tuple(map(check_evader, value)) if isinstance(value, tuple) else check_evader(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from None
+
+
+def _world_options(command):
+    """--evader, --pursuers, --horizon and --seed: the simulated world of one evaluation."""
+    for option in reversed([
+            click.option("--evader", default="heuristic", callback=_evader, help=EVADER_HELP),
+            click.option("--pursuers", type=int, default=2, show_default=True, help="team size, 2–6"),
+            click.option("--horizon", type=int, default=WorldConfig.horizon, show_default=True,
+                         help="control steps per episode"),
+            click.option("--seed", type=int, default=0, show_default=True, help="seed of the trials")]):
+        command = option(command)
+    return command
+
+
+def _training_options(command):
+    """--out, --fresh, --threads, --quiet and the KEY=VALUE overrides of a training command."""
+    for option in reversed([
+            click.option("--fresh", is_flag=True, help="do not resume from OUT/checkpoint.pt"),
+            click.option("--threads", type=int, default=1, show_default=True,
+                         help="torch CPU threads (0: torch's default)"),
+            click.option("--quiet", is_flag=True, help="no progress bar"),
+            click.argument("overrides", nargs=-1, metavar="[KEY=VALUE]...")]):
+        command = option(command)
+    return command
+
+
+@click.group(cls=Group, context_settings=CONTEXT, help=__doc__)
+def cli() -> None:
+    pass
+
+
+@cli.command("eval")
+@click.option("--pursuer", required=True, help=PURSUER_HELP)
+@click.option("--episodes", type=int, default=100, show_default=True, help="seeded trials")
+@click.option("--json", "json_path", help="write the figures as JSON here")
+@click.option("--plot", help="draw a few trials' trajectories to this PNG")
+@_world_options
+def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed) -> None:
+    """Seeded trials: success rate (95 % Wilson CI) and time to capture."""
+    config = WorldConfig(n_pursuers=pursuers, horizon=horizon)
+    result, trials = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
+    click.echo(result.summary())
+    if json_path:
+        ev.write_json(result, json_path)
+    if plot:
+        ev.plot_trajectories(trials, config, plot, title=result.summary())
+
+
+@cli.command("table")
+@click.option("--pursuer", "pursuer_specs", cls=ListOption, default=tuple(ev.HEURISTIC_PURSUERS),
+              help="pursuers, several after one flag (default: the heuristics); as for eval --pursuer")
+@click.option("--evader", "evaders", cls=ListOption, default=tuple(sorted(EVADERS)), callback=_evader,
+              help="evaders, several after one flag (default: every one of sim/evaders.py)")
+@click.option("--teams", cls=ListOption, type=int, default=(2,), help="team sizes, several after one flag")
+@click.option("--episodes", type=int, default=100, show_default=True, help="trials per cell")
+@click.option("--seed", type=int, default=0, show_default=True, help="seed of the trials")
+@click.option("--horizon", type=int, default=WorldConfig.horizon, show_default=True, help="control steps per trial")
+@click.option("--json", "json_path", help="also write every cell's figures to this JSON file")
+def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path) -> None:
+    """Every pursuer against every evader as the markdown table of docs/results.md (95 % Wilson CI)."""
+    click.echo(f"{episodes} seeded trials per cell (seed {seed}), horizon {horizon} steps × {WorldConfig.dt} s")
+    click.echo("| pursuer | N | evader | success | 95 % CI | mean steps (s) to capture |\n|---|---|---|---|---|---|")
+    cells = []
+    for n in teams:
+        config = WorldConfig(n_pursuers=n, horizon=horizon)
+        for pursuer in pursuer_specs:
+            for evader in evaders:
+                r, _ = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
+                cells.append(asdict(r))
+                steps = "–" if r.mean_steps_to_capture is None else \
+                    f"{r.mean_steps_to_capture:.1f} ({r.mean_seconds_to_capture:.1f})"
+                click.echo(f"| {pursuer} | {n} | {evader} | {100 * r.success_rate:.1f} % | "
+                           f"{100 * r.ci_low:.1f}–{100 * r.ci_high:.1f} % | {steps} |")
+    if json_path:
+        Path(json_path).write_text(json.dumps(cells, indent=2) + "\n")
+
+
+@cli.command("demo")
+@click.option("--pursuer", default=str(SHIPPED_PURSUER) if SHIPPED_PURSUER.is_file() else "intercept",
+              help="pursuer policy (default: the best available, the shipped models/policies/pursuer.onnx)")
+@click.option("--out", default="demo.png", show_default=True, help="trajectory PNG")
+@_world_options
+def cmd_demo(pursuer, out, evader, pursuers, horizon, seed) -> None:
+    """One simulated pursuit with the best pursuer available: prints the outcome, writes a PNG."""
+    config = WorldConfig(n_pursuers=pursuers, horizon=horizon)
+    result, trials = ev.evaluate(pursuer, evader, config, episodes=1, seed=seed)
     outcome = (f"captured after {result.mean_seconds_to_capture:.1f} s" if result.successes
                else f"escaped for the whole {config.horizon * config.dt:.0f} s")
-    name = Path(args.pursuer).name
-    print(f"{name} ×{config.n_pursuers} vs {args.evader} evader (seed {args.seed}): {outcome}")
-    ev.plot_trajectories(trials, config, args.out, max_episodes=1, title=f"{name} vs {args.evader}")
-    print(f"trajectory written to {args.out}")
-    return 0
+    name = Path(pursuer).name
+    click.echo(f"{name} ×{config.n_pursuers} vs {evader} evader (seed {seed}): {outcome}")
+    ev.plot_trajectories(trials, config, out, max_episodes=1, title=f"{name} vs {evader}")
+    click.echo(f"trajectory written to {out}")
 
 
 def _training_module(name: str, threads: int = 0):
@@ -56,116 +136,72 @@ def _training_module(name: str, threads: int = 0):
     return module
 
 
-def cmd_train(args) -> int:
-    """MAGRPO training (needs the train extra: torch)."""
-    magrpo = _training_module("magrpo", args.threads)
-    config = magrpo.make_config(args.preset, args.config, args.overrides)
-    figures = magrpo.train(config, args.out, resume=not args.fresh, progress=not args.quiet)
-    print(f"trained {figures['updates']} updates in {figures['wall_s']:.0f} s; policy: {args.out}/policy.pt, "
-          f"best: {args.out}/best.pt, log: {args.out}/log.csv, curves: {args.out}/curves.png")
-    return 0
+@cli.command("train")
+@click.option("--preset", default="default", show_default=True, help="paper, default, scratch or tiny")
+@click.option("--config", "config_file", help="JSON or TOML file of config keys (applied over the preset)")
+@click.option("--out", required=True, help="run folder: log.csv, curves.png, checkpoint.pt, policy.pt")
+@_training_options
+def cmd_train(preset, config_file, out, fresh, threads, quiet, overrides) -> None:
+    """Train the M²GRPO pursuers (MAGRPO, Mamba policy; needs the train extra).
+
+    OVERRIDES are config keys over the preset and the file, e.g. advantage=agent policy.window=8."""
+    magrpo = _training_module("magrpo", threads)
+    config = magrpo.make_config(preset, config_file, list(overrides))
+    figures = magrpo.train(config, out, resume=not fresh, progress=not quiet)
+    click.echo(f"trained {figures['updates']} updates in {figures['wall_s']:.0f} s; policy: {out}/policy.pt, "
+               f"best: {out}/best.pt, log: {out}/log.csv, curves: {out}/curves.png")
 
 
-def cmd_export(args) -> int:
-    """The policy as a recurrent ONNX step graph with its model card (needs the train extra)."""
-    card = _training_module("export").export_policy(args.checkpoint, args.out, pursuer_index=args.pursuer_index,
-                         eval_episodes=args.eval_episodes, seed=args.seed)
-    print(f"exported {card.variant} {card.role} policy to {args.out} (team sizes {card.team_sizes}, "
-          f"dt {card.dt} s, history L = {card.history_length})")
+@cli.command("export")
+@click.argument("checkpoint")
+@click.option("--out", required=True, help="the .onnx file to write")
+@click.option("--pursuer-index", type=int, default=0, show_default=True, help="which network of a per-pursuer policy")
+@click.option("--eval-episodes", type=int, default=100, show_default=True,
+              help="trials per evader measured on the exported graph for the model card (0: none)")
+@click.option("--seed", type=int, default=0, show_default=True, help="seed of the model card's trials")
+def cmd_export(checkpoint, out, pursuer_index, eval_episodes, seed) -> None:
+    """Export CHECKPOINT (a policy file or training checkpoint, .pt) as a recurrent ONNX step graph with
+    its model card (needs the train extra)."""
+    card = _training_module("export").export_policy(checkpoint, out, pursuer_index=pursuer_index,
+                                                    eval_episodes=eval_episodes, seed=seed)
+    click.echo(f"exported {card.variant} {card.role} policy to {out} (team sizes {card.team_sizes}, "
+               f"dt {card.dt} s, history L = {card.history_length})")
     for evader, figures in card.evaluation.items():
-        print(f"  vs {evader} evader: success {100 * figures['success_rate']:.0f} % "
-              f"(95 % CI {100 * figures['ci_low']:.0f}–{100 * figures['ci_high']:.0f} %) "
-              f"over {figures['episodes']} trials")
-    return 0
+        click.echo(f"  vs {evader} evader: success {100 * figures['success_rate']:.0f} % "
+                   f"(95 % CI {100 * figures['ci_low']:.0f}–{100 * figures['ci_high']:.0f} %) "
+                   f"over {figures['episodes']} trials")
 
 
-def cmd_train_evader(args) -> int:
-    """DDPG training of the learned evader (needs the train extra: torch)."""
-    ddpg_evader = _training_module("ddpg_evader", args.threads)
-    config = ddpg_evader.make_evader_config(args.overrides)
-    figures = ddpg_evader.train_evader(config, args.out, resume=not args.fresh, progress=not args.quiet)
-    print(f"trained {figures['steps']} steps in {figures['wall_s']:.0f} s; best mean capture rate "
-          f"{100 * figures['best_capture_rate']:.1f} %; evader: {args.out}/best.pt, log: {args.out}/log.csv")
-    return 0
+@cli.command("train-evader")
+@click.option("--out", required=True, help="run folder: log.csv, checkpoint.pt, evader.pt, best.pt")
+@_training_options
+def cmd_train_evader(out, fresh, threads, quiet, overrides) -> None:
+    """Train the learned evader (DDPG) against frozen pursuers (needs the train extra).
+
+    OVERRIDES are config keys over the defaults, e.g. pursuers=intercept+runs/x/best.pt steps=4000."""
+    ddpg_evader = _training_module("ddpg_evader", threads)
+    config = ddpg_evader.make_evader_config(list(overrides))
+    figures = ddpg_evader.train_evader(config, out, resume=not fresh, progress=not quiet)
+    click.echo(f"trained {figures['steps']} steps in {figures['wall_s']:.0f} s; best mean capture rate "
+               f"{100 * figures['best_capture_rate']:.1f} %; evader: {out}/best.pt, log: {out}/log.csv")
 
 
-def cmd_export_evader(args) -> int:
-    """The learned evader as an ONNX graph with its model card (needs the train extra)."""
-    card = _training_module("ddpg_evader").export_evader(args.evader_file, args.out, eval_episodes=args.eval_episodes, seed=args.seed)
-    print(f"exported the learned evader to {args.out}")
+@cli.command("export-evader")
+@click.argument("evader_file")
+@click.option("--out", required=True, help="the .onnx file to write")
+@click.option("--eval-episodes", type=int, default=200, show_default=True,
+              help="trials per heuristic pursuer measured on the exported graph for the card (0: none)")
+@click.option("--seed", type=int, default=0, show_default=True, help="seed of the model card's trials")
+def cmd_export_evader(evader_file, out, eval_episodes, seed) -> None:
+    """Export EVADER_FILE (a .pt from train-evader) as an ONNX graph with its model card (needs the train extra)."""
+    card = _training_module("ddpg_evader").export_evader(evader_file, out, eval_episodes=eval_episodes, seed=seed)
+    click.echo(f"exported the learned evader to {out}")
     for pursuer, rate in card.evaluation.get("capture_rate", {}).items():
-        print(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")
-    return 0
-
-
-def _add_world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--evader", default="heuristic", type=check_evader,
-                   help=f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx")
-    p.add_argument("--pursuers", type=int, default=2, help="team size, 2–6")
-    p.add_argument("--horizon", type=int, default=WorldConfig.horizon, help="control steps per episode")
-    p.add_argument("--seed", type=int, default=0)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="shark-policy", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("eval", help="seeded trials: success rate (95 %% Wilson CI) and time to capture")
-    p.add_argument("--pursuer", required=True, help=f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference), "
-                   "planner:FILE.pt (the planner continuing with that policy) or a policy file")
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--json", help="write the figures as JSON here")
-    p.add_argument("--plot", help="draw a few trials' trajectories to this PNG")
-    _add_world_args(p)
-    p.set_defaults(func=cmd_eval)
-    p = sub.add_parser("demo", help="one simulated pursuit, printed and drawn")
-    p.add_argument("--pursuer", default=str(SHIPPED_PURSUER) if SHIPPED_PURSUER.is_file() else "intercept",
-                   help="pursuer policy (default: the best available, the shipped models/policies/pursuer.onnx)")
-    p.add_argument("--out", default="demo.png", help="trajectory PNG")
-    _add_world_args(p)
-    p.set_defaults(func=cmd_demo)
-    p = sub.add_parser("train", help="train the M²GRPO pursuers (MAGRPO, Mamba policy)")
-    p.add_argument("--preset", default="default", help="paper, default or tiny")
-    p.add_argument("--config", help="JSON or TOML file of config keys (applied over the preset)")
-    p.add_argument("--out", required=True, help="run folder: log.csv, curves.png, checkpoint.pt, policy.pt")
-    p.add_argument("--fresh", action="store_true", help="do not resume from OUT/checkpoint.pt")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch's default)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides, e.g. advantage=agent "
-                   "policy.window=8")
-    p.set_defaults(func=cmd_train)
-    p = sub.add_parser("export", help="export a policy as a recurrent ONNX step graph with a model card")
-    p.add_argument("checkpoint", help="policy file or training checkpoint (.pt)")
-    p.add_argument("--out", required=True, help="the .onnx file to write")
-    p.add_argument("--pursuer-index", type=int, default=0, help="which network of a per-pursuer policy")
-    p.add_argument("--eval-episodes", type=int, default=100,
-                   help="trials per evader measured on the exported graph for the model card (0: none)")
-    p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=cmd_export)
-    p = sub.add_parser("train-evader", help="train the learned evader (DDPG) against frozen pursuers")
-    p.add_argument("--out", required=True, help="run folder: log.csv, checkpoint.pt, evader.pt, best.pt")
-    p.add_argument("--fresh", action="store_true", help="do not resume from OUT/checkpoint.pt")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch's default)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
-                   help="config overrides, e.g. pursuers=intercept+runs/x/best.pt steps=4000")
-    p.set_defaults(func=cmd_train_evader)
-    p = sub.add_parser("export-evader", help="export a learned evader as an ONNX graph with a model card")
-    p.add_argument("evader_file", help="evader file (.pt from train-evader)")
-    p.add_argument("--out", required=True, help="the .onnx file to write")
-    p.add_argument("--eval-episodes", type=int, default=200,
-                   help="trials per heuristic pursuer measured on the exported graph for the card (0: none)")
-    p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=cmd_export_evader)
-    return parser
+        click.echo(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"shark-policy: error: {err}", file=sys.stderr)
-        return 2
+    return run(cli, argv, "shark-policy", (ValueError, FileNotFoundError))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@
     shark-runtime calibrate pool --video FILE [--intrinsics FILE] --out FILE
     shark-runtime track --video FILE --calibration FILE --tracks-out tracks.csv [--annotated-out out.mp4]
     shark-runtime run (--mock | --config pool.toml) [--episodes N] [--out RUNDIR] [--realtime] [--foxglove [HOST:PORT]]
-    shark-runtime check pool.toml
+                      [--set SECTION.KEY=VALUE ...]
+    shark-runtime node (supervisor | tracker | agent --robot ID | radio) --config pool.toml
+    shark-runtime check --config pool.toml [--set SECTION.KEY=VALUE ...]
     shark-runtime replay RUNDIR [--speed X | --fast] [--start S] [--check]
     shark-runtime recover RUNDIR
     shark-runtime plot RUNDIR / render RUNDIR
@@ -20,77 +22,159 @@ is the guide.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import sys
+
+import click
 
 from sharkswarm.calibration import Calibration, CalibrationError
 from sharkswarm.calibration.intrinsics import calibrate_intrinsics
 from sharkswarm.calibration.pool import (CHECK_FRAMES, DEFAULT_CHECK_ERROR_PX, DEFAULT_MAX_ERROR_PX,
                                          DEFAULT_SEARCH_FRAMES, calibrate_pool, check_calibration)
+from sharkswarm.cli import CONTEXT, Group, ListOption, run as run_group
 from sharkswarm.vision.frames import FrameSourceError, open_source
 from sharkswarm.vision.track_video import track_video
 
 
-def _calibrate_intrinsics(args) -> None:
-    with open_source(args.images) as source:
-        frames = (f for f in source if f.index % args.every == 0)
-        calibration = calibrate_intrinsics(frames)
-    calibration.save(args.out)
+
+CONFIG_HELP = "pool TOML file (docs/runtime.md)"
+SET_HELP = "override one config field, e.g. --set run.lockstep_timeout_s=2 (repeatable)"
+
+
+def _version(ctx: click.Context, param, value: bool) -> None:
+    """--version: the package version and the code's `git describe` (asked only when given)."""
+    if not value or ctx.resilient_parsing:
+        return
+    from sharkswarm import __version__
+    from sharkswarm.version import code_version
+
+    click.echo(f"shark-runtime {__version__} (code {code_version()})")
+    ctx.exit()
+
+
+def _number(positive: bool):
+    """A click callback: the option's value is a finite number, > 0 (`positive`) or >= 0."""
+    def callback(ctx, param, value: float | None) -> float | None:
+        if value is not None and not math.isfinite(value):
+            raise click.BadParameter(f"must be finite, got {value}")
+        if value is not None and (value <= 0 if positive else value < 0):
+            raise click.BadParameter(f"must be {'>' if positive else '>='} 0, got {value:g}")
+        return value
+    return callback
+
+
+@click.group(cls=Group, context_settings=CONTEXT)
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_version,
+              help="print the version (package and code) and exit")
+def cli() -> None:
+    """sharkswarm pool runtime"""
+
+
+@cli.group("calibrate")
+def calibrate() -> None:
+    """Camera intrinsics and the pool mapping."""
+
+
+@calibrate.command("intrinsics")
+@click.option("--images", required=True, help="folder of images or a video file")
+@click.option("--out", required=True, help="calibration file to write (.json or .toml)")
+@click.option("--every", type=int, default=1, show_default=True, help="use every N-th frame")
+def calibrate_intrinsics_command(images, out, every) -> None:
+    """Intrinsics from ChArUco board images or a video."""
+    with open_source(images) as source:
+        calibration = calibrate_intrinsics(f for f in source if f.index % every == 0)
+    calibration.save(out)
     i = calibration.intrinsics
-    print(f"intrinsics from {i.n_views} views: RMS reprojection error {i.rms_error_px:.3f} px → {args.out}")
+    print(f"intrinsics from {i.n_views} views: RMS reprojection error {i.rms_error_px:.3f} px → {out}")
 
 
-def _calibrate_pool(args) -> None:
-    intrinsics = Calibration.load(args.intrinsics) if args.intrinsics else None
+@calibrate.command("pool")
+@click.option("--video", required=True, help="video (or image folder) of the pool with the reference markers")
+@click.option("--intrinsics", "intrinsics_file", help="calibration file with the camera's intrinsics")
+@click.option("--out", required=True, help="calibration file to write (.json or .toml)")
+@click.option("--frames", type=int, default=10, show_default=True, help="first frames to average")
+@click.option("--search-frames", type=int, default=DEFAULT_SEARCH_FRAMES, show_default=True,
+              help="frames to search for a reference marker hidden in the first ones")
+@click.option("--max-error-px", type=float, default=DEFAULT_MAX_ERROR_PX, show_default=True,
+              help="refuse above this per-marker RMS error (px)")
+def calibrate_pool_command(video, intrinsics_file, out, frames, search_frames, max_error_px) -> None:
+    """Image → pool mapping from reference markers 40–43."""
+    intrinsics = Calibration.load(intrinsics_file) if intrinsics_file else None
     if intrinsics is not None and intrinsics.intrinsics is None:
-        raise CalibrationError(f"{args.intrinsics} holds no intrinsics")
-    with open_source(args.video) as source:
+        raise CalibrationError(f"{intrinsics_file} holds no intrinsics")
+    with open_source(video) as source:
         calibration = calibrate_pool(source, intrinsics=intrinsics.intrinsics if intrinsics else None,
-                                     n_frames=args.frames, max_error_px=args.max_error_px,
-                                     search_frames=args.search_frames,
+                                     n_frames=frames, max_error_px=max_error_px, search_frames=search_frames,
                                      image_size=intrinsics.image_size if intrinsics else None)
-    calibration.save(args.out)
+    calibration.save(out)
     p = calibration.pool
     print(f"pool mapping: RMS error {p.rms_error_px:.3f} px ({1000 * p.rms_error_m:.1f} mm), per marker "
-          + ", ".join(f"{m}: {e:.2f} px" for m, e in p.marker_errors_px.items()) + f" → {args.out}")
+          + ", ".join(f"{m}: {e:.2f} px" for m, e in p.marker_errors_px.items()) + f" → {out}")
 
 
-def _track(args) -> None:
+@cli.command("track")
+@click.option("--video", required=True, help="video file (or image folder) of the pool")
+@click.option("--calibration", "calibration_file", required=True, help="calibration file (calibrate pool)")
+@click.option("--tracks-out", required=True, help="CSV of the tracks to write")
+@click.option("--robots", cls=ListOption, type=int, help="robot ids in the video, several after one flag (marker "
+              "id = robot id; default 0–6): the full frame is searched while one of them has no track")
+@click.option("--max-calibration-error-px", type=float, default=DEFAULT_CHECK_ERROR_PX, show_default=True,
+              help="refuse the video when its reference markers are further (RMS px) from where the "
+                   "calibration puts them (0: no check)")
+@click.option("--annotated-out", help="annotated video to write (optional)")
+def track_command(video, calibration_file, tracks_out, robots, max_calibration_error_px, annotated_out) -> None:
+    """Track robots in a video into a CSV."""
     from sharkswarm.vision.markers import MarkerConfig
 
-    calibration = Calibration.load(args.calibration)
-    markers = MarkerConfig(robot_of_marker={i: i for i in args.robots}) if args.robots else MarkerConfig()
+    calibration = Calibration.load(calibration_file)
+    markers = MarkerConfig(robot_of_marker={i: i for i in robots}) if robots else MarkerConfig()
 
     def check(frames):
-        check_calibration(frames, calibration, markers, max_error_px=args.max_calibration_error_px,
-                          what=f"video {args.video} (calibration {args.calibration})")
-    with open_source(args.video) as source:
-        tracker = track_video(source, calibration, args.tracks_out, args.annotated_out, markers=markers,
-                              check=None if args.max_calibration_error_px <= 0 else (CHECK_FRAMES, check))
+        check_calibration(frames, calibration, markers, max_error_px=max_calibration_error_px,
+                          what=f"video {video} (calibration {calibration_file})")
+    with open_source(video) as source:
+        tracker = track_video(source, calibration, tracks_out, annotated_out, markers=markers,
+                              check=None if max_calibration_error_px <= 0 else (CHECK_FRAMES, check))
     s = tracker.stats
     unknown = ", ".join(f"{m}: {n}" for m, n in sorted(s.unknown_markers.items())) or "none"
     print(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate "
-          f"({s.reacquired} tracks re-acquired), "
-          f"unknown marker ids (sightings): {unknown} → {args.tracks_out}")
+          f"({s.reacquired} tracks re-acquired), unknown marker ids (sightings): {unknown} → {tracks_out}")
 
 
-def _config(args):
+def _config(config_file, mock, pursuers, policy, evader, seed, overrides):
+    """The pool config of `run`: the file, or the embedded mock pool with its flags; --set over either."""
     from .config import ConfigError, load_config, mock_config
 
-    policy = {k: v for k, v in (("pursuer", args.policy), ("evader", args.evader)) if v}
-    overrides = {"policy": policy} if policy else {}
-    if args.config:
-        if overrides:
+    chosen = {k: v for k, v in (("pursuer", policy), ("evader", evader)) if v}
+    if config_file:
+        if chosen:
             raise ConfigError("--policy/--evader apply to --mock without a config; set [policy] in the file")
-        return load_config(args.config)
-    if not args.mock:
+        return load_config(config_file, overrides)
+    if not mock:
         raise ConfigError("give --mock or --config pool.toml")
-    return mock_config(args.pursuers, run={"seed": args.seed}, **overrides)
+    return mock_config(pursuers, overrides, run={"seed": seed}, **({"policy": chosen} if chosen else {}))
 
 
-def _run(args) -> None:
+@cli.command("run")
+@click.option("--config", "config_file", help=CONFIG_HELP)
+@click.option("--mock", is_flag=True, help="the embedded mock pool: mock camera, radio and world")
+@click.option("--pursuers", type=int, default=2, show_default=True, help="--mock: pursuers (plus the evader)")
+@click.option("--policy", help="--mock: pursuer ONNX graph (default: the shipped one)")
+@click.option("--evader", help="--mock: the evader's policy: heuristic, random, learned (the shipped DDPG evader) "
+              "or learned:FILE.onnx")
+@click.option("--seed", type=int, default=0, show_default=True, help="--mock: seed of episode 0 (episode k: seed + k)")
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE", help=SET_HELP)
+@click.option("--episodes", type=int, help="--mock: episodes (default: the config's run.episodes, 3)")
+@click.option("--out", help="run folder to write (config, results, bus.mcap, camera video)")
+@click.option("--realtime", is_flag=True, help="pace the mock pool (or a recorded camera video) to the wall clock")
+@click.option("--without-radio", is_flag=True, help="--config: run even if the radio port does not open (the "
+              "trial is marked as having no radio link)")
+@click.option("--foxglove", is_flag=False, flag_value="", default=None, metavar="[HOST:PORT]",
+              help="serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765)")
+def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, episodes, out, realtime,
+                without_radio, foxglove) -> None:
+    """Run the swarm: a trial in the pool (--config) or mock episodes (--mock)."""
     import signal
     from pathlib import Path
 
@@ -98,22 +182,22 @@ def _run(args) -> None:
     from .security import rejections
     from .status import EstopKeys, StatusBoard, StatusDisplay
 
-    config = _config(args)
-    realtime = args.realtime or config.run.realtime
+    config = _config(config_file, mock, pursuers, policy, evader, seed, overrides)
+    realtime = realtime or config.run.realtime
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, realtime=realtime))
-    out = Path(args.out) if args.out else None
+    out = Path(out) if out else None
     display: StatusDisplay | None = None
 
     def say(text: str) -> None:
         (display.print if display is not None else print)(text)
 
-    if args.foxglove is not None:
+    if foxglove is not None:
         from .foxglove import parse_address
 
-        foxglove_address = parse_address(args.foxglove)  # a bad address fails before anything starts
-    run = Run(config, out, print_fn=say, without_radio=args.without_radio)
+        foxglove_address = parse_address(foxglove)  # a bad address fails before anything starts
+    run = Run(config, out, print_fn=say, without_radio=without_radio)
     session, supervisor = run.session, run.session.supervisor.supervisor
-    if args.foxglove is not None:
+    if foxglove is not None:
         try:
             live = session.serve_foxglove(*foxglove_address)
         except Exception:
@@ -139,7 +223,7 @@ def _run(args) -> None:
     previous = signal.signal(signal.SIGINT, lambda signum, frame: estop("Ctrl-C"))
     try:
         with EstopKeys(estop):
-            run.run(args.episodes or config.run.episodes if config.is_mock else 1)  # the real pool: one trial
+            run.run(episodes or config.run.episodes if config.is_mock else 1)  # the real pool: one trial
     finally:
         signal.signal(signal.SIGINT, previous)
         display.stop()
@@ -154,13 +238,41 @@ def _run(args) -> None:
         print(f"run folder: {out}")
 
 
-def _check(args) -> None:
+@cli.command("node")
+@click.argument("kind", type=click.Choice(["supervisor", "tracker", "agent", "radio"]))
+@click.option("--config", "config_file", required=True, help=CONFIG_HELP)
+@click.option("--robot", type=int, help="agent: the robot id")
+@click.option("--without-radio", is_flag=True, help="radio: run even if the port does not open")
+def node_command(kind, config_file, robot, without_radio) -> None:
+    """Run one node alone: a run split across computers (docs/runtime.md). KIND supervisor is the bus
+    router and runs the episodes; the others connect to it.
+
+    Once the node has stopped cleanly (every robot stopped, bus and port closed) the process ends at
+    once: interpreter finalization (Zenoh's runtime, onnxruntime) can take longer than the second a
+    node has to exit after SIGINT."""
+    import os
+
+    from .config import load_config
+    from .standalone import run_node
+
+    run_node(kind, load_config(config_file), robot, without_radio=without_radio,
+             print_fn=lambda text: print(text, flush=True))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+@cli.command("check")
+@click.option("--config", "config_file", required=True, help=CONFIG_HELP)
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE", help=SET_HELP)
+def check_command(config_file, overrides) -> None:
+    """Validate a config, its files and devices, and the model card against it."""
     from .agents import load_checked_policy
     from .config import ConfigError, check_devices, load_config
     from .live import check_camera_calibration
     from .tracking import load_calibration
 
-    config = load_config(args.config)
+    config = load_config(config_file, overrides)
     try:
         policy = load_checked_policy(config)
         check_devices(config)
@@ -168,42 +280,39 @@ def _check(args) -> None:
         if not config.is_mock:
             check_camera_calibration(config)  # the reference markers where the calibration puts them
     except (ConfigError, CalibrationError) as err:
-        raise ConfigError(f"{args.config}: {err}") from None
-    print(f"{args.config}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
+        raise ConfigError(f"{config_file}: {err}") from None
+    print(f"{config_file}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
           f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
 
 
-def _node(args) -> None:
-    """Run one node; once it has stopped cleanly (every robot stopped, bus and port closed) the process
-    ends at once: interpreter finalization (Zenoh's runtime, onnxruntime) took 0.2–1.4 s on the loaded
-    2-core machine, past the second a node has to exit after SIGINT."""
-    import os
-
-    from .config import load_config
-    from .standalone import run_node
-
-    run_node(args.kind, load_config(args.config), args.robot, without_radio=args.without_radio,
-             print_fn=lambda text: print(text, flush=True))
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
-
-
-def _replay(args) -> int:
+@cli.command("replay")
+@click.argument("run_dir")
+@click.option("--speed", type=float, callback=_number(positive=True),
+              help="X × the recorded rate (a positive number)")
+@click.option("--fast", is_flag=True, help="as fast as possible (default)")
+@click.option("--start", type=float, default=0.0, callback=_number(positive=False),
+              help="seek: begin with the episode holding this camera time (s) and pace from it")
+@click.option("--check", is_flag=True, help="exit 1 on a damaged recording or the first differing command")
+def replay_command(run_dir, speed, fast, start, check) -> int:
+    """Recorded frames of RUN_DIR (written by `run --out`) through tracker and agents; compare the commands."""
     from .replay import replay
 
-    speed = None if args.fast or args.speed is None else args.speed
-    report = replay(args.run_dir, speed=speed, start_s=args.start, check=args.check)
+    if fast and speed is not None:
+        raise click.UsageError("--speed and --fast exclude each other")
+    report = replay(run_dir, speed=speed, start_s=start, check=check)
     print(report.text())
-    return 1 if args.check and not report.identical else 0
+    return 1 if check and not report.identical else 0
 
 
-def _recover(args) -> None:
+@cli.command("recover")
+@click.argument("run_dir")
+def recover_command(run_dir) -> None:
+    """Rewrite a killed run's RUN_DIR/bus.mcap as a complete MCAP."""
     from pathlib import Path
 
     from .recording import BUS_FILE, recover
 
-    path = Path(args.run_dir) / BUS_FILE
+    path = Path(run_dir) / BUS_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no recording in this run folder")
     done = recover(path)
@@ -211,204 +320,75 @@ def _recover(args) -> None:
           f"{path}: rewritten with the {done[0]} messages before the cut; the cut file is kept as {done[1].name}")
 
 
-def _plot(args) -> None:
+@cli.command("plot")
+@click.argument("run_dir")
+@click.option("--out", help="file to write (default RUN_DIR/plot.png)")
+def plot_command(run_dir, out) -> None:
+    """Tracked positions, x(t), y(t) and pursuer–evader distances of RUN_DIR (the paper's Figs. 8–9)."""
     from .plots import plot
 
-    print(f"→ {plot(args.run_dir, args.out)}")
+    print(f"→ {plot(run_dir, out)}")
 
 
-def _render(args) -> None:
+@cli.command("render")
+@click.argument("run_dir")
+@click.option("--out", help="file to write (default RUN_DIR/render.mp4)")
+def render_command(run_dir, out) -> None:
+    """Annotated video of RUN_DIR: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)."""
     from .plots import render
 
-    print(f"→ {render(args.run_dir, args.out)}")
+    print(f"→ {render(run_dir, out)}")
 
 
-def _bench(args) -> None:
+@cli.command("bench")
+@click.option("--pursuers", type=int, default=6, show_default=True, help="pursuers in the mock pool")
+@click.option("--frames", type=int, default=300, show_default=True, help="camera frames to time")
+@click.option("--policy", help="pursuer ONNX graph (default: the shipped one)")
+def bench_command(pursuers, frames, policy) -> None:
+    """End-to-end latency p50/p99."""
     from .bench import bench, report
 
-    print(report(bench(args.pursuers, args.frames, policy=args.policy or "")))
+    print(report(bench(pursuers, frames, policy=policy or "")))
 
 
-def _keys_init(args) -> None:
+@cli.group("keys")
+def keys() -> None:
+    """RF link keys (docs/rf-protocol.md, "Keys")."""
+
+
+@keys.command("init")
+@click.option("--config", "config_file", required=True, help=CONFIG_HELP)
+@click.option("--force", is_flag=True, help="replace existing keys (reload every robot)")
+def keys_init_command(config_file, force) -> None:
+    """Fresh per-robot keys into the config's radio.keys folder."""
     from .config import load_config
     from .security import keys_init
 
-    paths = keys_init(load_config(args.config), force=args.force)
+    paths = keys_init(load_config(config_file), force=force)
     print(f"RF keys for {len(paths)} robots → {paths[0].parent} (load robot-<id>.key into robot <id>'s firmware; "
           "keep the folder on the pool computer only)")
 
 
-def _secure_init(args) -> None:
+@cli.group("secure")
+def secure() -> None:
+    """Bus certificates and access control (docs/comms.md)."""
+
+
+@secure.command("init")
+@click.option("--config", "config_file", required=True, help=CONFIG_HELP)
+@click.option("--out", help="folder (default: the config's bus.security_dir)")
+def secure_init_command(config_file, out) -> None:
+    """CA, one certificate per node and the ACL from the pool config."""
     from .config import load_config
     from .security import secure_init
 
-    out = secure_init(load_config(args.config), args.out)
-    print(f"bus CA, node certificates and ACL → {out} (docs/comms.md, \"Securing the bus\")")
-
-
-def _add_config_args(p, episodes: bool = False) -> None:
-    p.add_argument("--config", help="pool TOML file (docs/runtime.md)")
-    p.add_argument("--mock", action="store_true", help="the embedded mock pool: mock camera, radio and world")
-    p.add_argument("--pursuers", type=int, default=2, help="--mock: pursuers (default 2, plus the evader)")
-    p.add_argument("--policy", help="--mock: pursuer ONNX graph (default: the shipped one)")
-    p.add_argument("--evader", help="--mock: the evader's policy: heuristic, random, learned (the shipped "
-                   "DDPG evader) or learned:FILE.onnx")
-    p.add_argument("--seed", type=int, default=0, help="--mock: seed of episode 0 (episode k: seed + k)")
-
-
-class _Version(argparse.Action):
-    """--version: the package version and the code's `git describe` (asked only when given)."""
-
-    def __init__(self, option_strings, dest, help=None):
-        super().__init__(option_strings, dest, nargs=0, help=help)
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        from sharkswarm import __version__
-        from sharkswarm.version import code_version
-
-        print(f"shark-runtime {__version__} (code {code_version()})")
-        parser.exit()
-
-
-def _positive(text: str) -> float:
-    value = _number(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    value = _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="shark-runtime", description="sharkswarm pool runtime")
-    parser.add_argument("--version", action=_Version, help="print the version (package and code) and exit")
-    commands = parser.add_subparsers(dest="command", required=True)
-
-    calibrate = commands.add_parser("calibrate", help="camera intrinsics and the pool mapping")
-    kinds = calibrate.add_subparsers(dest="kind", required=True)
-    p = kinds.add_parser("intrinsics", help="intrinsics from ChArUco board images or a video")
-    p.add_argument("--images", required=True, help="folder of images or a video file")
-    p.add_argument("--out", required=True, help="calibration file to write (.json or .toml)")
-    p.add_argument("--every", type=int, default=1, help="use every N-th frame (default 1)")
-    p.set_defaults(func=_calibrate_intrinsics)
-    p = kinds.add_parser("pool", help="image → pool mapping from reference markers 40–43")
-    p.add_argument("--video", required=True, help="video (or image folder) of the pool with the reference markers")
-    p.add_argument("--intrinsics", help="calibration file with the camera's intrinsics")
-    p.add_argument("--out", required=True, help="calibration file to write (.json or .toml)")
-    p.add_argument("--frames", type=int, default=10, help="first frames to average (default 10)")
-    p.add_argument("--search-frames", type=int, default=DEFAULT_SEARCH_FRAMES,
-                   help=f"frames to search for a reference marker hidden in the first ones (default {DEFAULT_SEARCH_FRAMES})")
-    p.add_argument("--max-error-px", type=float, default=DEFAULT_MAX_ERROR_PX,
-                   help=f"refuse above this per-marker RMS error (default {DEFAULT_MAX_ERROR_PX} px)")
-    p.set_defaults(func=_calibrate_pool)
-
-    p = commands.add_parser("track", help="track robots in a video into a CSV")
-    p.add_argument("--video", required=True, help="video file (or image folder) of the pool")
-    p.add_argument("--calibration", required=True, help="calibration file (calibrate pool)")
-    p.add_argument("--tracks-out", required=True, help="CSV of the tracks to write")
-    p.add_argument("--robots", type=int, nargs="+", help="robot ids in the video (marker id = robot id; "
-                   "default 0–6): the full frame is searched while one of them has no track")
-    p.add_argument("--max-calibration-error-px", type=float, default=DEFAULT_CHECK_ERROR_PX,
-                   help="refuse the video when its reference markers are further (RMS px) from where the "
-                        f"calibration puts them (default {DEFAULT_CHECK_ERROR_PX}; 0: no check)")
-    p.add_argument("--annotated-out", help="annotated video to write (optional)")
-    p.set_defaults(func=_track)
-
-    p = commands.add_parser("run", help="run the swarm: a trial in the pool (--config) or mock episodes (--mock)")
-    _add_config_args(p)
-    p.add_argument("--episodes", type=int, help="--mock: episodes (default: the config's run.episodes, 3)")
-    p.add_argument("--out", help="run folder to write (config, results, bus.mcap, camera video)")
-    p.add_argument("--realtime", action="store_true",
-                   help="pace the mock pool (or a recorded camera video) to the wall clock")
-    p.add_argument("--without-radio", action="store_true",
-                   help="--config: run even if the radio port does not open (the trial is marked as "
-                        "having no radio link)")
-    p.add_argument("--foxglove", nargs="?", const="", metavar="HOST:PORT",
-                   help="serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765)")
-    p.set_defaults(func=_run)
-
-    p = commands.add_parser("node", help="run one node alone: a run split across computers (docs/runtime.md)")
-    p.add_argument("kind", choices=["supervisor", "tracker", "agent", "radio"],
-                   help="supervisor: the bus router, runs the episodes; the others connect to it")
-    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
-    p.add_argument("--robot", type=int, help="agent: the robot id")
-    p.add_argument("--without-radio", action="store_true", help="radio: run even if the port does not open")
-    p.set_defaults(func=_node)
-
-    p = commands.add_parser("check", help="validate a config, its files and devices, and the model card against it")
-    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
-    p.set_defaults(func=_check)
-
-    p = commands.add_parser("replay", help="recorded frames through tracker and agents; compare the commands")
-    p.add_argument("run_dir", help="run folder written by `run --out`")
-    speed = p.add_mutually_exclusive_group()
-    speed.add_argument("--speed", type=_positive, help="X × the recorded rate (a positive number)")
-    speed.add_argument("--fast", action="store_true", help="as fast as possible (default)")
-    p.add_argument("--start", type=_non_negative, default=0.0,
-                   help="seek: begin with the episode holding this camera time (s) and pace from it")
-    p.add_argument("--check", action="store_true",
-                   help="exit 1 on a damaged recording or the first differing command")
-    p.set_defaults(func=_replay)
-
-    p = commands.add_parser("recover", help="rewrite a killed run's bus.mcap as a complete MCAP")
-    p.add_argument("run_dir", help="the killed run's folder")
-    p.set_defaults(func=_recover)
-
-    for name, func, what, default in (
-            ("plot", _plot, "tracked positions, x(t), y(t) and pursuer–evader distances (the paper's Figs. 8–9)",
-             "RUNDIR/plot.png"),
-            ("render", _render, "annotated video: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)",
-             "RUNDIR/render.mp4")):
-        p = commands.add_parser(name, help=what)
-        p.add_argument("run_dir", help="run folder written by `run --out`")
-        p.add_argument("--out", help=f"file to write (default {default})")
-        p.set_defaults(func=func)
-
-    p = commands.add_parser("bench", help="end-to-end latency p50/p99")
-    p.add_argument("--pursuers", type=int, default=6, help="pursuers in the mock pool (default 6)")
-    p.add_argument("--frames", type=int, default=300, help="camera frames to time (default 300)")
-    p.add_argument("--policy", help="pursuer ONNX graph (default: the shipped one)")
-    p.set_defaults(func=_bench)
-
-    p = commands.add_parser("keys", help="RF link keys (docs/rf-protocol.md, \"Keys\")")
-    keys = p.add_subparsers(dest="action", required=True)
-    p = keys.add_parser("init", help="fresh per-robot keys into the config's radio.keys folder")
-    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
-    p.add_argument("--force", action="store_true", help="replace existing keys (reload every robot)")
-    p.set_defaults(func=_keys_init)
-
-    p = commands.add_parser("secure", help="bus certificates and access control (docs/comms.md)")
-    secure = p.add_subparsers(dest="action", required=True)
-    p = secure.add_parser("init", help="CA, one certificate per node and the ACL from the pool config")
-    p.add_argument("--config", required=True, help="pool TOML file (docs/runtime.md)")
-    p.add_argument("--out", help="folder (default: the config's bus.security_dir)")
-    p.set_defaults(func=_secure_init)
-    return parser
+    folder = secure_init(load_config(config_file), out)
+    print(f"bus CA, node certificates and ACL → {folder} (docs/comms.md, \"Securing the bus\")")
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        status = args.func(args) or 0
-    except (CalibrationError, FrameSourceError, OSError, ValueError, TimeoutError) as exc:
-        print(f"shark-runtime: error: {exc}", file=sys.stderr)
-        return 2
-    return status
+    return run_group(cli, argv, "shark-runtime", (CalibrationError, FrameSourceError, OSError, ValueError,
+                                                  TimeoutError))
 
 
 if __name__ == "__main__":

@@ -49,8 +49,8 @@ def test_demo_prints_the_outcome(tmp_path, capsys):
 def test_unknown_pursuer_and_evader_are_clear_errors(capsys):
     assert main(["eval", "--pursuer", "no_such_policy.pt", "--evader", "random", "--episodes", "2"]) == 2
     assert "no_such_policy.pt" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["eval", "--pursuer", "intercept", "--evader", "ddpg"])
+    assert main(["eval", "--pursuer", "intercept", "--evader", "ddpg"]) == 2
+    assert "unknown evader 'ddpg'" in capsys.readouterr().err
     assert main(["eval", "--pursuer", "intercept", "--pursuers", "9", "--episodes", "2"]) == 2
     assert "n_pursuers" in capsys.readouterr().err
 
@@ -77,3 +77,12 @@ def test_eval_against_the_shipped_learned_evader(tmp_path, capsys):
     assert main(["eval", "--pursuer", "intercept", "--evader", f"learned:{tmp_path / 'none.onnx'}",
                  "--episodes", "2"]) == 2
     assert "none.onnx" in capsys.readouterr().err
+
+
+def test_table_prints_every_cell_with_its_interval(tmp_path, capsys):
+    out = tmp_path / "cells.json"
+    assert main(["table", "--pursuer", "intercept", "pure_pursuit", "--evader", "random", "--teams", "2", "3",
+                 "--episodes", "3", "--horizon", "5", "--json", str(out)]) == 0
+    rows = capsys.readouterr().out.splitlines()[3:]
+    assert len(rows) == 4 and rows[0].startswith("| intercept | 2 | random | ")
+    assert len(json.loads(out.read_text())) == 4

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import click
 import pytest
 import tomli_w
 
@@ -164,19 +165,16 @@ def test_a_listen_endpoint_in_use_is_an_error_naming_it(tmp_path, policy_path, c
 
 
 def test_every_option_of_every_command_has_help_and_there_is_a_version(capsys):
-    import argparse
+    from sharkswarm.models.cli import cli as policy_cli
+    from sharkswarm.runtime.cli import cli as runtime_cli
 
-    from sharkswarm.runtime.cli import build_parser
-
-    def parsers(parser):
-        yield parser
-        for action in parser._actions:
-            if isinstance(action, argparse._SubParsersAction):
-                for sub in action.choices.values():
-                    yield from parsers(sub)
-    undocumented = [(p.prog, a.dest) for p in parsers(build_parser()) for a in p._actions
-                    if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)) and not a.help]
-    assert undocumented == []
-    with pytest.raises(SystemExit) as exit_:
-        main(["--version"])
-    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("shark-runtime 0.")
+    def commands(command, path):
+        yield path, command
+        for name, sub in getattr(command, "commands", {}).items():
+            yield from commands(sub, f"{path} {name}")
+    for group, prog in ((runtime_cli, "shark-runtime"), (policy_cli, "shark-policy")):
+        found = list(commands(group, prog))
+        assert [path for path, c in found if not c.help] == []
+        assert [(path, p.name) for path, c in found for p in c.params
+                if isinstance(p, click.Option) and not p.help] == []
+    assert main(["--version"]) == 0 and capsys.readouterr().out.startswith("shark-runtime 0.")

@@ -105,9 +105,12 @@ def test_start_seeks_to_the_episode_holding_that_time(run_dir):
     (["--start", "-1"], "must be >= 0"),
 ])
 def test_bad_speed_and_start_are_refused(run_dir, args, error, capsys):
-    with pytest.raises(SystemExit) as exit_:
-        main(["replay", str(run_dir), *args])
-    assert exit_.value.code == 2 and error in capsys.readouterr().err
+    assert main(["replay", str(run_dir), *args]) == 2 and error in capsys.readouterr().err
+
+
+def test_speed_and_fast_exclude_each_other(run_dir, capsys):
+    assert main(["replay", str(run_dir), "--speed", "2", "--fast"]) == 2
+    assert "--speed and --fast exclude each other" in capsys.readouterr().err
 
 
 def test_a_start_past_the_end_is_refused(run_dir, capsys):
