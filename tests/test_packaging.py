@@ -62,19 +62,42 @@ def test_readme_has_two_quick_start_commands_and_ci_runs_the_second():
     assert lines[1] in ci, ".ci/run must run the README's test command"
 
 
-def test_wheel_ships_the_firmware_codec_and_policies(tmp_path):
-    """Package data outside the package folders' top level (comms/firmware, models/policies) is in the wheel."""
+@pytest.fixture(scope="module")
+def wheel_names(tmp_path_factory) -> dict[str, bytes]:
+    """The files of the wheel built from this checkout, by name."""
     import zipfile
 
+    out = tmp_path_factory.mktemp("wheel")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(tmp_path), str(ROOT)], check=True, cwd=tmp_path)
-    names = zipfile.ZipFile(next(tmp_path.glob("sharkswarm-*.whl"))).namelist()
+                    "-w", str(out), str(ROOT)], check=True, cwd=out)
+    wheel = zipfile.ZipFile(next(out.glob("sharkswarm-*.whl")))
+    return {name: wheel.read(name) for name in wheel.namelist()}
+
+
+def test_wheel_ships_the_firmware_codec_and_policies(wheel_names):
+    """Package data outside the package folders' top level (comms/firmware, models/policies) is in the wheel."""
+    names = list(wheel_names)
     assert "sharkswarm/comms/firmware/rf_frame.c" in names
     assert "sharkswarm/comms/firmware/rf_vectors.json" in names
-    assert not any(n.startswith(("models/", "runtime/", "sim/")) for n in names)
+    assert not any(n.startswith(("models/", "runtime/", "sim/", "benchmarks/", "tools/")) for n in names)
     shipped = sorted((ROOT / "models" / "policies").glob("*.onnx"))
     for graph in shipped:
         assert f"sharkswarm/models/policies/{graph.name}" in names
+
+
+def test_no_file_of_the_wheel_runs_git(wheel_names):
+    """Scripts that read git history (benchmarks against a revision) live in benchmarks/, outside the wheel.
+    The one git call in the package, sharkswarm/version.py's `git describe`, runs only from a source checkout
+    (an editable install); installed from the wheel it returns the package version without running git."""
+    import re
+
+    git = re.compile(rb"""["'\[]\s*["']?git["'],|\bgit (show|worktree|log|diff|checkout)\b""")
+    runs_git = sorted(name for name, data in wheel_names.items()
+                      if name.endswith(".py") and git.search(data) and name != "sharkswarm/version.py")
+    assert runs_git == []
+    site = subprocess.run([sys.executable, "-c", "import sharkswarm.version as v; print(v.CHECKOUT)"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(site) == ROOT  # this test runs from the checkout: version.py's guard looks for ROOT/pyproject.toml
 
 
 def test_no_import_cycles_between_packages():
@@ -105,15 +128,13 @@ MODULE_DISTRIBUTION = {
     "numpy": "numpy", "onnxruntime": "onnxruntime", "cv2": "opencv-python-headless", "zenoh": "eclipse-zenoh",
     "filterpy": "filterpy", "serial": "pyserial", "mcap": "mcap", "matplotlib": "matplotlib", "tomli_w": "tomli-w",
     "foxglove": "foxglove-sdk", "pettingzoo": "pettingzoo", "gymnasium": "gymnasium", "torch": "torch",
-    "onnx": "onnx", "tqdm": "tqdm", "websockets": "websockets",
+    "onnx": "onnx", "tqdm": "tqdm", "websockets": "websockets", "click": "click",
 }
 # The files that may import an extra's modules (everything else runs on the base install).
 EXTRA_USERS = {
     "env": {"sim/env.py"},
     "train": {"models/magrpo.py", "models/mamba2.py", "models/policy.py", "models/export.py", "models/cli.py",
-              "models/ddpg_evader.py", "tools/scratch_ablation.py",
-              "tools/bench_policy_step.py", "tools/bench_learner.py"},
-    "dev": {"tools/bench_foxglove.py"},
+              "models/ddpg_evader.py"},
 }
 
 

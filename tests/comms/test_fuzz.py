@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from sharkswarm.comms import frame as rf
 from sharkswarm.comms.signing import FrameGuard
 from sharkswarm.comms.vectors import key_for, sealed
-from sharkswarm.tools import fuzz_rf
+import fuzz_rf  # benchmarks/fuzz_rf.py
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
@@ -46,5 +46,5 @@ def test_two_thousand_mutated_frames_python_and_c_agree_and_none_is_accepted(tmp
 @pytest.mark.slow
 @needs_gcc
 def test_one_hundred_thousand_mutated_frames(tmp_path):
-    """The figures in docs/rf-protocol.md, "Fuzzing" (python -m sharkswarm.tools.fuzz_rf --c)."""
+    """The figures in docs/rf-protocol.md, "Fuzzing" (python benchmarks/fuzz_rf.py --c)."""
     check(fuzz_rf.run(100_000, seed=0, c_verdicts=fuzz_rf.c_judge(fuzz_rf.build_harness(tmp_path))))

@@ -1,6 +1,6 @@
 """How a pursuer team's failures against an evader look: the escape statistics of docs/results.md.
 
-    python tools/escape_analysis.py --pursuer models/policies/m2grpo_scratch.pt --evader learned \
+    python benchmarks/escape_analysis.py --pursuer models/policies/m2grpo_scratch.pt --evader learned \
         --episodes 300 --seed 777 [--planner 8]
 
 Runs the trials once at twice the evaluation's horizon and reads the capture rate at the horizon

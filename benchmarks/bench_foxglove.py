@@ -1,6 +1,6 @@
 """Control-loop latency with the live Foxglove view on (a client subscribed to every channel) and off.
 
-    python tools/bench_foxglove.py [--pairs 5] [--frames 300] [--pursuers 6] [--paced] [--interleave N]
+    python benchmarks/bench_foxglove.py [--pairs 5] [--frames 300] [--pursuers 6] [--paced] [--interleave N]
 
 Alternates runtime/bench.py's end-to-end benchmark (frame capture → the last robot's serial
 write, every agent stepping on every frame, as fast as the machine allows or `--paced` at the
@@ -139,7 +139,7 @@ def main() -> None:
             r = bench(args.pursuers, args.frames, on_session=view, paced=args.paced)
             result["on" if on else "off"] = {"p50": r["stages"][STAGE]["p50"], "p99": r["stages"][STAGE]["p99"],
                                              "missed": r["missed"], **(view.finish() if on else {})}
-            machine = {k: r[k] for k in ("machine", "python", "date", "robots")}
+            machine = {k: r[k] for k in ("machine", "python", "robots")}
         result["p99_ratio"] = result["on"]["p99"] / result["off"]["p99"]
         if args.interleave:
             live = LiveView()

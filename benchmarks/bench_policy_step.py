@@ -9,7 +9,7 @@ recomputing the last step's output from the episode's whole history (the paralle
 up to the 60-step horizon, attention and head for the last step only), as an ONNX graph and
 in torch, checked to give the step graph's outputs. Prints markdown tables, p50/p99 in µs.
 
-    python tools/bench_policy_step.py --policy models/policies/m2grpo_2p.pt --baseline OLD.onnx [--baseline …]
+    python benchmarks/bench_policy_step.py --policy models/policies/m2grpo_2p.pt --baseline OLD.onnx [--baseline …]
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import platform
 import tempfile
 import time
 import warnings
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -222,8 +221,7 @@ def main() -> None:
         graphs["step graph"] = graph_path
         print(f"policy step latency, {platform.machine()} {platform.processor() or ''}, one core, one intra-op "
               f"thread (CPU {sorted(os.sched_getaffinity(0))}); torch {torch.__version__}, onnxruntime {ort.__version__}; L = {net.config.window}, "
-              f"hidden {net.config.hidden}; load average {os.getloadavg()[0]:.1f}; "
-              f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC\n")
+              f"hidden {net.config.hidden}\n")
         print("| graph | nodes | after onnxruntime optimisation |\n|---|---|---|")
         for name, path in graphs.items():
             print(f"| {name} ({path.name}) | {' | '.join(map(str, node_counts(path, tmp)))} |")

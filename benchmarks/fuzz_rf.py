@@ -7,8 +7,8 @@ and hands the COBS-framed result to a fresh robot-0 receiver (decoder + FrameGua
 accept is a mutated frame (raw bytes differ from the original) that the receiver admits.
 The C codec can judge the same frames (`--c`), through the vector harness.
 
-    python -m sharkswarm.tools.fuzz_rf --frames 100000 [--seed 0] [--c]
-    python -m sharkswarm.tools.fuzz_rf --libfuzzer 60    # tests/comms/rf_libfuzzer.c, clang ASan+UBSan, 60 s
+    python benchmarks/fuzz_rf.py --frames 100000 [--seed 0] [--c]
+    python benchmarks/fuzz_rf.py --libfuzzer 60    # tests/comms/rf_libfuzzer.c, clang ASan+UBSan, 60 s
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ def c_judge(harness: Path):
 
 
 FIRMWARE = VECTORS_PATH.parent
-TESTS = Path(__file__).resolve().parents[1] / "tests" / "comms"  # in a source checkout
+TESTS = Path(__file__).resolve().parents[1] / "tests" / "comms"  # the C harnesses of the source checkout
 CODEC = [str(FIRMWARE / "rf_frame.c"), str(FIRMWARE / "rf_sha256.c")]
 
 

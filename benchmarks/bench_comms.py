@@ -1,13 +1,11 @@
 """Comms benchmarks: bus track latency, frame codec cost, pty serial round trip, 1 % BER count.
 
-    python tools/bench_comms.py [--bus-seconds 20] [--ber-frames 100000] [--bus-only]
-    python tools/bench_comms.py --bus-trace ROUNDS [--bus-seconds 30] [--bus-rate 30]
-    python tools/bench_comms.py --signing-overhead [--before REV]
+    python benchmarks/bench_comms.py [--bus-seconds 20] [--ber-frames 100000] [--bus-only]
+    python benchmarks/bench_comms.py --bus-trace ROUNDS [--bus-seconds 30] [--bus-rate 30]
+    python benchmarks/bench_comms.py --send
 
-`--signing-overhead`: bytes per frame and the frame → serial-write latency (SerialLink.send
-to a pty, as to the mock radio: sign, encode, write) of this checkout against the unsigned
-protocol of git revision REV (its comms/frame.py and serial_link.py, default the last
-version-1 commit), alternated in one run.
+`--send`: bytes per signed frame and the frame → serial-write latency (SerialLink.send to a
+pty, as to the mock radio: sign, encode, write).
 
 Prints one JSON object with every figure (results go into docs/benchmarks.md, "## Comms").
 """
@@ -43,9 +41,6 @@ from sharkswarm.comms.mock_radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.comms.signing import Keyring
 from sharkswarm.sim.world import WorldConfig
-
-UNSIGNED_REV = "0eead96"  # the last commit of protocol version 1 (unsigned frames)
-
 
 def _free_port() -> int:
     with socket.socket() as sock:
@@ -208,21 +203,6 @@ def bench_codec(number: int = 20000) -> dict:
     return out
 
 
-def unsigned_package(rev: str, folder: Path):
-    """comms/frame.py and serial_link.py of git revision `rev` as an importable package."""
-    pkg = folder / "comms_before"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    for name in ("frame.py", "serial_link.py"):
-        (pkg / name).write_text(subprocess.run(["git", "show", f"{rev}:comms/{name}"], capture_output=True,
-                                               text=True, check=True).stdout)
-    sys.path.insert(0, str(folder))
-    try:
-        return importlib.import_module("comms_before.frame"), importlib.import_module("comms_before.serial_link")
-    finally:
-        sys.path.pop(0)
-
-
 def _send_latency(link, msg, n: int, drain: int) -> dict:
     """SerialLink.send to a pty: from the call to the port write's return (the far end drained every 50)."""
     times = []
@@ -249,33 +229,21 @@ def _pty() -> tuple[int, str]:
     return master, name
 
 
-def bench_signing_overhead(rev: str = UNSIGNED_REV, n: int = 20000, rounds: int = 5) -> dict:
-    """Bytes per frame and frame → serial-write latency, unsigned (revision `rev`) vs signed (this checkout)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        old_rf, old_link = unsigned_package(rev, Path(tmp))
-    examples = {"SET_CPG": (rf.SetCpg(1.234, -0.321), old_rf.SetCpg(1.234, -0.321)),
-                "STOP": (rf.Stop(), old_rf.Stop()), "HEARTBEAT": (rf.Heartbeat(), old_rf.Heartbeat()),
-                "TELEMETRY": (rf.Telemetry(1.2, -0.3, 7, rf.Failsafe.ACTIVE, 7.4),
-                              old_rf.Telemetry(1.2, -0.3, 7, old_rf.Failsafe.ACTIVE, 7.4))}
+def bench_send(n: int = 20000, rounds: int = 5) -> dict:
+    """Bytes per signed frame of each type and the SET_CPG frame → serial-write latency (sign, encode, write)."""
+    examples = {"SET_CPG": rf.SetCpg(1.234, -0.321), "STOP": rf.Stop(), "HEARTBEAT": rf.Heartbeat(),
+                "TELEMETRY": rf.Telemetry(1.2, -0.3, 7, rf.Failsafe.ACTIVE, 7.4)}
     key = bytes(range(32))
-    sizes = {name: {"before": len(old_rf.encode(old_rf.Frame(3, 0xF0, 1234, old))),
-                    "after": len(rf.encode(rf.Frame(3, rf.HOST_ID, 1234, new, 0, 1 << 40), key))}
-             for name, (new, old) in examples.items()}
-    latency = {"before": [], "after": []}
-    (m_before, p_before), (m_after, p_after) = _pty(), _pty()
+    sizes = {name: len(rf.encode(rf.Frame(3, rf.HOST_ID, 1234, msg, 0, 1 << 40), key)) for name, msg in examples.items()}
+    master, port = _pty()
     try:
-        with old_link.SerialLink(p_before) as before, SerialLink(p_after, Keyring.generate(range(8))) as after:
-            before._ensure_open()
-            after._ensure_open()
-            for _ in range(rounds):  # alternated, so both see the same machine load
-                latency["before"].append(_send_latency(before, old_rf.SetCpg(1.234, -0.321), n, m_before))
-                latency["after"].append(_send_latency(after, rf.SetCpg(1.234, -0.321), n, m_after))
+        with SerialLink(port, Keyring.generate(range(8))) as link:
+            link._ensure_open()
+            latency = [_send_latency(link, rf.SetCpg(1.234, -0.321), n, master) for _ in range(rounds)]
     finally:
-        os.close(m_before)
-        os.close(m_after)
-    p50 = {k: float(np.median([r["p50_us"] for r in v])) for k, v in latency.items()}
-    return {"unsigned_rev": rev, "wire_bytes": sizes, "set_cpg_send_to_pty": latency,
-            "median_p50_us": p50, "p50_ratio": p50["after"] / p50["before"]}
+        os.close(master)
+    return {"wire_bytes": sizes, "set_cpg_send_to_pty": latency,
+            "median_p50_us": float(np.median([r["p50_us"] for r in latency]))}
 
 
 def bench_serial_round_trip(n: int = 2000) -> dict:
@@ -337,18 +305,17 @@ def main() -> None:
     ap.add_argument("--bus-trace", type=int, metavar="ROUNDS",
                     help="only the bus trace: raw zenoh-python → bus session → full bus, alternated ROUNDS times")
     ap.add_argument("--bus-rate", type=float, default=30.0, help="Tracks per second of the bus trace")
-    ap.add_argument("--signing-overhead", action="store_true", help="only bytes and send latency, unsigned vs signed")
-    ap.add_argument("--before", default=UNSIGNED_REV, help="git revision of the unsigned protocol")
+    ap.add_argument("--send", action="store_true", help="only the signed frames' bytes and send latency")
     ap.add_argument("--bus-subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
     ap.add_argument("--layer", choices=LAYERS, default="bus", help=argparse.SUPPRESS)
     ap.add_argument("--batched", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.bus_subscriber:
         return bus_subscriber(args.bus_subscriber, low_latency=not args.batched, layer=args.layer)
-    result = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.processor() or platform.machine()}, "
+    result = {"machine": f"{platform.processor() or platform.machine()}, "
               f"{platform.system()} {platform.release()}, Python {platform.python_version()}"}
-    if args.signing_overhead:
-        result["signing_overhead"] = bench_signing_overhead(args.before)
+    if args.send:
+        result["send"] = bench_send()
         return print(json.dumps(result, indent=1))
     if args.bus_trace:
         result["bus_trace"] = bench_bus_trace(args.bus_seconds, args.bus_trace, args.bus_rate)

@@ -1,9 +1,9 @@
-"""tools/escape_analysis.py: the escape statistics of failed trials."""
+"""benchmarks/escape_analysis.py: the escape statistics of failed trials."""
 
 import numpy as np
 import pytest
 
-from sharkswarm.tools.escape_analysis import escape_statistics
+from escape_analysis import escape_statistics  # benchmarks/escape_analysis.py
 
 
 def test_an_evader_orbiting_with_both_pursuers_trailing_on_an_inner_circle():

@@ -4,7 +4,7 @@ An agent-step is one pursuer's control step (dt of simulated time, all sub-steps
 the evader's policy, rewards and observations included). Random pursuer actions, so
 the pursuers' own policy cost is not counted. Prints a Markdown table.
 
-    python tools/bench_sim.py [--batches 1 64 4096] [--pursuers 2] [--seconds 3]
+    python benchmarks/bench_sim.py [--batches 1 64 4096] [--pursuers 2] [--seconds 3]
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import argparse
 import os
 import platform
 import time
-from datetime import date
 
 import numpy as np
 
@@ -49,7 +48,7 @@ def main() -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     print(f"pool world throughput, {args.pursuers} pursuers, one core, {platform.processor() or platform.machine()}, "
-          f"numpy {np.__version__}, {date.today()}")
+          f"numpy {np.__version__}")
     print("| B | evader | agent-steps/s |\n|---|---|---|")
     for evader in ("random", "heuristic"):
         for b in args.batches:

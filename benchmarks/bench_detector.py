@@ -8,7 +8,7 @@ fraction found, the heading and position errors of what was found (pool frame, w
 footage's calibration), and the CPU time per frame (`time.process_time`, so that other
 jobs on the machine count less).
 
-    OMP_NUM_THREADS=1 python tools/bench_detector.py [--condition dark] [--frames 40] [--robots 4]
+    OMP_NUM_THREADS=1 python benchmarks/bench_detector.py [--condition dark] [--frames 40] [--robots 4]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from sharkswarm.sim.motion import wrap_angle
-from sharkswarm.tools.bench_vision import CONDITIONS, calibrate, footage_camera, trajectory
+from bench_vision import CONDITIONS, calibrate, footage_camera, trajectory
 from sharkswarm.vision.frames import to_gray
 from sharkswarm.vision.markers import ROI_THRESHOLD_WINDOW_PX, detector_parameters, marker_pose, sharpen
 

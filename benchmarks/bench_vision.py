@@ -24,7 +24,7 @@ Each stage by the wall clock and by the process's CPU time (`time.process_time`:
 shared machine the wall clock also counts the time other jobs held the core). One core:
 run with `taskset -c 0` and OMP_NUM_THREADS=1.
 
-    OMP_NUM_THREADS=1 taskset -c 0 python tools/bench_vision.py [--frames 300] [--robots 4]
+    OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/bench_vision.py [--frames 300] [--robots 4]
         [--conditions NAME ...] [--speed-frames 300] [--no-speed]
 """
 
@@ -36,7 +36,6 @@ import platform
 import tempfile
 import time
 from dataclasses import replace
-from datetime import date
 from pathlib import Path
 
 import cv2
@@ -200,9 +199,9 @@ def main() -> None:
     parser.add_argument("--no-speed", action="store_true")
     parser.add_argument("--corner-refinement", choices=["subpix", "contour"], default=TrackerConfig.corner_refinement)
     args = parser.parse_args()
-    print(f"# {date.today()} on {platform.processor() or platform.machine()}, {platform.python_version()}, "
+    print(f"# {platform.processor() or platform.machine()}, {platform.python_version()}, "
           f"OpenCV {cv2.__version__}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-          f"affinity {sorted(os.sched_getaffinity(0))}, load {os.getloadavg()[0]:.1f}")
+          f"affinity {sorted(os.sched_getaffinity(0))}")
     config = TrackerConfig(corner_refinement=args.corner_refinement)
     runs = [(c, lambda c=c: accuracy(c, args.frames, args.robots, seed=args.seed, config=config))
             for c in args.conditions]
