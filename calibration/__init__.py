@@ -1,4 +1,7 @@
-"""sharkswarm.calibration: camera intrinsics (ChArUco) and the image → pool mapping (reference markers)."""
+"""sharkswarm.calibration: camera intrinsics (ChArUco) and the image → pool mapping (reference markers).
+
+Imports: vision (frames, marker detection), sim and the core.
+"""
 
 from .camera_calibration import Calibration, CalibrationError, Intrinsics, PoolMapping
 

@@ -8,4 +8,6 @@
 - serial_link: the host's radio port on pyserial (`SerialLink`)
 - mock_firmware, mock_radio, clock: the simulated robots behind a pty (`SimulatedPool`, `MockRadio`)
 - vectors: the shared RF test vectors (comms/firmware/rf_vectors.json)
+
+Imports: sim (the mock firmware's pool) and the core; never runtime (tests/test_architecture.py).
 """

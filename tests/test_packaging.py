@@ -100,29 +100,6 @@ def test_no_file_of_the_wheel_runs_git(wheel_names):
     assert Path(site) == ROOT  # this test runs from the checkout: version.py's guard looks for ROOT/pyproject.toml
 
 
-def test_no_import_cycles_between_packages():
-    """Data flows one way: no cycle among the packages' module-level imports (TYPE_CHECKING ones aside)."""
-    import re
-
-    setup = _pyproject()["tool"]["setuptools"]
-    folders = {name.split(".")[-1]: ROOT / path for name, path in setup["package-dir"].items() if "." in name}
-    pattern = re.compile(r"^(?:from|import) (?:sharkswarm\.|\.\.)(\w+)", re.M)
-    uses = {pkg: {m for f in folder.rglob("*.py") for m in pattern.findall(f.read_text())} & set(folders) - {pkg}
-            for pkg, folder in folders.items()}
-    seen = set()
-
-    def visit(pkg, path):
-        assert pkg not in path, f"import cycle: {' -> '.join(path + [pkg])}"
-        if pkg not in seen:
-            for dep in sorted(uses[pkg]):
-                visit(dep, path + [pkg])
-            seen.add(pkg)
-
-    for pkg in sorted(folders):
-        visit(pkg, [])
-    assert not uses["sim"], "sim/ is the foundation and imports no other package"
-
-
 # Where each third-party import belongs: its distribution and the install that provides it.
 MODULE_DISTRIBUTION = {
     "numpy": "numpy", "onnxruntime": "onnxruntime", "cv2": "opencv-python-headless", "zenoh": "eclipse-zenoh",

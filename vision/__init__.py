@@ -1,4 +1,7 @@
-"""sharkswarm.vision: camera frame sources, the mock overhead camera, marker detection and the pose tracker."""
+"""sharkswarm.vision: camera frame sources, the mock overhead camera, marker detection and the pose tracker.
+
+Imports: sim and the core (calibration only for type hints: calibration builds on vision).
+"""
 
 from .frames import Frame, FrameSource, FrameSourceError, ImageFolderSource, VideoSource, open_source
 from .markers import MarkerConfig, MarkerDetector, MarkerSighting

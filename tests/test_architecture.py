@@ -1,0 +1,75 @@
+"""The packages' import direction: a lower layer never imports a higher one (docs/conventions.md, "Layers").
+
+Every module's imports are read with `ast` (function-level imports too); type-only imports under
+`if TYPE_CHECKING:` never run and do not count (vision names calibration's Calibration in its type hints).
+"""
+
+import ast
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# Lowest first. `sharkswarm` is the core (fields, version, cli) that every package builds on.
+LAYERS = ["sharkswarm", "sim", "models", "vision", "calibration", "comms", "runtime"]
+
+
+def _folders() -> dict[str, Path]:
+    dirs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    return {name.rpartition(".")[2]: ROOT / folder for name, folder in dirs.items()}
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """ids of the nodes inside `if TYPE_CHECKING:` blocks."""
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            inside.update(id(n) for stmt in node.body for n in ast.walk(stmt))
+    return inside
+
+
+def imported_packages(path: Path, package: str) -> set[str]:
+    """The sharkswarm packages a module of `package` imports (absolute or relative)."""
+    tree = ast.parse(path.read_text(), str(path))
+    skip = _type_checking_nodes(tree)
+    depth = len(path.relative_to(_folders()[package]).parts)  # 1: a module at the package's top level
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module]
+        elif isinstance(node, ast.ImportFrom) and package != "sharkswarm" and node.level == depth + 1:
+            names = [f"sharkswarm.{node.module or alias.name}" for alias in node.names]  # from .. import x
+        else:
+            continue  # within the package
+        for name in names:
+            head, _, rest = name.partition(".")
+            if head == "sharkswarm":
+                sub = rest.partition(".")[0]
+                found.add(sub if sub in LAYERS else "sharkswarm")
+    return found - {package}
+
+
+def test_every_package_has_a_layer():
+    assert set(_folders()) == set(LAYERS)
+
+
+def test_no_package_imports_a_higher_layer():
+    upward = []
+    for package, folder in _folders().items():
+        files = folder.glob("*.py") if package == "sharkswarm" else folder.rglob("*.py")
+        for path in files:
+            for used in imported_packages(path, package):
+                if LAYERS.index(used) > LAYERS.index(package):
+                    upward.append(f"{path.relative_to(ROOT)} ({package}) imports {used}")
+    assert upward == []
+
+
+def test_the_check_sees_relative_absolute_and_type_only_imports():
+    module = ROOT / "calibration" / "pool.py"
+    assert "vision" in imported_packages(module, "calibration")
+    assert imported_packages(ROOT / "vision" / "tracker.py", "vision") <= {"sharkswarm"}  # its TYPE_CHECKING import
+    assert "sim" in imported_packages(ROOT / "models" / "cli.py", "models")  # from ..sim.evaders import …
+    assert "comms" in imported_packages(ROOT / "runtime" / "session.py", "runtime")
