@@ -209,7 +209,7 @@ def _reason(wire: bytes) -> str:
 
 def main() -> None:
     VECTORS_PATH.write_text(json.dumps(generate(), indent=1) + "\n")
-    print(f"wrote {VECTORS_PATH}")
+    print(f"wrote {VECTORS_PATH}")  # noqa: T201 - the module's command line
 
 
 if __name__ == "__main__":

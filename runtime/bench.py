@@ -27,7 +27,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
           on_frame: Callable[[int], None] | None = None) -> dict:
     """Latency percentiles (ms) over `frames` frames with n_pursuers pursuers and the evader, as fast as
     possible or `paced` at `fps` (a frame every 1/fps s of wall time, as a live camera gives them);
-    `on_session(session)` runs before the first frame, `on_frame(k)` before frame k (tools/bench_foxglove.py
+    `on_session(session)` runs before the first frame, `on_frame(k)` before frame k (benchmarks/bench_foxglove.py
     serves Foxglove there, and switches it on and off); "samples" holds (k, capture → serial write ms)."""
     config = mock_config(n_pursuers, policy={"pursuer": policy} if policy else {},
                          camera={"fps": fps}, safety={"max_command_rate_hz": 1000.0, "camera_timeout_s": 1e6})
@@ -70,7 +70,7 @@ def bench(n_pursuers: int = 6, frames: int = 300, warmup: int = 30, policy: str 
         if on_frame is not None:
             on_frame(k)
         if paced:
-            time.sleep(max(0.0, start + k / fps - time.monotonic()))
+            time.sleep(max(0.0, start + k / fps - time.monotonic()))  # pacing: the camera's frame rate
         if k % 100 == 0:
             pool.reset(k)
             session.start_episode(k // 100, k)

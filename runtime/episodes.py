@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from typing import Callable, Protocol
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import Frame
 
+from . import progress
 from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
@@ -34,6 +36,8 @@ from .security import rejections
 from .session import Session
 from .team import Team, nearest_pursuer, team_arrays, tracked_capture
 from .tracking import Pacer
+
+log = logging.getLogger(__name__)
 
 RESULTS_CSV, RESULTS_JSON = "episodes.csv", "episodes.json"
 
@@ -134,7 +138,7 @@ class Run:
     `without_radio`: a real pool whose radio port does not open runs anyway (its episodes are
     marked link lost); by default it refuses to start (live.RadioLinkError)."""
 
-    def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = print,
+    def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = log.info,
                  without_radio: bool = False):
         self.config, self.out, self.print = config, out, print_fn
         policy = load_checked_policy(config)
@@ -193,7 +197,7 @@ class Run:
                 t0 = pool.time
             frames += 1
             if cfg.run.realtime:
-                time.sleep(pacer.delay(pool.time))
+                time.sleep(pacer.delay(pool.time))  # pacing: the mock camera's frame period
             if frame is not None:
                 tracks = session.tracker.process(frame, time.perf_counter())
                 last = tracks.stamp
@@ -233,23 +237,16 @@ class Run:
         """Wait until every live agent's command stamped `stamp` has been handled by the radio bridge."""
         bridge = self.session.radio.bridge
         live = [a.agent.robot_id for a in self.session.agents if not a.closed]
-        deadline = time.monotonic() + self.config.run.lockstep_timeout_s
-        while any(bridge.last_stamp.get(i) != stamp for i in live):
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.0002)
-        return True
+        return progress.wait_for(lambda: all(bridge.last_stamp.get(i) == stamp for i in live),
+                                 self.config.run.lockstep_timeout_s)
 
     def _wait_for_nodes(self, stamp: float) -> bool:
         """Wait until the supervisor and every live agent have handled the Tracks stamped `stamp`, the
         episode's last: one still handling it after the next START would take it for that episode's."""
-        supervisor = self.session.supervisor.supervisor
-        deadline = time.monotonic() + self.config.run.lockstep_timeout_s
-        while supervisor.stamp != stamp or any(a.tracks_stamp != stamp for a in self.session.agents if not a.closed):
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.0002)
-        return True
+        supervisor, agents = self.session.supervisor.supervisor, self.session.agents
+        return progress.wait_for(lambda: supervisor.stamp == stamp and all(a.tracks_stamp == stamp
+                                                                           for a in agents if not a.closed),
+                                 self.config.run.lockstep_timeout_s)
 
     # ---- results ----------------------------------------------------------------------
     def summary(self) -> dict:

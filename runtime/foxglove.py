@@ -370,7 +370,7 @@ class FoxglovePublisher:
             if item is None:
                 return
             what, log_time, due = item
-            time.sleep(max(0.0, due - time.monotonic()))
+            time.sleep(max(0.0, due - time.monotonic()))  # pacing: each record waits out DEFER_S
             sinks = self.sinks
             try:
                 records = self._records(what, log_time, sinks)
@@ -403,4 +403,4 @@ if __name__ == "__main__":  # python -m sharkswarm.runtime.foxglove > docs/foxgl
     from .config import mock_config
 
     mock = mock_config(2)
-    print(json.dumps(json.loads(layout([r.id for r in mock.team], mock.evader.id).to_json()), indent=1))
+    print(json.dumps(json.loads(layout([r.id for r in mock.team], mock.evader.id).to_json()), indent=1))  # noqa: T201

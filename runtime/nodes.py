@@ -25,6 +25,7 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus
 from sharkswarm.vision import FrameSource
 
+from . import progress
 from .agents import Agent
 from .events import EpisodeStart, Ready
 from .radio import RadioBridge
@@ -101,6 +102,7 @@ class AgentNode(EpisodeFollower):
             self.bus.publish(cmd)
             self.command_stamp = cmd.stamp
         self.tracks_stamp = tracks.stamp
+        progress.notify()
 
     def close(self) -> None:
         """Leave the bus (its liveliness token goes: the supervisor stops the robot)."""

@@ -28,6 +28,7 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 
+from . import progress
 from .config import RuntimeConfig
 from .events import ALL, EpisodeStart
 from .team import Team
@@ -75,6 +76,7 @@ class RadioBridge:
                 written = self._forward(cmd)
             finally:  # once the frame is on the port: the mock run's lockstep waits for this stamp
                 self.last_stamp[cmd.robot_id] = cmd.stamp
+                progress.notify()
         if written and self.on_written is not None:
             self.on_written(cmd, time.perf_counter())
 

@@ -40,6 +40,7 @@ from sharkswarm.vision import Frame, FrameSourceError
 from sharkswarm.version import code_version
 from sharkswarm.vision.frames import to_gray
 
+from . import progress
 from .config import RuntimeConfig
 
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
@@ -189,6 +190,7 @@ class BusRecorder:
                 self.tracks_stamp = msg.stamp
             elif name == "Command":
                 self.command_stamp[msg.robot_id] = msg.stamp
+        progress.notify()
         if self.on_message is not None:
             self.on_message(msg)
 

@@ -63,8 +63,8 @@ class ReplayReport:
         return "\n".join([head, *self.differences[:10], *tail, *lost])
 
 
-def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0, check: bool = False,
-           print_fn=print) -> ReplayReport:
+def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0,
+           check: bool = False) -> ReplayReport:
     """Replay `run_dir` from the episode holding camera time `start_s`; speed None: as fast as possible,
     else X × the recorded rate from start_s. ValueError for a bad speed or a start past the end."""
     if speed is not None and not (math.isfinite(speed) and speed > 0):
@@ -95,7 +95,7 @@ def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0
     except RecordingError as err:
         report.damaged.append(str(err))
         return report
-    for topic, msg in messages:
+    for _, msg in messages:
         if isinstance(msg, schemas.Command):
             recorded[(msg.robot_id, msg.seq)] = msg
             last_seq[msg.robot_id] = max(msg.seq, last_seq.get(msg.robot_id, 0))
@@ -123,7 +123,7 @@ def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0
         if speed is not None and frame.timestamp >= start_s:
             if wall0 is None:
                 wall0, stamp0 = time.monotonic(), frame.timestamp
-            time.sleep(max(0.0, wall0 + (frame.timestamp - stamp0) / speed - time.monotonic()))
+            time.sleep(max(0.0, wall0 + (frame.timestamp - stamp0) / speed - time.monotonic()))  # pacing
         tracks = on_the_wire(tracker.process(frame))
         report.frames += 1
         if frame.index not in tracked_frames:

@@ -18,6 +18,7 @@ from sharkswarm.comms.bus import Bus, BusConfig
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.models.onnx_policy import OnnxPolicy
 
+from . import progress
 from .agents import make_agents
 from .config import RuntimeConfig
 from .foxglove import FoxglovePublisher, FoxgloveView, LiveServer
@@ -121,12 +122,7 @@ class Session:
             return recorder.tracks_stamp != last or any(
                 a.tracks_stamp != last or recorder.command_stamp.get(a.agent.robot_id) != a.command_stamp
                 for a in self.agents if not a.closed)
-        deadline = time.monotonic() + timeout
-        while pending():
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.005)
-        return True
+        return progress.wait_for(lambda: not pending(), timeout)
 
     def close(self) -> None:
         """Stop every robot and close every node, the link and the hub (also a half-built session)."""

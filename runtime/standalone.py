@@ -15,6 +15,7 @@ stops every robot, as an E-stop) and it exits within a second.
 
 from __future__ import annotations
 
+import logging
 import signal
 import threading
 import time
@@ -35,13 +36,15 @@ from .supervisor import Supervisor, agent_node_name
 from .team import Team
 from .tracking import Tracker
 
+log = logging.getLogger(__name__)
+
 KINDS = ("supervisor", "tracker", "agent", "radio")
 STATUS_PERIOD_S = 5.0  # between a node's progress lines
 WAITING_PERIOD_S = 2.0  # between the supervisor's "waiting for" lines
 
 
 def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without_radio: bool = False,
-             print_fn: Callable[[str], None] = print) -> None:
+             print_fn: Callable[[str], None] = log.info) -> None:
     """Run one node until SIGINT/SIGTERM (the supervisor: until its episodes are done)."""
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

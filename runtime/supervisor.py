@@ -24,6 +24,7 @@ from typing import Callable
 from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 
+from . import progress
 from .config import RuntimeConfig
 from .events import ALL, EpisodeStart, Ready
 from .team import Team, tracked_capture
@@ -135,6 +136,7 @@ class Supervisor:
     def on_tracks(self, tracks: schemas.Tracks) -> None:
         with self._lock:
             self.stamp = tracks.stamp
+            progress.notify()
             if self.episode_t0 is None and self.start is not None:
                 self.episode_t0 = tracks.stamp
             self.last_tracks_wall = self.wall_clock()
