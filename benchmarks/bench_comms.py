@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import importlib
 import json
 import os
 import platform
@@ -23,12 +22,10 @@ import socket
 import struct
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import timeit
 import tty
-from pathlib import Path
 
 import numpy as np
 import zenoh

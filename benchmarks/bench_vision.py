@@ -35,7 +35,6 @@ import os
 import platform
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -81,7 +80,7 @@ def trajectory(n_robots: int, n_frames: int, fps: float, seed: int) -> list[list
     h, substeps = 1.0 / fps, 4
     decay = lag_decay(prof, h / substeps)
     poses = []
-    for k in range(n_frames):
+    for _ in range(n_frames):
         poses.append([RobotPose(i, float(pos[0, i, 0]), float(pos[0, i, 1]), float(wrap_angle(heading[0, i])))
                       for i in range(n_robots)])
         for i in np.flatnonzero(hold <= 0):

@@ -21,7 +21,6 @@ A received Event's `source` is the node named by its key.
 
 from __future__ import annotations
 
-import dataclasses
 import ipaddress
 import json
 import logging

@@ -344,7 +344,7 @@ class StepGraph(nn.Module):
     def _relational(self, inputs, centred, w):
         """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
         r = self.rm
-        di, cd, nh, p, ds = r["d_inner"], r["conv_dim"], r["nheads"], r["headdim"], r["d_state"]
+        di, nh, p, ds = r["d_inner"], r["nheads"], r["headdim"], r["d_state"]
         n_tok = 2 + self.slots
         present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
         spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), 0.0, keepdim=False)

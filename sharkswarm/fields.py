@@ -43,11 +43,10 @@ class Range:
     lt: float | None = None
 
     def check(self, value, name: str, error: type[Exception]) -> None:
-        bounds = [(self.ge, ">=", value >= (self.ge or 0)), (self.gt, ">", value > (self.gt or 0)),
-                  (self.le, "<=", value <= (self.le or 0)), (self.lt, "<", value < (self.lt or 0))]
-        for bound, sign, ok in bounds:
-            if bound is not None and not ok:
-                raise error(f"{name}: must be {self.text()}, got {value!r}")
+        inside = ((self.ge is None or value >= self.ge) and (self.gt is None or value > self.gt)
+                  and (self.le is None or value <= self.le) and (self.lt is None or value < self.lt))
+        if not inside:
+            raise error(f"{name}: must be {self.text()}, got {value!r}")
 
     def text(self) -> str:
         if self.ge is not None and self.le is not None:
