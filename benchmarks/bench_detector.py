@@ -1,7 +1,7 @@
 """Marker detector settings compared on mock footage: sightings found and their accuracy.
 
 The measurement behind vision/markers.py's settings (docs/vision.md, "Bad light"). For one
-condition of tools/bench_vision.py, every un-glared robot marker of every frame is
+condition of benchmarks/bench_vision.py, every un-glared robot marker of every frame is
 detected (a) in the full frame and (b) in a search region around its true pose (the
 tracker's region: marker half-diagonal + 0.12 m), with each variant below; reported: the
 fraction found, the heading and position errors of what was found (pool frame, with the

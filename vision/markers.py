@@ -90,7 +90,7 @@ CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.ar
 
 # Deblurring for regions whose marker was not found as they are (dark, noisy, blurred
 # footage): smooth σ 1.3 px, then subtract 8× the σ 3 px background (an unsharp mask).
-# Chosen by measurement on the dark mock footage (tools/bench_detector.py, docs/vision.md:
+# Chosen by measurement on the dark mock footage (benchmarks/bench_detector.py, docs/vision.md:
 # 26 % of sightings found as they are, 98 % sharpened); in good light it finds fewer and
 # less accurately, so it is a retry only.
 SHARPEN_SIGMA_PX, SHARPEN_BACKGROUND_PX, SHARPEN_AMOUNT = 1.3, 3.0, 8.0
@@ -114,7 +114,7 @@ def detector_parameters(corner_refinement: str, min_perimeter_rate: float) -> cv
     params.cornerRefinementMaxIterations = 50
     params.minMarkerPerimeterRate = min_perimeter_rate
     # read each cell's bits from its middle 40 % only (default: 74 %), where blurred cell
-    # edges bleed in less (tools/bench_detector.py, dark: heading p95 1.77° → 1.56°, as many found)
+    # edges bleed in less (benchmarks/bench_detector.py, dark: heading p95 1.77° → 1.56°, as many found)
     params.perspectiveRemoveIgnoredMarginPerCell = 0.3
     return params
 

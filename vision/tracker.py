@@ -214,7 +214,7 @@ class Tracker:
         # Retry the region of every known robot not found: enlarged 2× (a small marker, cells
         # of ~2.5 px, fails to decode at some poses; a robot held still at a wall in such a pose
         # stayed unseen for as long as it stayed), then deblurred (dark, noisy, blurred
-        # footage: 26 % of markers found as they are or 2×, 98 % deblurred; tools/bench_detector.py).
+        # footage: 26 % of markers found as they are or 2×, 98 % deblurred; benchmarks/bench_detector.py).
         for retry, counter in (({"scale": 2}, "upscaled_searches"), ({"sharpened": True}, "sharpened_searches")):
             seen = {s.marker_id for s in found}
             missing = {self.markers.marker_of_robot(robot_id): f for robot_id, f in self._filters.items()

@@ -1,5 +1,5 @@
 /* libFuzzer harness for the C codec (docs/rf-protocol.md, "Fuzzing"); build and run with
- *   python -m sharkswarm.tools.fuzz_rf --libfuzzer 60      (clang, ASan + UBSan, 60 s)
+ *   python benchmarks/fuzz_rf.py --libfuzzer 60      (clang, ASan + UBSan, 60 s)
  * Input byte 0 picks the test:
  *   even: the rest is a received byte stream: stream decoder + robot receiver must not crash or
  *         misbehave (ASan/UBSan watch), whatever the bytes;

@@ -1,4 +1,4 @@
-"""The from-scratch M²GRPO policy (issue 12): its file says how it was made, and its graph is the policy."""
+"""The from-scratch M²GRPO policy: its file says how it was made, and its graph is the policy."""
 
 import hashlib
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""[tracker] in the pool TOML: vision TrackerConfig fields, validated naming the field (issue 14)."""
+"""[tracker] in the pool TOML: vision TrackerConfig fields, validated naming the field."""
 
 import pytest
 
