@@ -275,7 +275,7 @@ def bench_ber(frames: int, ber: float = 0.01) -> dict:
     rng = np.random.default_rng(5)
     robots = len(pool.robots)
     n_applied = wrong = 0
-    with SerialLink(radio.port, pool.keys) as link:
+    with SerialLink(radio.port, pool.keys, wall=pool.host_wall) as link:
         for k in range(frames):
             robot = k % robots
             w, b = round(float(rng.uniform(0, 2)), 3), round(float(rng.uniform(-0.5, 0.5)), 3)

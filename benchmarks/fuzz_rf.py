@@ -2,9 +2,10 @@
 
 Each trial signs a random valid frame for robot 0 (under the shared vector keys), mutates its
 raw bytes (bit flips, byte changes, insertions, deletions, truncation, field-aware edits of
-the header, timestamp and MAC), **recomputes the CRC** so the corruption is not caught by it,
-and hands the COBS-framed result to a fresh robot-0 receiver (decoder + FrameGuard). A false
-accept is a mutated frame (raw bytes differ from the original) that the receiver admits.
+the header, timestamp, echo and MAC), **recomputes the CRC** so the corruption is not caught by
+it, and hands the COBS-framed result to a fresh robot-0 receiver (decoder + FrameGuard) that has
+sent one telemetry, which every frame echoes (so that, unchanged, it is fresh). A false accept
+is a mutated frame (raw bytes differ from the original) that the receiver admits.
 The C codec can judge the same frames (`--c`), through the vector harness.
 
     python benchmarks/fuzz_rf.py --frames 100000 [--seed 0] [--c]
@@ -27,6 +28,7 @@ from sharkswarm.comms.signing import FrameGuard
 from sharkswarm.comms.vectors import VECTORS_PATH, key_for, sealed, vector_keyring
 
 KEYS = vector_keyring()
+CHALLENGE = 1  # the timestamp of the telemetry the fuzzed receiver sent at boot (clock 0), echoed by every frame
 OPS = (0, 0, 0, 1, 1, 1, 5, 5, 5, 6, 6, 6, 2, 3, 4)  # op codes of mutate(), weighted
 
 
@@ -36,7 +38,8 @@ def random_frame(r: random.Random) -> rf.Frame:
     msg = (rf.SetCpg(r.randint(0, 4000) / 1000, r.randint(-800, 800) / 1000), rf.Stop(), rf.Heartbeat(),
            rf.Stop())[kind]
     dst = rf.BROADCAST_ID if kind == 3 else 0
-    return rf.Frame(dst, rf.HOST_ID, r.randrange(1 << 16), msg, r.randrange(4), r.randrange(1, rf.MAX_TIMESTAMP))
+    return rf.Frame(dst, rf.HOST_ID, r.randrange(1 << 16), msg, r.randrange(4), r.randrange(1, rf.MAX_TIMESTAMP),
+                    CHALLENGE)
 
 
 def mutate(raw: bytes, r: random.Random) -> bytes:
@@ -60,8 +63,8 @@ def mutate(raw: bytes, r: random.Random) -> bytes:
             del body[r.randrange(len(body) + 1):]
         elif op == 5 and len(body) > 5:  # re-address: another dst/src/type, the rest kept
             body[r.choice((1, 2, 5))] = r.choice((0, 1, rf.HOST_ID, rf.BROADCAST_ID, 0x77, 0x01, 0x02, 0x03, 0x81))
-        elif op == 6 and len(body) >= rf.MAC_SIZE + rf.TIMESTAMP_SIZE:  # edit the timestamp or the MAC
-            j = len(body) - r.randrange(1, rf.MAC_SIZE + rf.TIMESTAMP_SIZE + 1)
+        elif op == 6 and len(body) >= rf.SIGNATURE_SIZE - 1:  # edit the timestamp, the echo or the MAC
+            j = len(body) - r.randrange(1, rf.SIGNATURE_SIZE)
             body[j] = r.randrange(256)
     return bytes(body) + rf.CRC.pack(zlib.crc32(bytes(body)))
 
@@ -77,11 +80,18 @@ def trials(n: int, seed: int = 0):
         yield wire, sealed(bad[:-rf.CRC.size]), bad != raw
 
 
+def fuzz_receiver() -> FrameGuard:
+    """A fresh robot-0 receiver at clock 0 that has just sent the telemetry CHALLENGE."""
+    guard = FrameGuard(0, KEYS.only(0))
+    guard.sent(rf.Frame(rf.HOST_ID, 0, 0, rf.Telemetry(0, 0, 0, rf.Failsafe.IDLE, 7.4), 0, CHALLENGE), 0)
+    return guard
+
+
 def python_verdict(wire: bytes) -> str:
     """What a fresh robot-0 receiver does with `wire`: "ok", "not mine" or the reject reason."""
-    guard, decoder = FrameGuard(0, KEYS.only(0)), rf.StreamDecoder()
+    guard, decoder = fuzz_receiver(), rf.StreamDecoder()
     frames = decoder.feed(wire)
-    if any(guard.admit(f) for f in frames):
+    if any(guard.admit(f, 0) for f in frames):
         return "ok"
     if guard.not_mine:
         return "not mine"
@@ -117,7 +127,8 @@ def _decoded(wire: bytes) -> list[rf.Frame]:
 
 
 C_STATUS = {0: "ok", 1: "cobs", 2: "length", 3: "crc", 4: "version", 5: "type", 6: "payload", 7: "unsigned",
-            8: "sender", 9: "broadcast", 10: "mac", 11: "replay", 12: "stale", 13: "not mine"}
+            8: "sender", 9: "broadcast", 10: "mac", 11: "replay", 12: "stale", 13: "not mine", 16: "unsynced",
+            17: "late"}
 
 
 def c_judge(harness: Path):
@@ -125,7 +136,7 @@ def c_judge(harness: Path):
     key_file = KEYS.key_file(0).hex()
 
     def judge(wires: list[bytes]) -> list[str]:
-        lines = [cmd for w in wires for cmd in (f"V 0 {key_file}", f"W {w.hex()}")]
+        lines = [cmd for w in wires for cmd in (f"V 0 {key_file}", f"C {CHALLENGE}", f"W {w.hex()}")]
         out = subprocess.run([str(harness)], input="\n".join(lines) + "\n", capture_output=True, text=True,
                              check=True, timeout=600).stdout.splitlines()
         verdicts, current = [], None

@@ -1,11 +1,12 @@
-"""RF frame codec: the host ↔ robot serial protocol of docs/rf-protocol.md (version 2, signed).
+"""RF frame codec: the host ↔ robot serial protocol of docs/rf-protocol.md (version 3, signed).
 
 A frame is header + payload + signature + CRC-32, COBS-encoded and terminated by one 0x00
 byte, so a receiver resynchronises at the next 0x00 after any garbage. The signature is
-a link id, a 48-bit timestamp and HMAC-SHA256 truncated to 48 bits over header, payload,
-link id and timestamp (in the manner of MAVLink 2 signing). `decode` checks the framing
-and the CRC; whether the MAC, the sender and the timestamp are acceptable is the
-receiver's decision (comms/signing.py). Numbers are fixed-point little-endian integers on
+a link id, a 48-bit timestamp, a 48-bit echo (the timestamp of the peer's frame this one
+answers) and HMAC-SHA256 truncated to 48 bits over header, payload, link id, timestamp and
+echo (in the manner of MAVLink 2 signing). `decode` checks the framing and the CRC; whether
+the MAC, the sender, the timestamp and the echo are acceptable is the receiver's decision
+(comms/signing.py). Numbers are fixed-point little-endian integers on
 the wire; the message classes here hold SI values (ω in Hz, b in rad, battery in V) and
 quantise on encode.
 """
@@ -20,17 +21,17 @@ from collections import Counter
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 2
-UNSIGNED_VERSION = 1  # the unsigned protocol of before: rejected as "unsigned"
+PROTOCOL_VERSION = 3
+UNSIGNED_VERSION = 1  # the unsigned protocol of before: rejected as "unsigned" (version 2, without echo: "version")
 BROADCAST_ID = 0xFF
 HOST_ID = 0xF0
 MAX_ROBOT_ID = 0xEF  # robot ids 0 … 239; 0xF0 … 0xFE reserved for hosts
-MAX_RAW_SIZE = 48  # header + payload + signature + CRC, before COBS (longest today: 32)
+MAX_RAW_SIZE = 48  # header + payload + signature + CRC, before COBS (longest today: 38)
 MAX_WIRE_SIZE = MAX_RAW_SIZE + 2  # COBS adds one byte per ≤ 254; plus the 0x00 delimiter
 HEADER = struct.Struct("<BBBHB")  # version, dst, src, seq, type
 TIMESTAMP_SIZE = 6  # u48 little-endian
 MAC_SIZE = 6  # HMAC-SHA256 truncated to 48 bits
-SIGNATURE_SIZE = 1 + TIMESTAMP_SIZE + MAC_SIZE  # link id, timestamp, MAC
+SIGNATURE_SIZE = 1 + 2 * TIMESTAMP_SIZE + MAC_SIZE  # link id, timestamp, echo, MAC
 MAX_TIMESTAMP = (1 << 48) - 1
 KEY_SIZE = 32  # bytes of a secret key
 CRC = struct.Struct("<I")
@@ -161,8 +162,9 @@ MESSAGES = {m.TYPE: m for m in (SetCpg, Stop, Heartbeat, Telemetry)}
 class Frame:
     """One RF frame: destination and source ids, 16-bit sequence number, message and signature.
 
-    `timestamp` is the sender's 48-bit counter (never repeats for a key and link id), `mac`
-    the 6-byte MAC: filled by decode, computed by encode (a value given to encode is ignored).
+    `timestamp` is the sender's 48-bit counter (never repeats for a key and link id), `echo`
+    the timestamp of the peer's frame this one answers (0: none), `mac` the 6-byte MAC: filled
+    by decode, computed by encode (a value given to encode is ignored).
     """
 
     dst: int
@@ -171,6 +173,7 @@ class Frame:
     msg: Message
     link_id: int = 0
     timestamp: int = 0
+    echo: int = 0
     mac: bytes = b""
     version: int = PROTOCOL_VERSION
 
@@ -201,16 +204,18 @@ def cobs_decode(data: bytes) -> bytes:
 
 # ---- frames -------------------------------------------------------------------------
 def signed_bytes(frame: Frame) -> bytes:
-    """What the MAC covers: header + payload + link id + timestamp (validates every field)."""
+    """What the MAC covers: header + payload + link id + timestamp + echo (validates every field)."""
     for name in ("dst", "src", "link_id", "version"):
         if not 0 <= getattr(frame, name) <= 0xFF:
             raise ValueError(f"{name} must be a byte, got {getattr(frame, name)!r}")
     if not 0 <= frame.seq <= 0xFFFF:
         raise ValueError(f"seq must be a u16, got {frame.seq!r}")
-    if not 0 <= frame.timestamp <= MAX_TIMESTAMP:
-        raise ValueError(f"timestamp must be a u48, got {frame.timestamp!r}")
+    for name in ("timestamp", "echo"):
+        if not 0 <= getattr(frame, name) <= MAX_TIMESTAMP:
+            raise ValueError(f"{name} must be a u48, got {getattr(frame, name)!r}")
     return (HEADER.pack(frame.version, frame.dst, frame.src, frame.seq, frame.msg.TYPE) + frame.msg.pack()
-            + bytes((frame.link_id,)) + frame.timestamp.to_bytes(TIMESTAMP_SIZE, "little"))
+            + bytes((frame.link_id,)) + frame.timestamp.to_bytes(TIMESTAMP_SIZE, "little")
+            + frame.echo.to_bytes(TIMESTAMP_SIZE, "little"))
 
 
 def frame_mac(key: bytes, frame: Frame) -> bytes:
@@ -259,8 +264,8 @@ def decode(data: bytes) -> Frame:
     payload, signature = body[HEADER.size:-SIGNATURE_SIZE], body[-SIGNATURE_SIZE:]
     if len(payload) != cls.LAYOUT.size:
         raise FrameError("payload")
-    timestamp = int.from_bytes(signature[1:1 + TIMESTAMP_SIZE], "little")
-    return Frame(dst, src, seq, cls.unpack(payload), signature[0], timestamp, signature[1 + TIMESTAMP_SIZE:], version)
+    timestamp, echo = (int.from_bytes(signature[k:k + TIMESTAMP_SIZE], "little") for k in (1, 1 + TIMESTAMP_SIZE))
+    return Frame(dst, src, seq, cls.unpack(payload), signature[0], timestamp, echo, signature[-MAC_SIZE:], version)
 
 
 class StreamDecoder:

@@ -1,13 +1,14 @@
 """Simulated robot firmware and the simulated pool it drives.
 
 `SimulatedFirmware` is one robot's radio endpoint as docs/rf-protocol.md specifies it:
-it parses frames, admits only authentic new ones (its key, the broadcast key for STOP,
-the replay window), applies SET_CPG/STOP addressed to it (or a broadcast STOP), runs the
-failsafe timer and answers unicast frames with signed telemetry. Its `flash` (a dict) holds
-what a real robot keeps across a reboot: the reserved timestamps of its replay window and
-transmit counter. `SimulatedPool` is a PoolWorld with a
-batch of one, one firmware per robot id (pursuers first, evader last) and an injectable
-clock; `step(duration)` services the attached devices (the mock radio), runs the
+it parses frames, admits only authentic, new and fresh ones (its key, the broadcast key for
+STOP, the replay window, the echo and age rules on its estimate of the host's clock), applies
+SET_CPG/STOP addressed to it (or a broadcast STOP), runs the failsafe timer on that estimate
+and answers unicast frames with signed telemetry echoing them (also those refused as not
+fresh: the host's next frame echoes the answer). Its `flash` (a dict) holds what a real robot
+keeps across a reboot: the reserved block of its transmit counter. `SimulatedPool` is a
+PoolWorld with a batch of one, one firmware per robot id (pursuers first, evader last) and an
+injectable clock; `step(duration)` services the attached devices (the mock radio), runs the
 failsafe timers and advances the world with the commands the firmwares apply.
 """
 
@@ -22,13 +23,14 @@ import numpy as np
 from ..sim.world import PoolWorld, WorldConfig
 from . import frame as rf
 from .clock import ManualClock, WallClock
-from .signing import FrameGuard, Keyring, ReplayWindow, TimestampSource
+from .signing import MAVLINK_EPOCH, FrameGuard, Keyring, TimestampSource, ticks
 
-DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s without a valid SET_CPG before the tail stops
+DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s of host clock past the last accepted SET_CPG before the tail stops
+CHALLENGED = ("unsynced", "late")  # authentic, new, not fresh: answered, so that the host echoes the answer
 
 
 class SimulatedFirmware:
-    """One robot's firmware: command state, failsafe timer, telemetry replies."""
+    """One robot's firmware: command state, failsafe timer, telemetry replies; `now` is its clock (s)."""
 
     def __init__(self, robot_id: int, max_frequency: float, max_offset: float, keys: Keyring,
                  failsafe_timeout: float = DEFAULT_FAILSAFE_TIMEOUT, battery: float = 7.4,
@@ -48,15 +50,16 @@ class SimulatedFirmware:
         self.reboot()
 
     def reboot(self) -> None:
-        """Power-cycle: RAM state is lost (tail still, IDLE), `flash` is kept."""
+        """Power-cycle: RAM state is lost (tail still, IDLE, no estimate of the host clock), `flash` is kept."""
         self.decoder = rf.StreamDecoder()
-        self.guard = FrameGuard(self.robot_id, self.keys, ReplayWindow(self.flash))
+        self.guard = FrameGuard(self.robot_id, self.keys)
         self.tx_clock = TimestampSource.for_robot(self.flash)
         self.omega = 0.0  # applied ω, Hz
         self.offset = 0.0  # applied b, rad
         self.state = rf.Failsafe.IDLE
         self.last_seq = 0
-        self.last_command_time: float | None = None
+        self.last_command_time: float | None = None  # robot clock (s) of the last accepted SET_CPG
+        self._command: rf.Frame | None = None  # the last accepted SET_CPG: the failsafe runs from its timestamp
         self._tx_seq = 0
 
     @property
@@ -72,33 +75,44 @@ class SimulatedFirmware:
         """Handle received radio bytes at time `now`; returns the reply bytes (telemetry)."""
         replies = []
         for f in self.decoder.feed(data):
-            if not self.guard.admit(f):
+            verdict = self.guard.verdict(f, ticks(now))
+            if verdict is None:
+                self._apply(f, now)
+            elif verdict not in CHALLENGED:
                 continue
-            if isinstance(f.msg, rf.SetCpg):
-                self.omega = min(max(f.msg.omega, 0.0), self.max_frequency)
-                self.offset = min(max(f.msg.offset, -self.max_offset), self.max_offset)
-                self.state = rf.Failsafe.ACTIVE
-                self.last_command_time = now
-                if self.on_command:
-                    self.on_command(self.robot_id, f.seq, self.omega, self.offset)
-            elif isinstance(f.msg, rf.Stop):
-                self._halt(rf.Failsafe.STOPPED)
-            self.last_seq = f.seq
             if f.dst == self.robot_id:  # broadcasts get no reply: the robots would collide
-                replies.append(self.telemetry(f.src))
+                replies.append(self.telemetry(f, now))
         return b"".join(replies)
 
-    def tick(self, now: float) -> None:
-        """Run the failsafe timer: no valid SET_CPG for failsafe_timeout → tail stops."""
-        if self.state == rf.Failsafe.ACTIVE and now - self.last_command_time >= self.failsafe_timeout:
-            self._halt(rf.Failsafe.TRIPPED)
+    def _apply(self, f: rf.Frame, now: float) -> None:
+        if isinstance(f.msg, rf.SetCpg):
+            self.omega = min(max(f.msg.omega, 0.0), self.max_frequency)
+            self.offset = min(max(f.msg.offset, -self.max_offset), self.max_offset)
+            self.state = rf.Failsafe.ACTIVE
+            self.last_command_time, self._command = now, f
+            if self.on_command:
+                self.on_command(self.robot_id, f.seq, self.omega, self.offset)
+        elif isinstance(f.msg, rf.Stop):
+            self._halt(rf.Failsafe.STOPPED)
+        self.last_seq = f.seq
 
-    def telemetry(self, dst: int = rf.HOST_ID) -> bytes:
-        """A TELEMETRY frame with the applied command, last sequence number, state and battery."""
+    def tick(self, now: float) -> None:
+        """Run the failsafe timer: the host clock (as estimated) failsafe_timeout past the last SET_CPG's
+        timestamp → tail stops."""
+        if self.state == rf.Failsafe.ACTIVE:
+            host = self.guard.host_clock(self._command.link_id, ticks(now))
+            if host - self._command.timestamp >= ticks(self.failsafe_timeout):
+                self._halt(rf.Failsafe.TRIPPED)
+
+    def telemetry(self, answering: rf.Frame, now: float) -> bytes:
+        """The TELEMETRY frame answering `answering` (echoing its timestamp, on its link): the applied
+        command, last sequence number, state and battery."""
         self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         msg = rf.Telemetry(self.omega, self.offset, self.last_seq, self.state, self.battery)
-        return rf.encode(rf.Frame(dst, self.robot_id, self._tx_seq, msg, timestamp=self.tx_clock.next()),
-                         self.keys.robot(self.robot_id))
+        f = rf.Frame(answering.src, self.robot_id, self._tx_seq, msg, answering.link_id, self.tx_clock.next(),
+                     answering.timestamp)
+        self.guard.sent(f, ticks(now))
+        return rf.encode(f, self.keys.robot(self.robot_id))
 
     def _halt(self, state: rf.Failsafe) -> None:
         self.omega = self.offset = 0.0
@@ -130,6 +144,11 @@ class SimulatedPool:
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
         self.lock = threading.Lock()  # held during a step; take it to read the world from another thread
+
+    def host_wall(self) -> float:
+        """A host wall clock (s since the Unix epoch) on the pool's clock: `SerialLink(…, wall=pool.host_wall)`
+        is a host whose timestamps advance with the simulated time the robots run on."""
+        return MAVLINK_EPOCH + self.clock.now()
 
     def attach(self, service: Callable[[float], None]) -> None:
         """Call `service(now)` at the start of every step (the mock radio registers here)."""

@@ -2,12 +2,14 @@
 
 `SerialLink(url, keys)` takes a device path or a pyserial URL (socket://, loop://, …) and
 the pool's RF keyring: every frame it writes is signed (the robot's key; the broadcast key
-for STOP, the only broadcast it sends) with a fresh timestamp, and it keeps only telemetry
-that passes its FrameGuard (counted by reason in `rejected`). A background thread
+for STOP, the only broadcast it sends) with a fresh timestamp and echoes the latest telemetry
+accepted from its robot, and it keeps only telemetry that passes its FrameGuard: authentic,
+new, and echoing one of its frames of the last 0.5 s (rejections counted by reason in `rejected`). A background thread
 (start()/close(), or call poll() yourself) reads and decodes frames,
 keeps the latest telemetry per robot, repeats every robot's current command each
-`repeat_period` (docs/rf-protocol.md, "Command repeat policy") and, when the port fails
-or disappears, logs it and reopens it with exponential back-off.
+`repeat_period` (docs/rf-protocol.md, "Command repeat policy") and at once to a robot whose
+telemetry says it refused a frame as not fresh, and, when the port fails or disappears, logs
+it and reopens it with exponential back-off.
 """
 
 from __future__ import annotations
@@ -21,9 +23,10 @@ import serial
 
 from collections import Counter
 from pathlib import Path
+from typing import Callable
 
 from . import frame as rf
-from .signing import ROBOT_RESERVE, FileStore, FrameGuard, Keyring, ReplayWindow, TimestampSource
+from .signing import MAVLINK_EPOCH, FileStore, FrameGuard, Keyring, TimestampSource, ticks
 
 log = logging.getLogger(__name__)
 
@@ -40,22 +43,24 @@ class ReceivedTelemetry:
 class SerialLink:
     """The host's radio port; thread-safe.
 
-    `state_path`: a file that keeps the reserved transmit timestamp and the robots' replay
-    windows across host restarts (docs/rf-protocol.md, "Timestamps"); without it the
-    timestamps still never repeat as long as the wall clock does not step back past them.
+    `state_path`: a file that keeps the reserved transmit timestamp across host restarts
+    (docs/rf-protocol.md, "Timestamps"); without it the timestamps still never repeat as long
+    as the wall clock does not step back past them. `wall`: the host's clock (s since the Unix
+    epoch) for its timestamps and for the age of the frames telemetry echoes.
     """
 
     def __init__(self, url: str, keys: Keyring, baudrate: int = 115200, host_id: int = rf.HOST_ID,
                  repeat_period: float = 0.1, backoff_initial: float = 0.05, backoff_max: float = 2.0,
-                 read_timeout: float = 0.01, link_id: int = 0, state_path: str | Path | None = None):
+                 read_timeout: float = 0.01, link_id: int = 0, state_path: str | Path | None = None,
+                 wall: Callable[[], float] = time.time):
         self.url, self.baudrate, self.host_id = url, baudrate, host_id
         self.keys, self.link_id = keys, link_id
         self.repeat_period = repeat_period
         self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
         self.read_timeout = read_timeout
         store = FileStore(state_path) if state_path is not None else None
-        self.clock = TimestampSource(store, f"tx/{link_id}")
-        self.guard = FrameGuard(host_id, keys, ReplayWindow(store, reserve=ROBOT_RESERVE), host_id)
+        self.clock = TimestampSource(store, f"tx/{link_id}", wall)
+        self.guard = FrameGuard(host_id, keys, host_id, link_id)
         self.decoder = rf.StreamDecoder()
         self.telemetry: dict[int, ReceivedTelemetry] = {}
         self.reconnects = 0  # successful opens after the first
@@ -65,7 +70,8 @@ class SerialLink:
         self._down_logged = False  # the current outage was logged; later retries log at debug
         self._backoff = backoff_initial
         self._next_open = 0.0
-        self._seq = 0xFFFF  # one counter for the link, so a robot's last_seq names one frame
+        self._seq = 0  # one counter for the link, so a robot's last_seq names one frame; the first is 1 (a
+        # robot reports last_seq 0 until it accepts one, so a refused first frame reads as refused)
         self._targets: dict[int, rf.SetCpg] = {}
         self._next_repeat = 0.0
         self._lock = threading.RLock()
@@ -99,11 +105,13 @@ class SerialLink:
         return self.send(robot_id, rf.Heartbeat())
 
     def send(self, dst: int, msg: rf.Message) -> int | None:
-        """Write one signed frame to `dst`; returns its sequence number, None if the port is down."""
+        """Write one signed frame to `dst`, echoing the latest telemetry accepted from it; returns its
+        sequence number, None if the port is down."""
         with self._lock:
             key = self._key(dst, msg)
             seq = self._seq = (self._seq + 1) & 0xFFFF
-            frame = rf.Frame(dst, self.host_id, seq, msg, self.link_id, self.clock.next())
+            frame = rf.Frame(dst, self.host_id, seq, msg, self.link_id, self.clock.next(),
+                             self.guard.window.last(dst, self.link_id))
             data = rf.encode(frame, key)
             if not self._ensure_open():
                 self.unsent += 1
@@ -114,7 +122,12 @@ class SerialLink:
                 self._lost(err)
                 self.unsent += 1
                 return None
+            self.guard.sent(frame, self.host_ticks())
             return seq
+
+    def host_ticks(self) -> int:
+        """The host's clock in ticks since the timestamps' epoch: what its guard judges telemetry by."""
+        return ticks(self.clock.wall() - MAVLINK_EPOCH)
 
     def _key(self, dst: int, msg: rf.Message) -> bytes:
         if dst == rf.BROADCAST_ID:
@@ -155,11 +168,20 @@ class SerialLink:
                 self._lost(err)
             return []
         with self._lock:
-            frames = [f for f in self.decoder.feed(data) if self.guard.admit(f)] if data else []
+            frames = [f for f in self.decoder.feed(data) if self.guard.admit(f, self.host_ticks())] if data else []
         now = time.monotonic()
         for f in frames:
             self.telemetry[f.src] = ReceivedTelemetry(now, f.seq, f.msg)
+            self._resend_refused(f)
         return frames
+
+    def _resend_refused(self, f: rf.Frame) -> None:
+        """A robot that answered a frame without accepting it (not fresh to it: rebooted, or its estimate of
+        the host clock ahead) gets its current command again at once, echoing that answer."""
+        asked = self.guard.answered(f)
+        with self._lock:
+            if asked is not None and asked.seq != f.msg.last_seq and f.src in self._targets:
+                self.send(f.src, self._targets[f.src])
 
     # ---- lifecycle ------------------------------------------------------------------
     def start(self) -> "SerialLink":

@@ -4,7 +4,9 @@
 are described by their wire integers (mHz, mrad, mV) so that both codecs compare exactly;
 their MACs are computed here with Python's hmac/hashlib under the fixed test keys of
 `vector_keyring()` (published in the file: test keys, never a pool's). `receiver` is a
-sequence of frames fed in order to robot 0's receiver, with what it must decide.
+sequence of steps fed in order to robot 0's receiver: at robot clock `at` (ticks), after it
+sent the telemetry timestamps `sent`, one frame, what it must decide, and its estimate of the
+host clock on links 0 and 1 afterwards (None: not synced).
 """
 
 from __future__ import annotations
@@ -17,11 +19,11 @@ import zlib
 from pathlib import Path
 
 from . import frame as rf
-from .signing import FrameGuard, Keyring
+from .signing import ECHO_WINDOW, MAX_AGE, FrameGuard, Keyring
 
 VECTORS_PATH = Path(__file__).with_name("firmware") / "rf_vectors.json"
 FIELDS = ("version", "dst", "src", "seq", "type", "omega_mhz", "offset_mrad", "last_seq", "failsafe", "battery_mv",
-          "link_id", "timestamp")
+          "link_id", "timestamp", "echo")
 
 
 def vector_keyring(n_robots: int = 8) -> Keyring:
@@ -41,7 +43,7 @@ def frame_to_fields(f: rf.Frame) -> dict:
     """The wire integers of a frame (fields a message does not have are 0)."""
     d = dict.fromkeys(FIELDS, 0)
     d.update(version=f.version, dst=f.dst, src=f.src, seq=f.seq, type=int(f.msg.TYPE), link_id=f.link_id,
-             timestamp=f.timestamp)
+             timestamp=f.timestamp, echo=f.echo)
     if isinstance(f.msg, (rf.SetCpg, rf.Telemetry)):
         d.update(omega_mhz=round(f.msg.omega * rf.OMEGA_SCALE), offset_mrad=round(f.msg.offset * rf.OFFSET_SCALE))
     if isinstance(f.msg, rf.Telemetry):
@@ -56,7 +58,7 @@ def fields_to_frame(d: dict) -> rf.Frame:
     msg = {rf.MsgType.SET_CPG: lambda: rf.SetCpg(w, b), rf.MsgType.STOP: rf.Stop, rf.MsgType.HEARTBEAT: rf.Heartbeat,
            rf.MsgType.TELEMETRY: lambda: rf.Telemetry(w, b, d["last_seq"], rf.Failsafe(d["failsafe"]),
                                                       d["battery_mv"] / rf.BATTERY_SCALE)}[t]()
-    return rf.Frame(d["dst"], d["src"], d["seq"], msg, d["link_id"], d["timestamp"], version=d["version"])
+    return rf.Frame(d["dst"], d["src"], d["seq"], msg, d["link_id"], d["timestamp"], d["echo"], version=d["version"])
 
 
 def sealed(body: bytes) -> bytes:
@@ -64,8 +66,9 @@ def sealed(body: bytes) -> bytes:
     return rf.cobs_encode(body + rf.CRC.pack(zlib.crc32(body))) + b"\x00"
 
 
-def _signature(link_id: int, timestamp: int, mac: bytes = bytes(rf.MAC_SIZE)) -> bytes:
-    return bytes((link_id,)) + timestamp.to_bytes(rf.TIMESTAMP_SIZE, "little") + mac
+def _signature(link_id: int, timestamp: int, echo: int = 0, mac: bytes = bytes(rf.MAC_SIZE)) -> bytes:
+    return bytes((link_id,)) + timestamp.to_bytes(rf.TIMESTAMP_SIZE, "little") + echo.to_bytes(
+        rf.TIMESTAMP_SIZE, "little") + mac
 
 
 def generate(seed: int = 6) -> dict:
@@ -74,14 +77,16 @@ def generate(seed: int = 6) -> dict:
     keys = vector_keyring()
     frames = [
         rf.Frame(0, rf.HOST_ID, 0, rf.SetCpg(0.0, 0.0), 0, 1),
-        rf.Frame(3, rf.HOST_ID, 1, rf.SetCpg(1.5, -0.25), 0, 378_520_000_000),
-        rf.Frame(6, rf.HOST_ID, 0xFFFF, rf.SetCpg(65.535, 32.767), 3, rf.MAX_TIMESTAMP),
-        rf.Frame(1, rf.HOST_ID, 256, rf.SetCpg(2.0, -32.767), 1, 0x0000_0100_0000),
+        rf.Frame(3, rf.HOST_ID, 1, rf.SetCpg(1.5, -0.25), 0, 378_520_000_000, 65_537),
+        rf.Frame(6, rf.HOST_ID, 0xFFFF, rf.SetCpg(65.535, 32.767), 3, rf.MAX_TIMESTAMP, rf.MAX_TIMESTAMP),
+        rf.Frame(1, rf.HOST_ID, 256, rf.SetCpg(2.0, -32.767), 1, 0x0000_0100_0000, 0x0000_0001_0000),
         rf.Frame(rf.BROADCAST_ID, rf.HOST_ID, 42, rf.Stop(), 0, 0xFFFF_FFFF),
-        rf.Frame(2, rf.HOST_ID, 0, rf.Heartbeat(), 0, 0),
-        rf.Frame(rf.HOST_ID, 4, 7, rf.Telemetry(0.8, 0.1, 6, rf.Failsafe.ACTIVE, 7.4), 0, (3 << 32) | 17),
+        rf.Frame(2, rf.HOST_ID, 0, rf.Heartbeat(), 0, 0, 1),
+        rf.Frame(rf.HOST_ID, 4, 7, rf.Telemetry(0.8, 0.1, 6, rf.Failsafe.ACTIVE, 7.4), 0, (3 << 32) | 17,
+                 378_520_000_000),
         rf.Frame(rf.HOST_ID, 0, 0, rf.Telemetry(0.0, 0.0, 0, rf.Failsafe.IDLE, 0.0), 0, 1 << 32),
-        rf.Frame(rf.HOST_ID, 5, 9, rf.Telemetry(0.0, 0.0, 0xFFFF, rf.Failsafe.TRIPPED, 65.535), 0, 0x0102_0304_0506),
+        rf.Frame(rf.HOST_ID, 5, 9, rf.Telemetry(0.0, 0.0, 0xFFFF, rf.Failsafe.TRIPPED, 65.535), 2, 0x0102_0304_0506,
+                 0x0605_0403_0201),
     ]
     for _ in range(12):
         kind = r.choice(list(rf.MESSAGES.values()))
@@ -91,7 +96,8 @@ def generate(seed: int = 6) -> dict:
                                                   r.randint(0, 0xFFFF), r.choice(list(rf.Failsafe)),
                                                   r.randint(6000, 8400) / 1000)}[kind]()
         dst, src = (rf.HOST_ID, r.randint(0, 6)) if kind is rf.Telemetry else (r.randint(0, 6), rf.HOST_ID)
-        frames.append(rf.Frame(dst, src, r.randint(0, 0xFFFF), msg, r.randint(0, 3), r.randint(0, rf.MAX_TIMESTAMP)))
+        frames.append(rf.Frame(dst, src, r.randint(0, 0xFFFF), msg, r.randint(0, 3), r.randint(0, rf.MAX_TIMESTAMP),
+                               r.randint(0, rf.MAX_TIMESTAMP)))
     signed = lambda f: rf.encode(f, key_for(keys, f))  # noqa: E731
     good = signed(frames[1])
     flipped = bytearray(good)
@@ -101,8 +107,10 @@ def generate(seed: int = 6) -> dict:
     rejects = [
         ("crc_bit_flip", bytes(flipped), "crc"),
         ("unsigned_v1", sealed(header(1, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\xdc\x05\x06\xff"), "unsigned"),
-        ("wrong_version", sealed(header(3, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\xdc\x05\x06\xff" + sig),
+        ("wrong_version", sealed(header(4, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\xdc\x05\x06\xff" + sig),
          "version"),
+        ("retired_v2_no_echo", sealed(header(2, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\xdc\x05\x06\xff"
+                                      + sig[:1 + rf.TIMESTAMP_SIZE] + sig[-rf.MAC_SIZE:]), "version"),
         ("no_signature", sealed(header(v, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\xdc\x05\x06\xff"), "length"),
         ("unknown_type", sealed(header(v, 3, rf.HOST_ID, 1, 0x7E) + sig), "type"),
         ("payload_too_short", sealed(header(v, 3, rf.HOST_ID, 1, rf.MsgType.SET_CPG) + b"\x01" + sig), "payload"),
@@ -146,40 +154,61 @@ def generate(seed: int = 6) -> dict:
     }
 
 
+BOOTED = 1_000_000  # robot clock (ticks) of the receiver sequence's first step: 10 s after boot
+HOST = 10**11  # host clock then (ticks since 2015-01-01)
+
+
 def receiver_sequence(keys: Keyring) -> list[dict]:
-    """Frames fed in order to robot 0's receiver and its verdict on each: "ok", "not mine" or a reason."""
+    """Steps fed in order to robot 0's receiver: its verdict on each frame ("ok", "not mine" or a reason)
+    and its host clock estimates on links 0 and 1 afterwards (docs/rf-protocol.md, "Freshness")."""
     other = Keyring({0: hashlib.sha256(b"not the pool's key").digest()}, hashlib.sha256(b"nor this").digest())
-    own, h = keys.robot(0), rf.HOST_ID
-    cmd = lambda ts, **kw: rf.Frame(kw.pop("dst", 0), kw.pop("src", h), ts & 0xFFFF,  # noqa: E731
-                                    kw.pop("msg", rf.SetCpg(1.0, 0.1)), kw.pop("link", 0), ts)
-    first = rf.encode(cmd(1000), own)
-    steps = [
-        ("first", first, "ok"),
-        ("replayed", first, "replay"),
-        ("newer", rf.encode(cmd(1010, msg=rf.Stop()), own), "ok"),
-        ("older_unseen", rf.encode(cmd(1005), own), "stale"),
-        ("other_robot", rf.encode(cmd(1020, dst=1), keys.robot(1)), "not mine"),
-        ("wrong_key", rf.encode(cmd(1030), other.robot(0)), "mac"),
-        ("forged_sender", rf.encode(cmd(1040, src=0x77), own), "sender"),
-        ("robot_as_sender", rf.encode(cmd(1041, src=3), own), "sender"),
-        ("telemetry_to_robot", rf.encode(rf.Frame(0, h, 1, rf.Telemetry(0, 0, 0, rf.Failsafe.IDLE, 7.4), 0, 1042),
-                                         own), "sender"),
-        ("link_out_of_range", rf.encode(cmd(1043, link=4), own), "sender"),
-        ("broadcast_set_cpg", rf.encode(cmd(1050, dst=rf.BROADCAST_ID), keys.broadcast), "broadcast"),
-        ("broadcast_stop_own_key", rf.encode(cmd(1060, dst=rf.BROADCAST_ID, msg=rf.Stop()), own), "mac"),
-        ("broadcast_stop", rf.encode(cmd(1070, dst=rf.BROADCAST_ID, msg=rf.Stop()), keys.broadcast), "ok"),
-        ("unsigned_v1", sealed(rf.HEADER.pack(1, 0, h, 7, rf.MsgType.SET_CPG) + b"\xe8\x03\x64\x00"), "unsigned"),
-        ("other_link_starts_fresh", rf.encode(cmd(5, link=1), own), "ok"),
-        ("heartbeat", rf.encode(cmd(1080, msg=rf.Heartbeat()), own), "ok"),
-        ("replay_of_stop", rf.encode(cmd(1010, msg=rf.Stop()), own), "replay"),
-        ("mac_bit_flipped_crc_fixed", _flip_mac(rf.encode(cmd(1090), own)), "mac"),
+    own, h, t, H = keys.robot(0), rf.HOST_ID, BOOTED, HOST
+
+    def cmd(ts, echo=0, dst=0, src=h, msg=rf.SetCpg(1.0, 0.1), link=0, key=own):
+        return rf.encode(rf.Frame(dst, src, ts & 0xFFFF, msg, link, ts, echo), key)
+    synced = cmd(H + 10_000, echo=7)
+    stop = cmd(H + 20_000, msg=rf.Stop())
+    late_at = t + 200_000
+    steps = [  # (name, robot clock, telemetry sent then, wire, verdict)
+        ("unsynced_after_boot", t, [], cmd(H), "unsynced"),
+        ("unsynced_broadcast_stop", t, [7], cmd(H + 1, dst=rf.BROADCAST_ID, msg=rf.Stop(), key=keys.broadcast),
+         "unsynced"),
+        ("echo_of_a_recent_telemetry_syncs", t + 10_000, [], synced, "ok"),
+        ("replayed", t + 10_000, [], synced, "replay"),
+        ("newer_by_the_clock", t + 20_000, [], stop, "ok"),
+        ("older_unseen", t + 20_000, [], cmd(H + 15_000), "stale"),
+        ("other_robot", t + 20_000, [], cmd(H + 20_100, dst=1, key=keys.robot(1)), "not mine"),
+        ("wrong_key", t + 20_000, [], cmd(H + 20_200, key=other.robot(0)), "mac"),
+        ("forged_sender", t + 20_000, [], cmd(H + 20_300, src=0x77), "sender"),
+        ("robot_as_sender", t + 20_000, [], cmd(H + 20_301, src=3), "sender"),
+        ("telemetry_to_robot", t + 20_000, [], cmd(H + 20_302, msg=rf.Telemetry(0, 0, 0, rf.Failsafe.IDLE, 7.4)),
+         "sender"),
+        ("link_out_of_range", t + 20_000, [], cmd(H + 20_303, link=4), "sender"),
+        ("broadcast_set_cpg", t + 20_000, [], cmd(H + 20_400, dst=rf.BROADCAST_ID, key=keys.broadcast), "broadcast"),
+        ("broadcast_stop_own_key", t + 20_000, [], cmd(H + 20_500, dst=rf.BROADCAST_ID, msg=rf.Stop()), "mac"),
+        ("broadcast_stop", t + 30_000, [], cmd(H + 30_000, dst=rf.BROADCAST_ID, msg=rf.Stop(), key=keys.broadcast),
+         "ok"),
+        ("unsigned_v1", t + 30_000, [], sealed(rf.HEADER.pack(1, 0, h, 7, rf.MsgType.SET_CPG) + b"\xe8\x03\x64\x00"),
+         "unsigned"),
+        ("other_link_unsynced", t + 30_000, [8], cmd(5, link=1), "unsynced"),
+        ("other_link_echo_syncs", t + 40_000, [], cmd(6, echo=8, link=1), "ok"),
+        ("older_than_max_age_late", late_at, [], cmd(H + late_at - t - MAX_AGE - 1), "late"),
+        ("exactly_max_age", late_at, [9], cmd(H + late_at - t - MAX_AGE), "ok"),
+        ("echo_past_its_window_late", late_at + ECHO_WINDOW + 1, [], cmd(H + 160_000, echo=9), "late"),
+        ("echo_resyncs_a_clock_ahead", late_at + 40_000, [10], cmd(H + 170_000, echo=10), "ok"),
+        ("ahead_of_the_estimate_raises_it", late_at + 40_000, [], cmd(H + 1_000_000, msg=rf.Heartbeat()), "ok"),
+        ("replay_of_stop", late_at + 40_000, [], stop, "replay"),
+        ("mac_bit_flipped_crc_fixed", late_at + 40_000, [], _flip_mac(cmd(H + 1_000_010)), "mac"),
     ]
     guard, decoder, out = FrameGuard(0, keys.only(0)), rf.StreamDecoder(), []
-    for name, data, expect in steps:
-        got = _verdict(guard, decoder, data)
+    for name, at, sent, data, expect in steps:
+        for ts in sent:
+            guard.sent(rf.Frame(h, 0, 0, rf.Telemetry(0, 0, 0, rf.Failsafe.IDLE, 7.4), 0, ts), at)
+        got = _verdict(guard, decoder, data, at)
         if got != expect:
             raise AssertionError(f"receiver vector {name}: FrameGuard says {got}, expected {expect}")
-        out.append({"name": name, "wire": data.hex(), "verdict": expect})
+        out.append({"name": name, "at": at, "sent": sent, "wire": data.hex(), "verdict": expect,
+                    "host_clock": [guard.host_clock(link, at) for link in (0, 1)]})
     return out
 
 
@@ -189,9 +218,9 @@ def _flip_mac(wire: bytes) -> bytes:
     return sealed(bytes(raw[:-rf.CRC.size]))
 
 
-def _verdict(guard: FrameGuard, decoder: rf.StreamDecoder, data: bytes) -> str:
+def _verdict(guard: FrameGuard, decoder: rf.StreamDecoder, data: bytes, now: int) -> str:
     before_rejected, before_mine = dict(decoder.rejected + guard.rejected), guard.not_mine
-    if [f for f in decoder.feed(data) if guard.admit(f)]:
+    if [f for f in decoder.feed(data) if guard.admit(f, now)]:
         return "ok"
     if guard.not_mine > before_mine:
         return "not mine"

@@ -1,5 +1,5 @@
 /* RF frame codec for the robot firmware: CRC-32, COBS, signed frame encode/decode, the robot's
- * receiver (keys, replay window), key files, stream decoder. */
+ * receiver (keys, replay window, freshness, host clock estimate), key files, stream decoder. */
 #include "rf_frame.h"
 
 #include <string.h>
@@ -32,11 +32,26 @@ static size_t payload_size(uint8_t type)
     }
 }
 
-/* header | payload | link id | timestamp into `raw`: the bytes the MAC covers. 0 if a field is invalid. */
+static void put_u48(uint8_t *p, uint64_t v)
+{
+    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
+        p[k] = (uint8_t)(v >> (8 * k));
+}
+
+static uint64_t get_u48(const uint8_t *p)
+{
+    uint64_t v = 0;
+    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
+        v |= (uint64_t)p[k] << (8 * k);
+    return v;
+}
+
+/* header | payload | link id | timestamp | echo into `raw`: the bytes the MAC covers. 0 if a field is invalid. */
 static size_t signed_bytes(const rf_frame *f, uint8_t raw[RF_MAX_RAW_SIZE])
 {
     size_t n = payload_size(f->type);
-    if (n == (size_t)-1 || f->version != RF_PROTOCOL_VERSION || f->timestamp > RF_MAX_TIMESTAMP)
+    if (n == (size_t)-1 || f->version != RF_PROTOCOL_VERSION || f->timestamp > RF_MAX_TIMESTAMP ||
+        f->echo > RF_MAX_TIMESTAMP)
         return 0;
     if ((f->type == RF_SET_CPG || f->type == RF_TELEMETRY) && f->offset_mrad == INT16_MIN)
         return 0;
@@ -57,9 +72,9 @@ static size_t signed_bytes(const rf_frame *f, uint8_t raw[RF_MAX_RAW_SIZE])
     }
     n += RF_HEADER_SIZE;
     raw[n++] = f->link_id;
-    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
-        raw[n++] = (uint8_t)(f->timestamp >> (8 * k));
-    return n;
+    put_u48(raw + n, f->timestamp);
+    put_u48(raw + n + RF_TIMESTAMP_SIZE, f->echo);
+    return n + 2 * RF_TIMESTAMP_SIZE;
 }
 
 enum rf_status rf_mac(const rf_frame *f, const uint8_t key[RF_KEY_SIZE], uint8_t mac[RF_MAC_SIZE])
@@ -176,23 +191,38 @@ enum rf_status rf_decode(const uint8_t *data, size_t len, rf_frame *f)
     }
     const uint8_t *sig = p + want;
     f->link_id = sig[0];
-    for (unsigned k = 0; k < RF_TIMESTAMP_SIZE; k++)
-        f->timestamp |= (uint64_t)sig[1 + k] << (8 * k);
-    memcpy(f->mac, sig + 1 + RF_TIMESTAMP_SIZE, RF_MAC_SIZE);
+    f->timestamp = get_u48(sig + 1);
+    f->echo = get_u48(sig + 1 + RF_TIMESTAMP_SIZE);
+    memcpy(f->mac, sig + 1 + 2 * RF_TIMESTAMP_SIZE, RF_MAC_SIZE);
     return RF_OK;
 }
 
 /* ---- the robot's receiver ---------------------------------------------------------------- */
 void rf_receiver_init(rf_receiver *rx, uint8_t own_id, const uint8_t key[RF_KEY_SIZE],
-                      const uint8_t broadcast_key[RF_KEY_SIZE], const uint64_t reserved[RF_MAX_LINKS])
+                      const uint8_t broadcast_key[RF_KEY_SIZE])
 {
     memset(rx, 0, sizeof *rx);
     rx->own_id = own_id;
     rx->host_id = RF_HOST_ID;
     memcpy(rx->key, key, RF_KEY_SIZE);
     memcpy(rx->broadcast_key, broadcast_key, RF_KEY_SIZE);
-    for (unsigned l = 0; l < RF_MAX_LINKS; l++)
-        rx->last[l] = rx->reserved[l] = reserved ? reserved[l] : 0;
+}
+
+void rf_sent(rf_receiver *rx, uint64_t timestamp, uint64_t now)
+{
+    rx->sent_timestamp[rx->next_sent] = timestamp;
+    rx->sent_at[rx->next_sent] = now;
+    rx->next_sent = (uint8_t)((rx->next_sent + 1) % RF_SENT_HISTORY);
+    if (rx->n_sent < RF_SENT_HISTORY)
+        rx->n_sent++;
+}
+
+int rf_host_clock(const rf_receiver *rx, uint8_t link, uint64_t now, uint64_t *host)
+{
+    if (link >= RF_MAX_LINKS || !(rx->synced & (1u << link)))
+        return 0;
+    *host = (uint64_t)((int64_t)now + rx->offset[link]);
+    return 1;
 }
 
 static int mac_equal(const uint8_t *a, const uint8_t *b)
@@ -203,7 +233,16 @@ static int mac_equal(const uint8_t *a, const uint8_t *b)
     return diff == 0;
 }
 
-static enum rf_status judge(rf_receiver *rx, const rf_frame *f)
+/* Whether `f` echoes a telemetry the robot sent at most RF_ECHO_WINDOW before `now`. */
+static int echo_fresh(const rf_receiver *rx, const rf_frame *f, uint64_t now)
+{
+    for (unsigned k = 0; k < rx->n_sent; k++)
+        if (rx->sent_timestamp[k] == f->echo)
+            return rx->sent_at[k] <= now && now - rx->sent_at[k] <= RF_ECHO_WINDOW;
+    return 0;
+}
+
+static enum rf_status judge(rf_receiver *rx, const rf_frame *f, uint64_t now)
 {
     int broadcast = f->dst == RF_BROADCAST_ID;
     if (f->dst != rx->own_id && !broadcast)
@@ -216,28 +255,34 @@ static enum rf_status judge(rf_receiver *rx, const rf_frame *f)
     if (rf_mac(f, broadcast ? rx->broadcast_key : rx->key, mac) != RF_OK || !mac_equal(mac, f->mac))
         return RF_ERR_MAC;
     unsigned l = f->link_id;
-    if (f->timestamp > rx->last[l])
+    if (rx->n_recent[l] > 0 && f->timestamp <= rx->last[l]) {
+        for (unsigned k = 0; k < rx->n_recent[l]; k++)
+            if (rx->recent[l][k] == f->timestamp)
+                return RF_ERR_REPLAY;
+        return RF_ERR_STALE;
+    }
+    if (echo_fresh(rx, f, now))
         return RF_OK;
-    for (unsigned k = 0; k < rx->n_recent[l]; k++)
-        if (rx->recent[l][k] == f->timestamp)
-            return RF_ERR_REPLAY;
-    return RF_ERR_STALE;
+    uint64_t host;
+    if (!rf_host_clock(rx, (uint8_t)l, now, &host))
+        return RF_ERR_UNSYNCED;
+    return (int64_t)(host - f->timestamp) > (int64_t)RF_MAX_AGE ? RF_ERR_LATE : RF_OK;
 }
 
-enum rf_status rf_receive(rf_receiver *rx, const rf_frame *f)
+enum rf_status rf_receive(rf_receiver *rx, const rf_frame *f, uint64_t now)
 {
-    enum rf_status st = judge(rx, f);
+    enum rf_status st = judge(rx, f, now);
     if (st != RF_OK) {
         if (st != RF_NOT_MINE)
             rx->counts[st]++;
         return st;
     }
     unsigned l = f->link_id;
-    if (f->timestamp > rx->reserved[l]) {
-        uint64_t r = f->timestamp + RF_HOST_RESERVE;
-        rx->reserved[l] = r > RF_MAX_TIMESTAMP ? RF_MAX_TIMESTAMP : r;
-        rx->persist_due = 1;
-    }
+    int64_t offset = (int64_t)f->timestamp - (int64_t)now;
+    if (!echo_fresh(rx, f, now) && offset < rx->offset[l]) /* the age rule only ever raises the estimate */
+        offset = rx->offset[l];
+    rx->offset[l] = offset;
+    rx->synced |= (uint8_t)(1u << l);
     rx->last[l] = f->timestamp;
     rx->recent[l][rx->next_recent[l]] = f->timestamp;
     rx->next_recent[l] = (uint8_t)((rx->next_recent[l] + 1) % RF_REPLAY_HISTORY);

@@ -4,8 +4,9 @@
  *   even: the rest is a received byte stream: stream decoder + robot receiver must not crash or
  *         misbehave (ASan/UBSan watch), whatever the bytes;
  *   odd:  the rest describes a valid signed frame and edits of its body; the CRC is recomputed
- *         after the edits, so only the MAC (or a structural check) can reject it. A changed frame
- *         that the receiver accepts aborts the run (a false accept). */
+ *         after the edits, so only the MAC (or a structural check) can reject it. The frame echoes
+ *         the receiver's one telemetry (so that, unchanged, it is fresh). A changed frame that the
+ *         receiver accepts aborts the run (a false accept). */
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -15,6 +16,7 @@
 
 static const uint8_t KEY[RF_KEY_SIZE] = "sharkswarm fuzz key, robot 0 ..";
 static const uint8_t BKEY[RF_KEY_SIZE] = "sharkswarm fuzz broadcast key .";
+static const uint64_t CHALLENGE = 1; /* the timestamp of the telemetry the receiver sent at boot */
 
 static int feed(const uint8_t *data, size_t n, rf_receiver *rx)
 {
@@ -23,7 +25,7 @@ static int feed(const uint8_t *data, size_t n, rf_receiver *rx)
     int accepted = 0;
     rf_stream_init(&s);
     for (size_t i = 0; i < n; i++)
-        if (rf_stream_feed(&s, data[i], &f) == RF_OK && rf_receive(rx, &f) == RF_OK)
+        if (rf_stream_feed(&s, data[i], &f) == RF_OK && rf_receive(rx, &f, 0) == RF_OK)
             accepted++;
     return accepted;
 }
@@ -31,7 +33,8 @@ static int feed(const uint8_t *data, size_t n, rf_receiver *rx)
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     rf_receiver rx;
-    rf_receiver_init(&rx, 0, KEY, BKEY, NULL);
+    rf_receiver_init(&rx, 0, KEY, BKEY);
+    rf_sent(&rx, CHALLENGE, 0);
     if (size < 1)
         return 0;
     if ((data[0] & 1) == 0) {
@@ -43,7 +46,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     static const uint8_t types[4] = {RF_SET_CPG, RF_STOP, RF_HEARTBEAT, RF_STOP};
     rf_frame f = {.version = RF_PROTOCOL_VERSION, .dst = (data[1] & 3) == 3 ? RF_BROADCAST_ID : 0,
                   .src = RF_HOST_ID, .type = types[data[1] & 3], .seq = (uint16_t)(data[2] | data[3] << 8),
-                  .omega_mhz = (uint16_t)(data[4] | data[5] << 8), .link_id = (uint8_t)(data[1] >> 2 & 3)};
+                  .omega_mhz = (uint16_t)(data[4] | data[5] << 8), .link_id = (uint8_t)(data[1] >> 2 & 3),
+                  .echo = CHALLENGE};
     f.offset_mrad = (int16_t)(data[6] | data[7] << 8);
     if (f.offset_mrad == INT16_MIN)
         f.offset_mrad = 0;

@@ -1,12 +1,15 @@
 /* Runs the C frame codec on commands from stdin, for tests/comms/test_firmware_codec.py:
- *   D <hex>                 decode one frame  -> "OK <12 fields> <mac hex>" or "ERR <status>"
- *   E <key hex> <12 fields> sign and encode   -> "<hex>" or "ERR <status>"
- *   S <hex>                 stream-decode     -> "F <12 fields>" / "R <status>" per chunk, then "END"
+ *   D <hex>                 decode one frame  -> "OK <13 fields> <mac hex>" or "ERR <status>"
+ *   E <key hex> <13 fields> sign and encode   -> "<hex>" or "ERR <status>"
+ *   S <hex>                 stream-decode     -> "F <13 fields>" / "R <status>" per chunk, then "END"
  *   H <key hex> <msg hex>   HMAC-SHA256       -> "<hex>"
  *   Q <msg hex> / A <n>     SHA-256 of the bytes / of n letters 'a' -> "<hex>"
  *   K <key file hex>        rf_keys_load      -> "OK <id> <key hex> <broadcast key hex>" or "ERR <status>"
- *   V <own id> <key file hex>  start a robot receiver with that key file
- *   W <hex>                 stream-decode into the receiver -> one status per chunk ("-" none), then "END" */
+ *   V <own id> <key file hex>  start a robot receiver with that key file (robot clock 0)
+ *   T <ticks>               set the robot clock
+ *   C <timestamp>           the robot sent a telemetry with that timestamp now (rf_sent)
+ *   W <hex>                 stream-decode into the receiver -> one status per chunk ("-" none), then "END"
+ *   G                       host clock estimates of links 0 and 1 -> "G <ticks or -> <ticks or ->" */
 #include <ctype.h>
 #include <inttypes.h>
 #include <stdio.h>
@@ -38,21 +41,21 @@ static void print_hex(const uint8_t *p, size_t n)
 
 static void print_fields(const rf_frame *f)
 {
-    printf("%u %u %u %u %u %u %d %u %u %u %u %" PRIu64, f->version, f->dst, f->src, f->seq, f->type, f->omega_mhz,
-           f->offset_mrad, f->last_seq, f->failsafe, f->battery_mv, f->link_id, f->timestamp);
+    printf("%u %u %u %u %u %u %d %u %u %u %u %" PRIu64 " %" PRIu64, f->version, f->dst, f->src, f->seq, f->type,
+           f->omega_mhz, f->offset_mrad, f->last_seq, f->failsafe, f->battery_mv, f->link_id, f->timestamp, f->echo);
 }
 
 static const char *parse_fields(const char *s, rf_frame *f)
 {
     unsigned v[11];
     int off, used = 0;
-    uint64_t ts;
-    sscanf(s, "%u %u %u %u %u %u %d %u %u %u %u %" SCNu64 "%n", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &off,
-           &v[7], &v[8], &v[9], &v[10], &ts, &used);
+    uint64_t ts, echo;
+    sscanf(s, "%u %u %u %u %u %u %d %u %u %u %u %" SCNu64 " %" SCNu64 "%n", &v[0], &v[1], &v[2], &v[3], &v[4],
+           &v[5], &off, &v[7], &v[8], &v[9], &v[10], &ts, &echo, &used);
     *f = (rf_frame){.version = (uint8_t)v[0], .dst = (uint8_t)v[1], .src = (uint8_t)v[2], .seq = (uint16_t)v[3],
                     .type = (uint8_t)v[4], .omega_mhz = (uint16_t)v[5], .offset_mrad = (int16_t)off,
                     .last_seq = (uint16_t)v[7], .failsafe = (uint8_t)v[8], .battery_mv = (uint16_t)v[9],
-                    .link_id = (uint8_t)v[10], .timestamp = ts};
+                    .link_id = (uint8_t)v[10], .timestamp = ts, .echo = echo};
     return s + used;
 }
 
@@ -60,6 +63,7 @@ int main(void)
 {
     rf_frame f;
     rf_receiver rx;
+    uint64_t now = 0, host;
     uint8_t key[RF_KEY_SIZE], bkey[RF_KEY_SIZE], digest[RF_SHA256_SIZE];
     while (fgets(line, sizeof line, stdin)) {
         line[strcspn(line, "\r\n")] = 0;
@@ -100,7 +104,7 @@ int main(void)
                     print_fields(&f);
                     printf("\n");
                 } else if (r == RF_OK) {
-                    printf("%d\n", rf_receive(&rx, &f));
+                    printf("%d\n", rf_receive(&rx, &f, now));
                 } else if (r > 0) {
                     printf("R %d\n", r);
                 }
@@ -141,9 +145,23 @@ int main(void)
                 print_hex(bkey, RF_KEY_SIZE);
                 printf("\n");
             } else {
-                rf_receiver_init(&rx, (uint8_t)strtoul(arg, NULL, 10), key, bkey, NULL);
+                rf_receiver_init(&rx, (uint8_t)strtoul(arg, NULL, 10), key, bkey);
+                now = 0;
                 printf("OK\n");
             }
+        } else if (cmd == 'T') {
+            now = strtoull(arg, NULL, 10);
+        } else if (cmd == 'C') {
+            rf_sent(&rx, strtoull(arg, NULL, 10), now);
+        } else if (cmd == 'G') {
+            printf("G");
+            for (uint8_t l = 0; l < 2; l++) {
+                if (rf_host_clock(&rx, l, now, &host))
+                    printf(" %" PRIu64, host);
+                else
+                    printf(" -");
+            }
+            printf("\n");
         }
         fflush(stdout);
     }

@@ -15,7 +15,8 @@ from sharkswarm.comms.vectors import FIELDS, VECTORS_PATH, fields_to_frame, vect
 FIRMWARE = VECTORS_PATH.parent
 HARNESS = Path(__file__).with_name("rf_vector_harness.c")
 STATUS = {"ok": 0, "cobs": 1, "length": 2, "crc": 3, "version": 4, "type": 5, "payload": 6, "unsigned": 7,
-          "sender": 8, "broadcast": 9, "mac": 10, "replay": 11, "stale": 12, "not mine": 13}
+          "sender": 8, "broadcast": 9, "mac": 10, "replay": 11, "stale": 12, "not mine": 13, "unsynced": 16,
+          "late": 17}
 FIELD_ERROR = 14
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
@@ -103,19 +104,26 @@ def test_c_stream_decoder_matches_vector_streams(run_c):
         assert sum(line.startswith("R ") for line in out) == vec["rejected"], vec["name"]
 
 
-def test_c_receiver_rejects_replayed_forged_unsigned_wrong_key_and_stale_frames(run_c):
-    """The robot receiver sequence (robot 0, Python's FrameGuard decided each verdict)."""
+def test_c_receiver_decides_and_tracks_the_host_clock_as_python_does(run_c):
+    """The robot receiver sequence (robot 0; Python's FrameGuard decided each verdict and estimate):
+    replayed, forged, unsigned, wrong-key, stale, unsynced and late frames, echoes that sync."""
     steps = vectors["receiver"]
-    out = run_c([f"V 0 {vector_keyring().key_file(0).hex()}"] + [f"W {s['wire']}" for s in steps])
+    lines = [f"V 0 {vector_keyring().key_file(0).hex()}"]
+    for s in steps:
+        lines += [f"T {s['at']}", *(f"C {ts}" for ts in s["sent"]), f"W {s['wire']}", "G"]
+    out = run_c(lines)
     assert out[0] == "OK"
-    verdicts, current = [], []
+    verdicts, clocks, current = [], [], []
     for line in out[1:]:
         if line == "END":
             verdicts.append(current)
             current = []
+        elif line.startswith("G "):
+            clocks.append([None if v == "-" else int(v) for v in line.split()[1:]])
         else:
             current.append(int(line.split()[-1]))
     assert verdicts == [[STATUS[s["verdict"]]] for s in steps]
+    assert clocks == [s["host_clock"] for s in steps]
 
 
 def test_c_loads_the_key_file_python_writes(run_c):
@@ -125,8 +133,8 @@ def test_c_loads_the_key_file_python_writes(run_c):
 
 
 @pytest.mark.parametrize("change", [
-    {"offset_mrad": -32768}, {"type": 0x81, "failsafe": 7}, {"version": 1}, {"version": 3}, {"type": 0x7E},
-    {"timestamp": 1 << 48},
+    {"offset_mrad": -32768}, {"type": 0x81, "failsafe": 7}, {"version": 2}, {"version": 4}, {"type": 0x7E},
+    {"timestamp": 1 << 48}, {"echo": 1 << 48},
 ])
 def test_c_encode_refuses_out_of_range_fields(run_c, change):
     base = dict(vectors["frames"][1]["fields"])

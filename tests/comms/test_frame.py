@@ -20,7 +20,7 @@ messages = st.one_of(
     st.builds(rf.Telemetry, omega, offset, u16, st.sampled_from(rf.Failsafe), u16.map(lambda q: q / rf.BATTERY_SCALE)),
 )
 frames = st.builds(rf.Frame, st.integers(0, 255), st.integers(0, 255), u16, messages, st.integers(0, 255),
-                   st.integers(0, rf.MAX_TIMESTAMP))
+                   st.integers(0, rf.MAX_TIMESTAMP), st.integers(0, rf.MAX_TIMESTAMP))
 no_deadline = settings(deadline=None)  # no per-example time limit: the test machine is shared
 KEY = bytes(range(32))
 
@@ -51,6 +51,7 @@ def test_set_cpg_quantises_to_the_wire_step(w, b):
 @pytest.mark.parametrize("frame", [
     rf.Frame(1, rf.HOST_ID, 0, rf.SetCpg(-0.1, 0.0)), rf.Frame(1, rf.HOST_ID, 0, rf.SetCpg(float("nan"), 0.0)),
     rf.Frame(1, rf.HOST_ID, 0, rf.SetCpg(1.0, 40.0)), rf.Frame(1, rf.HOST_ID, 0, rf.Stop(), timestamp=1 << 48),
+    rf.Frame(1, rf.HOST_ID, 0, rf.Stop(), echo=1 << 48),
     rf.Frame(1, rf.HOST_ID, 0, rf.Stop(), link_id=256), rf.Frame(1, rf.HOST_ID, 1 << 16, rf.Stop()),
     rf.Frame(256, rf.HOST_ID, 0, rf.Stop()),
 ])

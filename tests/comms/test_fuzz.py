@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.comms.signing import FrameGuard
 from sharkswarm.comms.vectors import key_for, sealed
 import fuzz_rf  # benchmarks/fuzz_rf.py
 
@@ -23,8 +22,8 @@ def test_no_edit_of_a_signed_frame_passes_the_receiver(seed, edits):
     body = raw[:-rf.CRC.size]
     for pos, xor in edits:
         body[pos % len(body)] ^= xor
-    guard, decoder = FrameGuard(0, fuzz_rf.KEYS.only(0)), rf.StreamDecoder()
-    admitted = [g for g in decoder.feed(sealed(bytes(body))) if guard.admit(g)]
+    guard, decoder = fuzz_rf.fuzz_receiver(), rf.StreamDecoder()
+    admitted = [g for g in decoder.feed(sealed(bytes(body))) if guard.admit(g, 0)]
     assert admitted == [] or bytes(body) == bytes(raw[:-rf.CRC.size])
 
 

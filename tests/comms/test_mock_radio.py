@@ -15,12 +15,12 @@ STEP = 0.05  # s per pool step
 
 @pytest.fixture
 def rig(request):
-    """(pool, radio, link) on a manual clock; the link is polled by hand and repeats no commands
-    (its repetition runs on the wall clock)."""
+    """(pool, radio, link) on a manual clock, the host's timestamps on it too; the link is polled by
+    hand and repeats no commands (its repetition runs on the wall clock)."""
     faults = getattr(request, "param", FaultModel())
     pool = SimulatedPool(seed=3)
     radio = MockRadio(pool, faults, seed=1)
-    link = SerialLink(radio.port, pool.keys, repeat_period=float("inf"))
+    link = SerialLink(radio.port, pool.keys, repeat_period=float("inf"), wall=pool.host_wall)
     yield pool, radio, link
     link.close()
     radio.close()
@@ -43,10 +43,21 @@ def drain_until(link, pool, done, timeout=5.0):
         drain(link, pool, 1)
 
 
+def reports(link, robot, state=rf.Failsafe.ACTIVE):
+    """Whether the latest telemetry of `robot` reports `state`."""
+    return robot in link.telemetry and link.telemetry[robot].telemetry.failsafe == state
+
+
+def commanded(link, pool, robot, omega, offset):
+    """Set a command and run until the robot reports it applied: after a boot its first frame is
+    answered with a challenge, which the host's resend echoes (docs/rf-protocol.md, "Freshness")."""
+    link.set_command(robot, omega, offset)
+    drain_until(link, pool, lambda: reports(link, robot))
+
+
 def test_command_reaches_the_robot_and_telemetry_comes_back(rig):
     pool, radio, link = rig
-    link.set_command(1, 1.5, -0.2)
-    drain_until(link, pool, lambda: 1 in link.telemetry)
+    commanded(link, pool, 1, 1.5, -0.2)
     assert pool.robots[1].command == (1.5, -0.2)
     assert pool.robots[0].command == (0.0, 0.0)
     t = link.telemetry[1].telemetry
@@ -56,8 +67,7 @@ def test_command_reaches_the_robot_and_telemetry_comes_back(rig):
 
 def test_firmware_clamps_to_the_motion_profile(rig):
     pool, radio, link = rig
-    link.set_command(0, 9.0, 3.0)
-    drain(link, pool)
+    commanded(link, pool, 0, 9.0, 3.0)
     prof = pool.world.config.pursuer_profile
     assert pool.robots[0].command == (prof.max_frequency, prof.max_offset)
 
@@ -66,7 +76,7 @@ def test_broadcast_stop_stops_every_robot_without_replies(rig):
     pool, radio, link = rig
     for i in range(len(pool.robots)):
         link.set_command(i, 1.0, 0.1)
-    drain_until(link, pool, lambda: len(link.telemetry) == len(pool.robots))  # every reply is in
+    drain_until(link, pool, lambda: all(reports(link, i) for i in range(len(pool.robots))))  # every reply is in
     link.telemetry.clear()
     link.stop()
     drain_until(link, pool, lambda: all(fw.state == rf.Failsafe.STOPPED for fw in pool.robots))
@@ -77,8 +87,7 @@ def test_broadcast_stop_stops_every_robot_without_replies(rig):
 
 def test_cut_link_stops_the_robot_within_the_failsafe_time(rig):
     pool, radio, link = rig
-    link.set_command(0, 2.0, 0.0)
-    drain(link, pool)
+    commanded(link, pool, 0, 2.0, 0.0)
     t_last = pool.robots[0].last_command_time
     radio.cut()
     timeout = pool.robots[0].failsafe_timeout
@@ -96,8 +105,7 @@ def test_cut_link_stops_the_robot_within_the_failsafe_time(rig):
 
 def test_heartbeats_do_not_feed_the_failsafe(rig):
     pool, radio, link = rig
-    link.set_command(2, 1.0, 0.0)
-    drain(link, pool)
+    commanded(link, pool, 2, 1.0, 0.0)
     link.stop(2, repeats=0)  # stop repeating without sending STOP
     for _ in range(25):
         link.heartbeat(2)
@@ -106,14 +114,15 @@ def test_heartbeats_do_not_feed_the_failsafe(rig):
     assert link.telemetry[2].telemetry.failsafe == rf.Failsafe.TRIPPED
 
 
-@pytest.mark.parametrize("rig", [FaultModel(latency=0.2)], indirect=True)
+@pytest.mark.parametrize("rig", [FaultModel(latency=0.05)], indirect=True)
 def test_latency_delays_the_command(rig):
+    """A fresh robot acts on the host's second frame: the first, 0.05 s down, gets a challenge, 0.05 s up,
+    which the resend echoes, 0.05 s down (a round trip within the 0.25 s echo window)."""
     pool, radio, link = rig
     link.set_command(0, 1.0, 0.0)
-    drain(link, pool, 3)  # 0.15 s
-    assert pool.robots[0].state == rf.Failsafe.IDLE
-    drain(link, pool, 2)
-    assert pool.robots[0].state == rf.Failsafe.ACTIVE
+    drain_until(link, pool, lambda: pool.robots[0].state == rf.Failsafe.ACTIVE)
+    assert pool.robots[0].last_command_time >= 3 * 0.05 - 1e-9
+    assert set(pool.robots[0].guard.rejected) == {"unsynced"}
 
 
 def test_no_corrupted_command_is_applied_at_one_percent_ber():
@@ -121,7 +130,7 @@ def test_no_corrupted_command_is_applied_at_one_percent_ber():
     pool = SimulatedPool(seed=0, on_command=lambda robot, seq, w, b: applied.append((robot, seq, w, b)))
     radio = MockRadio(pool, FaultModel(bit_error_rate=0.01), seed=7)
     rng = np.random.default_rng(0)
-    with SerialLink(radio.port, pool.keys) as link:
+    with SerialLink(radio.port, pool.keys, wall=pool.host_wall) as link:
         for k in range(3000):
             robot = k % len(pool.robots)
             w, b = round(rng.uniform(0, 2), 3), round(rng.uniform(-0.5, 0.5), 3)
@@ -130,7 +139,8 @@ def test_no_corrupted_command_is_applied_at_one_percent_ber():
             if k % 50 == 49:
                 drain(link, pool, 1)
     assert radio.down[0].corrupted > 100  # the channel really corrupted frames
-    assert 150 < len(applied) < 600  # about 0.99^232 ≈ 10 % of the 29-byte signed frames arrive intact
+    # about 0.99^280 ≈ 6 % of the 35-byte signed frames arrive intact, acted on once the robot has synced
+    assert 50 < len(applied) < 300
     assert all(sent[(robot, seq)] == (w, b) for robot, seq, w, b in applied)
 
 
@@ -153,9 +163,9 @@ def test_pool_and_link_run_in_real_time():
         with SerialLink(radio.port, pool.keys).start() as link:
             link.set_command(0, 1.0, 0.2)
             deadline = time.monotonic() + 5.0
-            while 0 not in link.telemetry and time.monotonic() < deadline:
+            while not reports(link, 0) and time.monotonic() < deadline:  # the first reply is a challenge
                 time.sleep(0.01)
-            assert link.telemetry[0].telemetry.failsafe == rf.Failsafe.ACTIVE
+            assert reports(link, 0)
             with pool.lock:
                 assert pool.robots[0].command == (1.0, 0.2)
     finally:

@@ -26,10 +26,10 @@ def test_pyserial_url_one_sequence_counter_and_signed_frames():
         sent = written_frames(link)
         seqs = [link.heartbeat(3), link.send(4, rf.Stop()), link.send(rf.BROADCAST_ID, rf.Stop())]
         got = link.poll() + link.poll()
-    assert seqs == [0, 1, 2] and got == []  # the loop's echo is addressed to robots: not for the host
+    assert seqs == [1, 2, 3] and got == []  # the loop's echo is addressed to robots: not for the host
     assert link.guard.not_mine == 3 and link.rejected == {}
-    assert [(f.dst, f.seq, f.msg) for f in sent] == [(3, 0, rf.Heartbeat()), (4, 1, rf.Stop()),
-                                                     (rf.BROADCAST_ID, 2, rf.Stop())]
+    assert [(f.dst, f.seq, f.msg) for f in sent] == [(3, 1, rf.Heartbeat()), (4, 2, rf.Stop()),
+                                                     (rf.BROADCAST_ID, 3, rf.Stop())]
     assert sent[0].timestamp < sent[1].timestamp < sent[2].timestamp
     assert rf.mac_matches(KEYS.robot(3), sent[0]) and rf.mac_matches(KEYS.broadcast, sent[2])
 

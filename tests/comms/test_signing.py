@@ -9,8 +9,7 @@ from sharkswarm.comms import frame as rf
 from sharkswarm.comms.mock_firmware import SimulatedFirmware, SimulatedPool
 from sharkswarm.comms.mock_radio import MockRadio
 from sharkswarm.comms.serial_link import SerialLink
-from sharkswarm.comms.signing import (FileStore, FrameGuard, Keyring, KeyFileError, ReplayWindow,
-                                      TimestampSource, parse_key_file)
+from sharkswarm.comms.signing import FileStore, FrameGuard, Keyring, KeyFileError, TimestampSource, parse_key_file
 from sharkswarm.comms.vectors import sealed
 
 STEP = 0.05
@@ -18,11 +17,11 @@ STEP = 0.05
 
 @pytest.fixture
 def rig():
-    """(pool, link, captured): the host's link on a manual-clock pool; `captured` records every byte
-    the host transmits, as an attacker's receiver would."""
+    """(pool, link, captured): the host's link on a manual-clock pool (its timestamps on the pool's clock);
+    `captured` records every byte the host transmits, as an attacker's receiver would."""
     pool = SimulatedPool(seed=0)
     radio = MockRadio(pool, seed=1)
-    link = SerialLink(radio.port, pool.keys, repeat_period=float("inf"))
+    link = SerialLink(radio.port, pool.keys, repeat_period=float("inf"), wall=pool.host_wall)
     captured = []
     link._ensure_open()
     write = link._port.write
@@ -48,10 +47,12 @@ def test_replaying_captured_frames_after_stop_does_not_restart_the_robot(rig):
     link.stop()
     settle(pool, link, lambda: pool.robots[0].state == rf.Failsafe.STOPPED)
     robot = pool.robots[0]
+    before = robot.rejected
     for data in captured:  # the attacker re-sends every byte the host ever sent
         robot.receive(data, pool.clock.now())
     assert robot.state == rf.Failsafe.STOPPED and robot.command == (0.0, 0.0)
-    assert len(captured) == 4 and robot.rejected == {"replay": 4}  # SET_CPG and 3 × broadcast STOP
+    # the first SET_CPG (refused: the robot had just booted), its resend and 3 × broadcast STOP
+    assert before == {"unsynced": 1} and len(captured) == 5 and robot.rejected - before == {"stale": 1, "replay": 4}
 
 
 def attacker_frames(pool, now_ts):
@@ -78,14 +79,23 @@ def test_forged_sender_wrong_key_unsigned_and_broadcast_commands_are_rejected_an
     assert pool.robots[1].guard.not_mine == 2
 
 
+def host_frame(keys, ts, msg, echo=0, dst=0):
+    """A genuine host frame to robot `dst`, timestamp `ts`, echoing `echo`."""
+    return rf.encode(rf.Frame(dst, rf.HOST_ID, ts & 0xFFFF, msg, 0, ts, echo), keys.robot(dst))
+
+
+def challenge(reply):
+    """The timestamp of the telemetry `reply` (bytes) the robot sent: what the host's next frame echoes."""
+    return rf.decode(reply).timestamp
+
+
 def test_stale_frames_are_rejected():
     pool = SimulatedPool(seed=0)
-    robot, key = pool.robots[0], pool.keys.robot(0)
-    send = lambda ts, msg: robot.receive(rf.encode(rf.Frame(0, rf.HOST_ID, ts & 0xFFFF, msg, 0, ts), key), 0.0)  # noqa: E731
-    send(100, rf.SetCpg(1.0, 0.0))
-    send(200, rf.Stop())
-    send(150, rf.SetCpg(1.0, 0.0))  # signed with the right key but older than the last accepted: never sent twice
-    assert robot.state == rf.Failsafe.STOPPED and robot.rejected == {"stale": 1}
+    robot = pool.robots[0]
+    reply = robot.receive(host_frame(pool.keys, 100, rf.SetCpg(1.0, 0.0)), 0.0)  # just booted: answered, not acted on
+    robot.receive(host_frame(pool.keys, 200, rf.Stop(), echo=challenge(reply)), 0.0)
+    robot.receive(host_frame(pool.keys, 150, rf.SetCpg(1.0, 0.0)), 0.0)  # right key, older than the last accepted
+    assert robot.state == rf.Failsafe.STOPPED and robot.rejected == {"unsynced": 1, "stale": 1}
 
 
 def test_failsafe_trips_on_schedule_while_a_keyless_attacker_transmits(rig):
@@ -114,36 +124,16 @@ def test_host_rejects_forged_and_replayed_telemetry(rig):
     pool, link, captured = rig
     link.heartbeat(1)
     settle(pool, link, lambda: 1 in link.telemetry)
-    admitted = lambda data: [f.src for f in link.decoder.feed(data) if link.guard.admit(f)]  # noqa: E731
-    genuine = pool.robots[1].telemetry()  # a new frame from the robot, then the same bytes again
+    admitted = lambda data: [f.src for f in link.decoder.feed(data) if link.guard.admit(f, link.host_ticks())]  # noqa: E731
+    heartbeat = rf.decode(captured[-1])
+    genuine = pool.robots[1].telemetry(heartbeat, pool.clock.now())  # a new answer, then the same bytes again
     assert admitted(genuine) == [1] and admitted(genuine) == []
-    forged = rf.encode(rf.Frame(rf.HOST_ID, 1, 9, rf.Telemetry(3.0, 0, 0, rf.Failsafe.ACTIVE, 8.0), 0, 2**40),
-                       bytes(32))
-    unknown = rf.encode(rf.Frame(rf.HOST_ID, 0x77, 9, rf.Telemetry(3.0, 0, 0, rf.Failsafe.ACTIVE, 8.0), 0, 2**40),
-                        bytes(32))
+    forged = rf.encode(rf.Frame(rf.HOST_ID, 1, 9, rf.Telemetry(3.0, 0, 0, rf.Failsafe.ACTIVE, 8.0), 0, 2**40,
+                                heartbeat.timestamp), bytes(32))
+    unknown = rf.encode(rf.Frame(rf.HOST_ID, 0x77, 9, rf.Telemetry(3.0, 0, 0, rf.Failsafe.ACTIVE, 8.0), 0, 2**40,
+                                 heartbeat.timestamp), bytes(32))
     assert admitted(forged + unknown) == []
     assert link.rejected["replay"] == 1 and link.rejected["mac"] == 1 and link.rejected["sender"] == 1
-
-
-def test_a_rebooted_robot_still_rejects_frames_from_before_the_reboot():
-    keys = Keyring.generate([0])
-    flash = {}
-    robot = SimulatedFirmware(0, 2.0, 0.5, keys, flash=flash)
-    host = TimestampSource()
-    old = [rf.encode(rf.Frame(0, rf.HOST_ID, k, rf.SetCpg(1.0, 0.0), 0, host.next()), keys.robot(0)) for k in range(3)]
-    for data in old:
-        robot.receive(data, 0.0)
-    assert robot.state == rf.Failsafe.ACTIVE
-    first_tx = robot.tx_clock.next()
-    robot.reboot()  # RAM lost, flash kept
-    assert robot.state == rf.Failsafe.IDLE
-    for data in old:
-        robot.receive(data, 0.0)
-    assert robot.state == rf.Failsafe.IDLE and robot.rejected == {"stale": 3}
-    assert robot.tx_clock.next() > first_tx  # its own telemetry timestamps do not repeat either
-    host.last += robot.guard.window.reserve  # the host's clock passes the reserved block (≤ 10 s)
-    robot.receive(rf.encode(rf.Frame(0, rf.HOST_ID, 9, rf.SetCpg(1.0, 0.0), 0, host.next()), keys.robot(0)), 0.0)
-    assert robot.state == rf.Failsafe.ACTIVE
 
 
 class CountingStore(dict):
@@ -182,8 +172,9 @@ def test_key_files_round_trip_and_never_show_a_key(tmp_path, caplog):
 
 def test_guard_window_is_per_link():
     keys = Keyring.generate([0])
-    guard = FrameGuard(0, keys.only(0), ReplayWindow())
-    frame = lambda link, ts: dataclasses.replace(f := rf.Frame(0, rf.HOST_ID, 0, rf.Stop(), link, ts),  # noqa: E731
+    guard = FrameGuard(0, keys.only(0))
+    guard.sent(rf.Frame(rf.HOST_ID, 0, 0, rf.Telemetry(0, 0, 0, rf.Failsafe.IDLE, 7.4), 0, 1), 0)
+    frame = lambda link, ts: dataclasses.replace(f := rf.Frame(0, rf.HOST_ID, 0, rf.Stop(), link, ts, 1),  # noqa: E731
                                                  mac=rf.frame_mac(keys.robot(0), f))
-    assert guard.admit(frame(0, 50)) and guard.admit(frame(1, 10)) and not guard.admit(frame(1, 10))
+    assert guard.admit(frame(0, 50), 0) and guard.admit(frame(1, 10), 0) and not guard.admit(frame(1, 10), 0)
     assert guard.rejected == {"replay": 1}

@@ -61,7 +61,7 @@ def test_keys_init_writes_loadable_keys_once_and_never_prints_them(tmp_path, cap
     assert main(["keys", "init", "--config", str(path), "--force"]) == 0
     assert Keyring.load(tmp_path / "rf-keys").robot(10) != keys.robot(10)
     with open_radio_link(load_config(path)) as link:
-        assert link.keys.robot_ids == (1, 2, 10) and link.send(10, rf.Stop()) == 0
+        assert link.keys.robot_ids == (1, 2, 10) and link.send(10, rf.Stop()) == 1
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
