@@ -4,7 +4,8 @@ The host opens `MockRadio.port` with pyserial (or SerialLink). Each 0x00-termina
 packet the host writes goes through an independent fault channel per robot (drop, bit
 errors, Gilbert–Elliott burst loss, latency) to that robot's SimulatedFirmware; its
 telemetry comes back through the same kind of channel. The radio is serviced by the
-SimulatedPool it is attached to, on the pool's clock.
+SimulatedPool it is attached to, on the pool's clock. `mitm` puts a man in the middle in
+front of the robots (tests): he may hold, drop and release genuine frames at will.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import os
 import tty
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -77,7 +79,8 @@ class MockRadio:
 
     `port` is the host-side device path (a stable symlink if `link_path` is given, so a
     host can reconnect after `unplug()` / `plug()`). `cut()` loses every packet in both
-    directions until `restore()`.
+    directions until `restore()`. `mitm(now, robot index, packets arriving now)` returns the
+    packets that robot receives now instead (None: no man in the middle).
     """
 
     def __init__(self, pool: SimulatedPool, downlink: FaultModel = FaultModel(), uplink: FaultModel | None = None,
@@ -89,6 +92,7 @@ class MockRadio:
         self.up = [FaultChannel(uplink, rng) for _ in pool.robots]
         self.link_path = Path(link_path) if link_path is not None else None
         self.is_cut = False
+        self.mitm: Callable[[float, int, list[bytes]], list[bytes]] | None = None
         self._pending = bytearray()
         self._to_robots: collections.deque = collections.deque()  # (due time, robot index, bytes)
         self._to_host: collections.deque = collections.deque()  # (due time, bytes)
@@ -145,13 +149,17 @@ class MockRadio:
                 rx = None if self.is_cut else channel.transmit(packet)
                 if rx is not None:
                     self._to_robots.append((now + channel.faults.latency, i, rx))
+        arrived: list[list[bytes]] = [[] for _ in self.pool.robots]
         while self._to_robots and self._to_robots[0][0] <= now:
             _, i, data = self._to_robots.popleft()
-            reply = self.pool.robots[i].receive(data, now)
-            if reply:
-                rx = None if self.is_cut else self.up[i].transmit(reply)
-                if rx is not None:
-                    self._to_host.append((now + self.up[i].faults.latency, rx))
+            arrived[i].append(data)
+        for i, packets in enumerate(arrived):
+            for data in packets if self.mitm is None else self.mitm(now, i, packets):
+                reply = self.pool.robots[i].receive(data, now)
+                if reply:
+                    rx = None if self.is_cut else self.up[i].transmit(reply)
+                    if rx is not None:
+                        self._to_host.append((now + self.up[i].faults.latency, rx))
         while self._to_host and self._to_host[0][0] <= now:
             self._write_host(self._to_host.popleft()[1])
 

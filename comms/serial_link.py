@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ReceivedTelemetry:
-    """The latest telemetry of one robot and when it arrived (host monotonic s)."""
+    """The latest telemetry of one robot and when it arrived (the link's monotonic clock, s)."""
 
     received: float
     seq: int
@@ -46,14 +46,15 @@ class SerialLink:
     `state_path`: a file that keeps the reserved transmit timestamp across host restarts
     (docs/rf-protocol.md, "Timestamps"); without it the timestamps still never repeat as long
     as the wall clock does not step back past them. `wall`: the host's clock (s since the Unix
-    epoch) for its timestamps and for the age of the frames telemetry echoes.
+    epoch) for its timestamps and for the age of the frames telemetry echoes; `monotonic`: its
+    clock (s) for the repeat schedule, the reconnect back-off and the telemetry's `received`.
     """
 
     def __init__(self, url: str, keys: Keyring, baudrate: int = 115200, host_id: int = rf.HOST_ID,
                  repeat_period: float = 0.1, backoff_initial: float = 0.05, backoff_max: float = 2.0,
                  read_timeout: float = 0.01, link_id: int = 0, state_path: str | Path | None = None,
-                 wall: Callable[[], float] = time.time):
-        self.url, self.baudrate, self.host_id = url, baudrate, host_id
+                 wall: Callable[[], float] = time.time, monotonic: Callable[[], float] = time.monotonic):
+        self.url, self.baudrate, self.host_id, self.monotonic = url, baudrate, host_id, monotonic
         self.keys, self.link_id = keys, link_id
         self.repeat_period = repeat_period
         self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
@@ -86,7 +87,7 @@ class SerialLink:
         rf.signed_bytes(rf.Frame(robot_id, self.host_id, 0, msg))  # validate before storing
         with self._lock:
             if not self._targets:  # the repetition schedule starts with the first command
-                self._next_repeat = time.monotonic() + self.repeat_period
+                self._next_repeat = self.monotonic() + self.repeat_period
             self._targets[robot_id] = msg
             self.send(robot_id, msg)
 
@@ -149,7 +150,7 @@ class SerialLink:
     def poll(self) -> list[rf.Frame]:
         """One iteration: (re)open if due, repeat commands if due, read and decode what arrived."""
         with self._lock:
-            now = time.monotonic()
+            now = self.monotonic()
             if self._targets and now >= self._next_repeat:
                 self._next_repeat = now + self.repeat_period
                 for robot_id, msg in list(self._targets.items()):
@@ -169,7 +170,7 @@ class SerialLink:
             return []
         with self._lock:
             frames = [f for f in self.decoder.feed(data) if self.guard.admit(f, self.host_ticks())] if data else []
-        now = time.monotonic()
+        now = self.monotonic()
         for f in frames:
             self.telemetry[f.src] = ReceivedTelemetry(now, f.seq, f.msg)
             self._resend_refused(f)
@@ -220,7 +221,7 @@ class SerialLink:
     def _ensure_open(self) -> bool:
         if self._port is not None:
             return True
-        now = time.monotonic()
+        now = self.monotonic()
         if now < self._next_open:
             return False
         try:
@@ -251,5 +252,5 @@ class SerialLink:
             pass
         self._port = None
         self._down_logged = True
-        self._next_open = time.monotonic() + self._backoff
+        self._next_open = self.monotonic() + self._backoff
         self._backoff = min(2.0 * self._backoff, self.backoff_max)
