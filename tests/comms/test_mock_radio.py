@@ -128,7 +128,7 @@ def test_latency_delays_the_command(rig):
 def test_no_corrupted_command_is_applied_at_one_percent_ber():
     sent, applied = {}, []
     pool = SimulatedPool(seed=0, on_command=lambda robot, seq, w, b: applied.append((robot, seq, w, b)))
-    radio = MockRadio(pool, FaultModel(bit_error_rate=0.01), seed=7)
+    radio = MockRadio(pool, FaultModel(bit_error_rate=0.01), FaultModel(), seed=7)  # clean uplink: the robots sync
     rng = np.random.default_rng(0)
     with SerialLink(radio.port, pool.keys, wall=pool.host_wall) as link:
         for k in range(3000):
@@ -139,8 +139,8 @@ def test_no_corrupted_command_is_applied_at_one_percent_ber():
             if k % 50 == 49:
                 drain(link, pool, 1)
     assert radio.down[0].corrupted > 100  # the channel really corrupted frames
-    # about 0.99^280 ≈ 6 % of the 35-byte signed frames arrive intact, acted on once the robot has synced
-    assert 50 < len(applied) < 300
+    # about 0.99^280 ≈ 6 % of the 35-byte signed frames arrive intact (a robot's first is its challenge)
+    assert 120 < len(applied) < 250
     assert all(sent[(robot, seq)] == (w, b) for robot, seq, w, b in applied)
 
 
