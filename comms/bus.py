@@ -16,7 +16,9 @@ Security (docs/comms.md, "Securing the bus"): whenever an endpoint is not loopba
 `secure = true`), every link is TLS with mutual authentication by the pool's certificates
 (`security_dir`, made by `shark-runtime secure init`) and a router enforces the access
 control generated with them (comms/bus_security.py): a node may publish only its own keys.
-A received Event's `source` is the node named by its key.
+The ACL sees keys, never payloads, so a subscriber checks that they agree: a command or
+telemetry whose payload names another robot than its key is dropped (reason "key"), and a
+received Event's `source` is the node named by its key.
 """
 
 from __future__ import annotations
@@ -177,6 +179,12 @@ class Keys:
     def telemetry(self, robot_id: int | str = "*") -> str:
         return f"{self.root}/robots/{robot_id}/telemetry"
 
+    def robot_of(self, key: str) -> int | None:
+        """The robot a command or telemetry key names (None for a key without one)."""
+        prefix = f"{self.root}/robots/"
+        rest = key[len(prefix):].split("/") if key.startswith(prefix) else []
+        return int(rest[0]) if len(rest) == 2 and rest[0].isdigit() else None
+
     def node(self, name: str = "*") -> str:
         return f"{self.root}/nodes/{name}"
 
@@ -240,11 +248,14 @@ class Bus:
 
     # ---- subscribing ----------------------------------------------------------------
     def subscribe(self, key: str, expected: type, callback: Callable[[schemas.Message], None]) -> schemas.Receiver:
-        """Call `callback(msg)` for every valid `expected` message on `key`; returns the Receiver
-        whose `dropped` counts the rejected payloads. Callbacks run on Zenoh's threads."""
+        """Call `callback(msg)` for every valid `expected` message on `key` (a command or telemetry only if
+        its payload names the robot its key does); returns the Receiver whose `dropped` counts the rejected
+        payloads. Callbacks run on Zenoh's threads."""
         receiver = schemas.Receiver(expected, callback)
         if expected is schemas.Event:
             receiver.source_of = self.keys.source_of_event
+        elif expected in (schemas.Command, schemas.RobotTelemetry):
+            receiver.robot_of = self.keys.robot_of
         self._subscribers.append(self.session.declare_subscriber(
             key, lambda sample: receiver(sample.payload.to_bytes(), str(sample.key_expr))))
         self.receivers.append(receiver)

@@ -3,7 +3,7 @@
 Every payload starts with the header: magic b"SK", schema version (u8), message kind
 (u8). SI units: s, m, rad, m/s, Hz, V. `decode(payload, Kind)` raises SchemaError for a
 payload that is malformed, of another version or of another kind; a `Receiver` turns
-that into a counted, logged-once-per-source drop.
+that, and a payload naming another robot than its key, into a counted, logged-once-per-source drop.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ log = logging.getLogger(__name__)
 
 
 class SchemaError(ValueError):
-    """A payload that does not decode; `reason`: magic, version, kind, length or value."""
+    """A payload that does not decode; `reason`: magic, version, kind, length, value, or key (it names
+    another robot than the key it arrived on)."""
 
     def __init__(self, reason: str, detail: str = ""):
         super().__init__(f"{reason}: {detail}" if detail else reason)
@@ -239,23 +240,30 @@ def decode(payload: bytes, expected: type | None = None) -> Message:
 
 
 class Receiver:
-    """Wraps a callback: decodes each payload, drops bad ones (counted by reason, logged once per source)."""
+    """Wraps a callback: decodes each payload, drops bad ones (counted by reason, logged once per source,
+    passed to `on_dropped(error, source)` if set)."""
 
     def __init__(self, expected: type, callback: Callable[[Message], None]):
         self.expected, self.callback = expected, callback
         self.source_of: Callable[[str], str] | None = None  # key → publishing node, set into msg.source
+        self.robot_of: Callable[[str], int | None] | None = None  # key → the robot it names: the payload's must match
+        self.on_dropped: Callable[[SchemaError, str], None] | None = None
         self.dropped: Counter[str] = Counter()
         self._logged: set[str] = set()
 
     def __call__(self, payload: bytes, source: str) -> None:
         try:
             msg = decode(payload, self.expected)
+            if self.robot_of is not None and msg.robot_id != (named := self.robot_of(source)):
+                raise SchemaError("key", f"the payload names robot {msg.robot_id}, its key robot {named}")
         except SchemaError as err:
             self.dropped[err.reason] += 1
             if source not in self._logged:
                 self._logged.add(source)
                 log.warning("dropping bad %s payload from %s: %s (further drops from it are only counted)",
                             self.expected.__name__, source, err)
+            if self.on_dropped is not None:
+                self.on_dropped(err, source)
             return
         if self.source_of is not None:
             msg = dataclasses.replace(msg, source=self.source_of(source))

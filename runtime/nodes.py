@@ -6,8 +6,9 @@ through a callable); its adapter, here, is `<Logic>Node` and holds it under the 
     node        adapter          logic                                         what
     tracker     TrackerNode      tracking.Tracker                              frames → Tracks
     agent-<id>  AgentNode        agents.PursuerAgent / EvaderAgent (Agent)     Tracks → Command for robot <id>
-    radio       RadioNode        radio.RadioBridge                             Command → RF; events → STOP/START;
-                                                                               telemetry → bus
+    radio       RadioNode        radio.RadioBridge                             Command → RF (only robot K's on
+                                                                               robots/K/command); events →
+                                                                               STOP/START; telemetry → bus
     supervisor  SupervisorNode   supervisor.Supervisor                         Tracks, liveliness → events
 
 A node's callbacks run on Zenoh's threads; each node serialises its own with a lock.
@@ -117,7 +118,7 @@ class RadioNode(EpisodeFollower):
         self.bus, self.bridge = bus, bridge
         self._lock = threading.Lock()
         bus.on_events(self._event)
-        bus.on_command(bridge.on_command)
+        bus.on_command(bridge.on_command).on_dropped = bridge.refused
         self._telemetry = Periodic(telemetry_period, bridge.publish_telemetry, "radio-telemetry")
 
     def _event(self, event: schemas.Event) -> None:

@@ -8,7 +8,10 @@ STOP and no further commands until a START event. It also applies the command li
 ω and b are clamped to the robot's range, and a command that comes sooner than
 1 / max_command_rate_hz after the robot's last *forwarded* one, on the bridge's own clock
 (never the sender's stamp; restarted by each episode START), is dropped; the first
-intervention of each kind per robot is a SAFETY event.
+intervention of each kind per robot is a SAFETY event. A command the bus refused before it
+got here (`refused`: its payload names another robot than its key robots/<id>/command, the
+only key the ACL lets that robot's agent publish; or malformed) is counted, and a SAFETY event
+once per key.
 
 Robots that get no command (stopped, or before their first) are asked for telemetry with a
 heartbeat each telemetry period. Telemetry is published once per reply received (never a stale sample again); a robot that
@@ -106,6 +109,12 @@ class RadioBridge:
         self.last_forwarded[cmd.robot_id] = now
         self.counts["forwarded" if self.link.connected else "unsent (port down)"] += 1
         return True
+
+    def refused(self, error: schemas.SchemaError, key: str) -> None:
+        """A command payload dropped by the bus (comms/schemas.py Receiver) before it reached on_command."""
+        with self._lock:
+            self.counts[f"refused ({error.reason})"] += 1
+            self._safety(f"refused {key}", ALL, f"command on {key} refused: {error}")
 
     # ---- supervisor decisions ---------------------------------------------------------
     def on_event(self, event: schemas.Event) -> None:

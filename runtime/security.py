@@ -58,13 +58,15 @@ def keys_init(config: RuntimeConfig, force: bool = False) -> list[Path]:
 
 
 def rejections(session) -> dict:
-    """What a run refused, by reason: RF frames the host dropped, bus payloads every node dropped,
-    control events the radio bridge ignored (not from the supervisor). For summary.json."""
+    """What a run refused, by reason: RF frames the host dropped, bus payloads every node dropped (malformed,
+    or naming another robot than their key), control events the radio bridge ignored (not from the
+    supervisor) and READYs the supervisor ignored (not from the node they name). For summary.json."""
     buses = [session.hub, *(n.bus for n in (session.supervisor, session.radio, session.tracker, *session.agents))]
     if session.recorder is not None:
         buses.append(session.recorder.bus)
     bus = sum((r.dropped for b in buses for r in b.receivers), start=Counter())
     ignored = {k: v for k, v in session.radio.bridge.counts.items() if k.startswith("ignored")}
+    ignored.update(session.supervisor.supervisor.ignored)
     return {"rf_frames": dict(session.link.rejected), "bus_messages": dict(bus), "control_events_ignored": ignored}
 
 

@@ -10,7 +10,9 @@ shutdown. The radio bridge applies the STOP/START events; `summary()` counts the
 Episodes start with a handshake (runtime/events.py): `start_episode` announces the START
 and the watchdog repeats it every `START_REPEAT_S` until every expected node (tracker,
 radio, one agent per robot; a node that was seen and left is not waited for) has answered
-READY; `wait_ready` blocks until then, for an E-stop, or for a deadline.
+READY; `wait_ready` blocks until then, for an E-stop, or for a deadline. A READY counts only
+from the node it names (its key events/<node>, which the secured bus lets only that node
+use); others are ignored and counted in `ignored`.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class Supervisor:
         self.episode_t0: float | None = None  # camera stamp of the episode's first tracks
         self.shut_down = False
         self.interventions: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()  # READYs not from the node they name
         self.log: list[schemas.Event] = []
         self.expected = expected_nodes(team)
         self.run_id = secrets.token_hex(4)
@@ -105,9 +108,13 @@ class Supervisor:
             return not self.estopped
 
     def on_event(self, event: schemas.Event) -> None:
-        """Bus events: a node's READY for the current episode."""
+        """Bus events: a node's READY for the current episode, from that node ("" handed over in-process)."""
         ready = Ready.of(event)
         if ready is None:
+            return
+        if event.source not in (ready.node, ""):
+            with self._lock:
+                self.ignored[f"READY of {ready.node} (from {event.source})"] += 1
             return
         with self._ready_changed:
             if ready.start == self.start:
@@ -201,7 +208,7 @@ class Supervisor:
 
     # ---- report -----------------------------------------------------------------------
     def summary(self) -> dict:
-        return {"interventions": dict(self.interventions), "estopped": self.estopped}
+        return {"interventions": dict(self.interventions), "estopped": self.estopped, "ignored": dict(self.ignored)}
 
     # ---- helpers ----------------------------------------------------------------------
     def _announce(self) -> None:

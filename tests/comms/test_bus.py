@@ -112,6 +112,30 @@ def test_bad_payloads_are_counted_and_dropped(pair):
     assert rx.dropped == {"version": 1, "kind": 1}
 
 
+def test_a_command_or_telemetry_naming_another_robot_than_its_key_is_dropped(pair):
+    a, b = pair
+    commands, telemetry = [], []
+    rx = a.on_command(commands.append)
+    tx = a.on_telemetry(telemetry.append)
+    mine = s.Command(0.0, 1, 1, 1.0, 0.0)
+    assert wait_for(lambda: (b.publish(mine), commands)[1])
+    b.put(a.keys.command(1), s.encode(s.Command(0.0, 0, 2, 2.0, 0.3)))  # robot 1's key, robot 0's payload
+    b.put(a.keys.telemetry(2), s.encode(s.RobotTelemetry(0.0, 0, 1.0, 0.0, 3, 1, 7.4)))
+    b.publish(s.RobotTelemetry(0.0, 2, 1.0, 0.0, 3, 1, 7.4))
+    last = s.Command(0.0, 1, 3, 1.0, 0.0)
+    b.publish(last)  # after the forgeries on the same keys: they have been handled when it arrives
+    assert wait_for(lambda: len(telemetry) >= 1 and s.decode(s.encode(last)) in commands)
+    assert {c.robot_id for c in commands} == {1} and [t.robot_id for t in telemetry] == [2]
+    assert rx.dropped == {"key": 1} and tx.dropped == {"key": 1}
+
+
+def test_keys_name_their_robot():
+    keys = Keys("sharkswarm/lab")
+    assert keys.robot_of(keys.command(3)) == 3 and keys.robot_of(keys.telemetry(12)) == 12
+    assert [keys.robot_of(k) for k in (keys.tracks, keys.command("*"), "other/robots/3/command",
+                                       "sharkswarm/lab/robots/3/command/x")] == [None] * 4
+
+
 def test_node_leaving_is_noticed_and_close_does_not_hang(endpoint):
     a = Bus(BusConfig(listen=(endpoint,)), "monitor")
     joined, left = [], []

@@ -81,3 +81,14 @@ def test_receiver_counts_drops_and_logs_once_per_source(caplog):
     assert got == [s.decode(s.encode(good))]
     assert rx.dropped == {"version": 3, "length": 1}
     assert len(caplog.records) == 2
+
+
+def test_receiver_drops_a_payload_naming_another_robot_than_its_key():
+    got, refused = [], []
+    rx = s.Receiver(s.Command, got.append)
+    rx.robot_of = lambda key: int(key.split("/")[1])
+    rx.on_dropped = lambda err, key: refused.append((err.reason, key))
+    rx(s.encode(s.Command(1.0, 0, 1, 1.0, 0.1)), "robots/1/command")  # robot 1's key, robot 0's payload
+    rx(s.encode(s.Command(1.0, 1, 2, 1.0, 0.1)), "robots/1/command")
+    assert [c.robot_id for c in got] == [1] and rx.dropped == {"key": 1}
+    assert refused == [("key", "robots/1/command")]

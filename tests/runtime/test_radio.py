@@ -1,11 +1,23 @@
-"""The radio bridge: the rate limit counts forwarded commands on the bridge's clock; telemetry is never stale."""
+"""The radio bridge: the rate limit counts forwarded commands on the bridge's clock; telemetry is never stale;
+on the secured bus an agent moves only its own robot."""
 
+import shutil
+import socket
+import time
 from types import SimpleNamespace
 
+import pytest
+
 from sharkswarm.comms import schemas
+from sharkswarm.comms.bus import Bus, BusConfig
+from sharkswarm.comms.bus_security import write_security
+from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.comms.mock_radio import MockRadio
 from sharkswarm.comms.schemas import EventKind
+from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.events import EpisodeStart
+from sharkswarm.runtime.nodes import RadioNode
 from sharkswarm.runtime.radio import ALL, RadioBridge
 from sharkswarm.runtime.team import Team
 
@@ -114,3 +126,62 @@ def test_a_command_beyond_the_wire_range_is_counted_not_raised():
     bridge.on_command(schemas.Command(1.0, 0, 1, 80.0, 0.1))
     assert link.sent == [] and bridge.counts["rejected (wire range)"] == 1
     assert [e.kind for e in events] == [EventKind.SAFETY] and "wire range" in events[0].text
+
+
+def wait_for(condition, timeout=20.0):
+    """Poll `condition` (which may publish, to bring routes up) until it holds or `timeout` s pass."""
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return condition()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+def test_an_agent_moves_no_other_robot_by_the_key_or_by_the_payload(tmp_path):
+    """A secured router, the radio node on the mock radio, and the certificates of agents 0 and 1: agent 1's
+    put on robot 0's key is refused by the ACL, its robot-0 payload on its own key by the radio node."""
+    nodes = ["runtime", "radio", "supervisor", "agent-0", "agent-1"]
+    config = dict(pool="trust", secure=True, security_dir=str(write_security(tmp_path / "pki", "sharkswarm/trust",
+                                                                              nodes, [])))
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        endpoint = f"tls/127.0.0.1:{sock.getsockname()[1]}"
+    run_config = mock_config(2)
+    team = Team.from_config(run_config, 0.5)
+    applied = []  # (robot, ω) of every SET_CPG a firmware applied
+    pool = SimulatedPool(team.world, on_command=lambda robot, seq, w, b: applied.append((robot, w)))
+    radio = MockRadio(pool)
+    opened = [Bus(BusConfig(mode="router", listen=(endpoint,), **config), "runtime")]
+
+    def node(name):
+        opened.append(Bus(BusConfig(mode="client", connect=(endpoint,), **config), name))
+        return opened[-1]
+    pool.start()
+    link = SerialLink(radio.port, pool.keys).start()
+    radio_node = None
+    try:
+        radio_bus = node("radio")
+        radio_node = RadioNode(radio_bus, RadioBridge(link, run_config, team, radio_bus.publish))
+        bridge, receiver = radio_node.bridge, radio_bus.receivers[-1]
+        supervisor, agent0, agent1 = node("supervisor"), node("agent-0"), node("agent-1")
+        events = []
+        supervisor.on_events(events.append)
+        command = lambda robot, seq, omega: schemas.Command(float(seq), robot, seq, omega, 0.1)  # noqa: E731
+        assert wait_for(lambda: (agent1.publish(command(1, 1, 1.0)), (1, 1.0) in applied)[1])  # routes are up
+        agent1.put(agent1.keys.command(0), schemas.encode(command(0, 2, 2.0)), lossless=True)  # the ACL: denied
+        agent1.put(agent1.keys.command(1), schemas.encode(command(0, 3, 2.0)), lossless=True)  # the radio: refused
+        # on agent 1's link and key after the forgeries: when it is applied, they have been handled
+        assert wait_for(lambda: (agent1.publish(command(1, 4, 0.5)), (1, 0.5) in applied)[1])
+        assert [w for robot, w in applied if robot == 0] == [] and 0 not in bridge.last_stamp
+        assert receiver.dropped == {"key": 1} and bridge.counts["refused (key)"] == 1
+        assert wait_for(lambda: any(e.kind == EventKind.SAFETY and e.source == "radio" and "refused" in e.text
+                                    for e in events))
+        assert wait_for(lambda: (agent0.publish(command(0, 5, 1.5)), (0, 1.5) in applied)[1])  # robot 0 could move
+    finally:
+        if radio_node is not None:
+            radio_node.close()
+        link.close()
+        pool.stop()
+        radio.close()
+        for bus in reversed(opened):
+            bus.close()

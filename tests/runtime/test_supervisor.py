@@ -1,9 +1,13 @@
-"""Supervisor.finish_episode: the one way the run loop and the standalone supervisor end an episode."""
+"""Supervisor.finish_episode: the one way the run loop and the standalone supervisor end an episode;
+the START handshake counts a READY only from the node it names."""
+
+import dataclasses
 
 import pytest
 
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.runtime.config import mock_config
+from sharkswarm.runtime.events import Ready
 from sharkswarm.runtime.supervisor import Supervisor
 from sharkswarm.runtime.team import Team
 
@@ -35,3 +39,14 @@ def test_an_e_stop_already_sent_is_not_sent_again(supervisor):
     sup.estop("key ' '")
     sup.finish_episode("E-stop (key ' ')")
     assert [e.kind for e in sent] == [EventKind.ESTOP, EventKind.STOP]
+
+
+def test_a_ready_counts_only_from_the_node_it_names(supervisor):
+    sup, sent = supervisor
+    for node in ("tracker", "radio", "agent-0", "agent-1"):  # agent-2 answers for the radio and for itself
+        sup.on_event(dataclasses.replace(Ready(node, sup.start).event(0.0), source="agent-2"))
+    assert sup.missing() == list(sup.expected) and sup.ignored == {
+        f"READY of {n} (from agent-2)": 1 for n in ("tracker", "radio", "agent-0", "agent-1")}
+    for node in sup.expected:
+        sup.on_event(dataclasses.replace(Ready(node, sup.start).event(0.0), source=node))
+    assert sup.missing() == [] and sup.summary()["ignored"] == sup.ignored
