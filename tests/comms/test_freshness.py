@@ -98,6 +98,15 @@ def active(robot):
     return robot.state == rf.Failsafe.ACTIVE
 
 
+def commanding(pool, link, seconds):
+    """Robot 0 commanded through `link` until it acts, then for `seconds` more: (robot, what the air recorded)."""
+    air = Air(link)
+    link.set_command(0, 1.5, 0.1)
+    assert run(pool, link, lambda: active(pool.robots[0])) is not None
+    run(pool, link, limit=seconds)
+    return pool.robots[0], air
+
+
 def refused(robot, data: bytes, now: float) -> bool:
     """Whether the robot refuses every frame in `data` (each is counted as rejected)."""
     before = robot.rejected.total()
@@ -108,11 +117,7 @@ def refused(robot, data: bytes, now: float) -> bool:
 def test_a_rebooted_robot_takes_the_next_command_at_once_and_no_frame_from_before(rig):
     pool, radio, host = rig
     link = host()
-    air = Air(link)
-    robot = pool.robots[0]
-    link.set_command(0, 1.5, 0.1)
-    assert run(pool, link, lambda: active(robot)) is not None
-    run(pool, link, limit=1.0)  # a second of 10 Hz commands
+    robot, air = commanding(pool, link, 1.0)  # a second of 10 Hz commands
     before = b"".join(air.down)
     robot.reboot()  # a brown-out: RAM lost, the tail still
     assert refused(robot, before, pool.clock.now()) and refused(robot, before, pool.clock.now())  # replayed at once
@@ -127,11 +132,7 @@ def test_a_rebooted_robot_takes_the_next_command_at_once_and_no_frame_from_befor
 def test_a_restarted_host_takes_the_telemetry_of_a_robot_that_did_not_reboot(rig):
     pool, radio, host = rig
     first = host()
-    air = Air(first)
-    robot = pool.robots[0]
-    first.set_command(0, 1.5, 0.1)
-    assert run(pool, first, lambda: active(robot)) is not None
-    run(pool, first, limit=0.5)
+    robot, air = commanding(pool, first, 0.5)
     first.close()  # shark-runtime restarts; the robot runs on, its telemetry counter far below one block
     assert 0 < robot.tx_clock.last < 1 << 16
     pool.step(0.2)
@@ -160,11 +161,8 @@ def test_delayed_genuine_frames_with_stop_dropped_stop_the_robot_within_the_boun
                                                                                   growth):
     pool, radio, host = rig
     link = host()
-    robot = pool.robots[0]
     radio.mitm = mitm = ProgressiveDelay(0.0 if from_boot else 0.5, period, delay, growth)
-    link.set_command(0, 1.5, 0.1)
-    assert run(pool, link, lambda: active(robot)) is not None
-    run(pool, link, limit=3.0)  # the attack, while the host commands at 10 Hz
+    robot, _ = commanding(pool, link, 3.0)  # the attack, while the host commands at 10 Hz
     t_stop = pool.clock.now()
     link.stop()  # broadcast STOP × 3: dropped
     last_active = t_stop
