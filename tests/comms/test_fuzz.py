@@ -2,6 +2,7 @@
 
 import random
 import shutil
+import subprocess
 
 import pytest
 from hypothesis import given, settings
@@ -47,3 +48,34 @@ def test_two_thousand_mutated_frames_python_and_c_agree_and_none_is_accepted(tmp
 def test_one_hundred_thousand_mutated_frames(tmp_path):
     """The figures in docs/rf-protocol.md, "Fuzzing" (python benchmarks/fuzz_rf.py --c)."""
     check(fuzz_rf.run(100_000, seed=0, c_verdicts=fuzz_rf.c_judge(fuzz_rf.build_harness(tmp_path))))
+
+
+LIBFUZZER_DRIVER = r"""
+#include <stddef.h>
+#include <stdint.h>
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+int main(void)
+{
+    uint8_t input[48];
+    uint32_t x = 1;
+    for (int run = 0; run < 20000; run++) {
+        size_t n = (size_t)(run % 48);
+        for (size_t k = 0; k < n; k++)
+            input[k] = (uint8_t)((x = x * 1103515245u + 12345u) >> 16);
+        LLVMFuzzerTestOneInput(input, n);
+    }
+    return 0;
+}
+"""
+
+
+@needs_gcc
+def test_the_libfuzzer_target_builds_and_runs_under_the_sanitizers(tmp_path):
+    """tests/comms/rf_libfuzzer.c with gcc's ASan + UBSan and a driver of 20 000 inputs (clang's libFuzzer:
+    `python -m sharkswarm.tools.fuzz_rf --libfuzzer 60`)."""
+    driver, exe = tmp_path / "driver.c", tmp_path / "rf_fuzz"
+    driver.write_text(LIBFUZZER_DRIVER)
+    subprocess.run(["gcc", "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                    "-Wall", "-Wextra", "-Werror", f"-I{fuzz_rf.FIRMWARE}", *fuzz_rf.CODEC,
+                    str(fuzz_rf.TESTS / "rf_libfuzzer.c"), str(driver), "-o", str(exe)], check=True)
+    assert subprocess.run([str(exe)], capture_output=True, timeout=120).returncode == 0
