@@ -4,7 +4,7 @@
 - schemas: versioned bus messages (`Tracks`, `Command`, `RobotTelemetry`, `Event`)
 - bus_security: the secured bus's CA, node certificates and router ACL (`write_security`)
 - frame: the RF frame codec of docs/rf-protocol.md (`encode`, `decode`, `StreamDecoder`)
-- signing: RF keys, timestamps and the receiver's checks (`Keyring`, `FrameGuard`)
+- signing: RF keys, timestamps and the receiver's checks, freshness included (`Keyring`, `FrameGuard`)
 - serial_link: the host's radio port on pyserial (`SerialLink`)
 - mock_firmware, mock_radio, clock: the simulated robots behind a pty (`SimulatedPool`, `MockRadio`)
 - vectors: the shared RF test vectors (comms/firmware/rf_vectors.json)
