@@ -4,9 +4,9 @@
 the pool's RF keyring: every frame it writes is signed (the robot's key; the broadcast key
 for STOP, the only broadcast it sends) with a fresh timestamp and echoes the latest telemetry
 accepted from its robot, and it keeps only telemetry that passes its FrameGuard: authentic,
-new, and echoing one of its frames of the last 0.5 s (rejections counted by reason in `rejected`). A background thread
-(start()/close(), or call poll() yourself) reads and decodes frames,
-keeps the latest telemetry per robot, repeats every robot's current command each
+new, and echoing one of its frames of the last 0.5 s (rejections counted by reason in
+`rejected`). A background thread (start()/close(), or call poll() yourself) reads and decodes
+frames, keeps the latest telemetry per robot, repeats every robot's current command each
 `repeat_period` (docs/rf-protocol.md, "Command repeat policy") and at once to a robot whose
 telemetry says it refused a frame as not fresh, and, when the port fails or disappears, logs
 it and reopens it with exponential back-off.

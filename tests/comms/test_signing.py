@@ -124,7 +124,9 @@ def test_host_rejects_forged_and_replayed_telemetry(rig):
     pool, link, captured = rig
     link.heartbeat(1)
     settle(pool, link, lambda: 1 in link.telemetry)
-    admitted = lambda data: [f.src for f in link.decoder.feed(data) if link.guard.admit(f, link.host_ticks())]  # noqa: E731
+
+    def admitted(data):
+        return [f.src for f in link.decoder.feed(data) if link.guard.admit(f, link.host_ticks())]
     heartbeat = rf.decode(captured[-1])
     genuine = pool.robots[1].telemetry(heartbeat, pool.clock.now())  # a new answer, then the same bytes again
     assert admitted(genuine) == [1] and admitted(genuine) == []
