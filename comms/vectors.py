@@ -156,6 +156,7 @@ def generate(seed: int = 6) -> dict:
 
 BOOTED = 1_000_000  # robot clock (ticks) of the receiver sequence's first step: 10 s after boot
 HOST = 10**11  # host clock then (ticks since 2015-01-01)
+GO = rf.SetCpg(1.0, 0.1)  # the receiver sequence's command
 
 
 def receiver_sequence(keys: Keyring) -> list[dict]:
@@ -164,7 +165,7 @@ def receiver_sequence(keys: Keyring) -> list[dict]:
     other = Keyring({0: hashlib.sha256(b"not the pool's key").digest()}, hashlib.sha256(b"nor this").digest())
     own, h, t, H = keys.robot(0), rf.HOST_ID, BOOTED, HOST
 
-    def cmd(ts, echo=0, dst=0, src=h, msg=rf.SetCpg(1.0, 0.1), link=0, key=own):
+    def cmd(ts, echo=0, dst=0, src=h, msg=GO, link=0, key=own):
         return rf.encode(rf.Frame(dst, src, ts & 0xFFFF, msg, link, ts, echo), key)
     synced = cmd(H + 10_000, echo=7)
     stop = cmd(H + 20_000, msg=rf.Stop())

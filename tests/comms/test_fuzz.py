@@ -72,7 +72,7 @@ int main(void)
 @needs_gcc
 def test_the_libfuzzer_target_builds_and_runs_under_the_sanitizers(tmp_path):
     """tests/comms/rf_libfuzzer.c with gcc's ASan + UBSan and a driver of 20 000 inputs (clang's libFuzzer:
-    `python -m sharkswarm.tools.fuzz_rf --libfuzzer 60`)."""
+    `python benchmarks/fuzz_rf.py --libfuzzer 60`)."""
     driver, exe = tmp_path / "driver.c", tmp_path / "rf_fuzz"
     driver.write_text(LIBFUZZER_DRIVER)
     subprocess.run(["gcc", "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
