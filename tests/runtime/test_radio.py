@@ -2,7 +2,7 @@
 on the secured bus an agent moves only its own robot."""
 
 import shutil
-import socket
+import threading
 import time
 from types import SimpleNamespace
 
@@ -19,6 +19,7 @@ from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.events import EpisodeStart
 from sharkswarm.runtime.nodes import RadioNode
 from sharkswarm.runtime.radio import ALL, RadioBridge
+from sharkswarm.runtime.session import free_endpoint
 from sharkswarm.runtime.team import Team
 
 
@@ -128,12 +129,26 @@ def test_a_command_beyond_the_wire_range_is_counted_not_raised():
     assert [e.kind for e in events] == [EventKind.SAFETY] and "wire range" in events[0].text
 
 
-def wait_for(condition, timeout=20.0):
-    """Poll `condition` (which may publish, to bring routes up) until it holds or `timeout` s pass."""
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return condition()
+class Applied:
+    """The (robot, ω) of every SET_CPG a firmware applied (its on_command), and waits on them."""
+
+    def __init__(self):
+        self.commands: list[tuple[int, float]] = []
+        self._changed = threading.Condition()
+
+    def __call__(self, robot, seq, omega, offset):
+        with self._changed:
+            self.commands.append((robot, omega))
+            self._changed.notify_all()
+
+    def wait(self, command, publish, timeout=20.0) -> bool:
+        """Publish until `command` is applied; again every 0.05 s, as the routes may not be up yet."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while command not in self.commands and time.monotonic() < deadline:
+                publish()
+                self._changed.wait(0.05)
+            return command in self.commands
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
@@ -143,13 +158,11 @@ def test_an_agent_moves_no_other_robot_by_the_key_or_by_the_payload(tmp_path):
     nodes = ["runtime", "radio", "supervisor", "agent-0", "agent-1"]
     config = dict(pool="trust", secure=True, security_dir=str(write_security(tmp_path / "pki", "sharkswarm/trust",
                                                                               nodes, [])))
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        endpoint = f"tls/127.0.0.1:{sock.getsockname()[1]}"
+    endpoint = free_endpoint().replace("tcp/", "tls/")
     run_config = mock_config(2)
     team = Team.from_config(run_config, 0.5)
-    applied = []  # (robot, ω) of every SET_CPG a firmware applied
-    pool = SimulatedPool(team.world, on_command=lambda robot, seq, w, b: applied.append((robot, w)))
+    applied = Applied()
+    pool = SimulatedPool(team.world, on_command=applied)
     radio = MockRadio(pool)
     opened = [Bus(BusConfig(mode="router", listen=(endpoint,), **config), "runtime")]
 
@@ -164,19 +177,19 @@ def test_an_agent_moves_no_other_robot_by_the_key_or_by_the_payload(tmp_path):
         radio_node = RadioNode(radio_bus, RadioBridge(link, run_config, team, radio_bus.publish))
         bridge, receiver = radio_node.bridge, radio_bus.receivers[-1]
         supervisor, agent0, agent1 = node("supervisor"), node("agent-0"), node("agent-1")
-        events = []
-        supervisor.on_events(events.append)
+        safety = threading.Event()
+        supervisor.on_events(lambda e: e.kind == EventKind.SAFETY and e.source == "radio" and "refused" in e.text
+                             and safety.set())
         command = lambda robot, seq, omega: schemas.Command(float(seq), robot, seq, omega, 0.1)  # noqa: E731
-        assert wait_for(lambda: (agent1.publish(command(1, 1, 1.0)), (1, 1.0) in applied)[1])  # routes are up
+        assert applied.wait((1, 1.0), lambda: agent1.publish(command(1, 1, 1.0)))  # the routes are up
         agent1.put(agent1.keys.command(0), schemas.encode(command(0, 2, 2.0)), lossless=True)  # the ACL: denied
         agent1.put(agent1.keys.command(1), schemas.encode(command(0, 3, 2.0)), lossless=True)  # the radio: refused
         # on agent 1's link and key after the forgeries: when it is applied, they have been handled
-        assert wait_for(lambda: (agent1.publish(command(1, 4, 0.5)), (1, 0.5) in applied)[1])
-        assert [w for robot, w in applied if robot == 0] == [] and 0 not in bridge.last_stamp
+        assert applied.wait((1, 0.5), lambda: agent1.publish(command(1, 4, 0.5)))
+        assert [w for robot, w in applied.commands if robot == 0] == [] and 0 not in bridge.last_stamp
         assert receiver.dropped == {"key": 1} and bridge.counts["refused (key)"] == 1
-        assert wait_for(lambda: any(e.kind == EventKind.SAFETY and e.source == "radio" and "refused" in e.text
-                                    for e in events))
-        assert wait_for(lambda: (agent0.publish(command(0, 5, 1.5)), (0, 1.5) in applied)[1])  # robot 0 could move
+        assert safety.wait(20.0)  # reported on the bus
+        assert applied.wait((0, 1.5), lambda: agent0.publish(command(0, 5, 1.5)))  # robot 0 could move
     finally:
         if radio_node is not None:
             radio_node.close()
