@@ -179,8 +179,8 @@ class SerialLink:
     def _resend_refused(self, f: rf.Frame) -> None:
         """A robot that answered a frame without accepting it (not fresh to it: rebooted, or its estimate of
         the host clock ahead) gets its current command again at once, echoing that answer."""
-        asked = self.guard.answered(f)
         with self._lock:
+            asked = self.guard.answered(f)
             if asked is not None and asked.seq != f.msg.last_seq and f.src in self._targets:
                 self.send(f.src, self._targets[f.src])
 
