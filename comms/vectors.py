@@ -197,9 +197,12 @@ def receiver_sequence(keys: Keyring) -> list[dict]:
         ("exactly_max_age", late_at, [9], cmd(H + late_at - t - MAX_AGE), "ok"),
         ("echo_past_its_window_late", late_at + ECHO_WINDOW + 1, [], cmd(H + 160_000, echo=9), "late"),
         ("echo_resyncs_a_clock_ahead", late_at + 40_000, [10], cmd(H + 170_000, echo=10), "ok"),
-        ("ahead_of_the_estimate_raises_it", late_at + 40_000, [], cmd(H + 1_000_000, msg=rf.Heartbeat()), "ok"),
-        ("replay_of_stop", late_at + 40_000, [], stop, "replay"),
-        ("mac_bit_flipped_crc_fixed", late_at + 40_000, [], _flip_mac(cmd(H + 1_000_010)), "mac"),
+        ("echo_at_the_window_edge", late_at + 40_000 + ECHO_WINDOW, [11], cmd(7, echo=10, link=2), "ok"),
+        ("echo_past_the_window_unsynced", late_at + 40_000 + ECHO_WINDOW + 1, [], cmd(8, echo=10, link=3),
+         "unsynced"),
+        ("ahead_of_the_estimate_raises_it", late_at + 70_000, [], cmd(H + 1_000_000, msg=rf.Heartbeat()), "ok"),
+        ("replay_of_stop", late_at + 70_000, [], stop, "replay"),
+        ("mac_bit_flipped_crc_fixed", late_at + 70_000, [], _flip_mac(cmd(H + 1_000_010)), "mac"),
     ]
     guard, decoder, out = FrameGuard(0, keys.only(0)), rf.StreamDecoder(), []
     for name, at, sent, data, expect in steps:

@@ -26,7 +26,6 @@
 #define RF_MAX_LINKS 4u       /* link ids 0-3: one replay window and host clock estimate each */
 #define RF_REPLAY_HISTORY 16u /* accepted timestamps remembered per link ("replay" vs "stale") */
 #define RF_SENT_HISTORY 16u   /* telemetry timestamps remembered for the echoes of host frames */
-#define RF_TICKS_PER_S 100000u
 #define RF_MAX_AGE 50000u     /* ticks (0.5 s) a host frame may be behind the host clock estimate */
 #define RF_ECHO_WINDOW 25000u /* ticks (0.25 s): an echo of a telemetry sent this recently proves freshness */
 #define RF_KEY_FILE_SIZE 74u
