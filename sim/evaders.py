@@ -5,6 +5,22 @@ An evader policy has `reset(batch_size, seeds, config)` at the start of episodes
 poses from `world.state` (what the overhead tracker also provides). The learned
 (DDPG) evader of the paper (models/ddpg_evader.py trains it) runs as an exported ONNX
 graph behind the same interface: `learned` is the shipped one, `learned:PATH` another.
+
+Scripted evaders, all on the evader's own motion profile at full throttle through the
+shared steering law (the evader is the faster robot: 0.3 against 0.2 m/s, sim/motion.py),
+randomised per environment from its seed (sim/rng.py):
+
+  for training    `juke`    turns sharply across a pursuer's line when it closes in
+                  `maxmin`  the turn whose worst moment over a look-ahead keeps farthest from
+                            every pursuer's reach, its own turning time included
+                  `gap`     heads for the widest opening between the pursuers (through the gap of a pincer)
+                  `switch`  one of heuristic, juke, maxmin, gap, changing to another at a random step
+  held out        `wall`    runs laps along the walls, cutting the corners, reversing away from pursuers
+                  `feint`   fakes a swerve to one side, then breaks hard the other way
+
+The held-out evaders (HELD_OUT_EVADERS) are for evaluation only: `make_evader` builds them,
+`check_training_evader` refuses them, and the trainer's config (models/magrpo.py) calls it
+for every evader it trains on, evaluates or selects by.
 """
 
 from __future__ import annotations
@@ -109,6 +125,295 @@ class FleeEvader:
         return steer(e_head, best)
 
 
+# ---- scripted evaders (module docstring) --------------------------------------------------
+def _poses(world):
+    """config, evader position (B, 2) and heading (B,), pursuers' positions and velocities (B, N, 2), the
+    wall limit of the evader's centre."""
+    cfg, s = world.config, world.state
+    n = cfg.n_pursuers
+    return cfg, s.pos[:, n], s.heading[:, n], s.pos[:, :n], s.vel[:, :n], cfg.half_size - cfg.evader_profile.body_radius
+
+
+def _away(e_pos: np.ndarray, p_pos: np.ndarray, limit: float, wall_range: float = 0.8) -> np.ndarray:
+    """Heading (B,) away from the pursuers (each pushing by 1/distance) and off the walls within wall_range."""
+    off = e_pos[:, None] - p_pos
+    push = (off / np.maximum(np.sum(off * off, axis=-1), 1e-6)[..., None]).sum(axis=1)
+    for axis in (0, 1):
+        low, high = np.maximum(limit + e_pos[:, axis], 0.05), np.maximum(limit - e_pos[:, axis], 0.05)
+        push[:, axis] += np.maximum(1.0 / low - 1.0 / wall_range, 0.0) - np.maximum(1.0 / high - 1.0 / wall_range, 0.0)
+    return np.arctan2(push[:, 1], push[:, 0])
+
+
+def _room(e_pos: np.ndarray, heading: np.ndarray, limit: float) -> np.ndarray:
+    """How far the evader can swim along `heading` (same shape, or broadcast) before a wall, in m."""
+    room = np.full(np.broadcast(e_pos[..., 0], heading).shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis, direction in ((0, np.cos(heading)), (1, np.sin(heading))):
+            to_wall = (np.sign(direction) * limit - e_pos[..., axis]) / direction
+            room = np.minimum(room, np.where(np.abs(direction) > 1e-9, to_wall, np.inf))
+    return np.maximum(room, 0.0)
+
+
+def _nearest(e_pos: np.ndarray, p_pos: np.ndarray, p_vel: np.ndarray):
+    """The nearest pursuer's offset to the evader (B, 2), its velocity (B, 2) and distance (B,)."""
+    off = e_pos[:, None] - p_pos
+    dist = np.linalg.norm(off, axis=-1)
+    j = np.argmin(dist, axis=1)[:, None, None]
+    return (np.take_along_axis(off, j, 1)[:, 0], np.take_along_axis(p_vel, j, 1)[:, 0],
+            np.take_along_axis(dist, j[..., 0], 1)[:, 0])
+
+
+def _seeded(seeds, salt: int) -> BatchRng:
+    return BatchRng(np.asarray(seeds, dtype=np.uint64) ^ np.uint64(salt))
+
+
+class JukeEvader:
+    """Swims away from the pursuers; when the nearest one closes within its trigger distance, jukes.
+
+    A juke is a sharp turn across that pursuer's line: `angle` (± `spread`, drawn per juke) off
+    straight away from it, to the side its velocity does not lead to (the side with more room
+    before a wall if that one is blocked), held for `hold` steps, then `rest` steps of fleeing
+    before the next. The trigger distance is drawn per episode in `trigger`.
+    """
+
+    name = "juke"
+
+    def __init__(self, trigger=(0.6, 1.0), angle: float = 1.3, spread: float = 0.3, hold: int = 3, rest: int = 2,
+                 min_room: float = 0.5):
+        self.trigger_range, self.angle, self.spread = trigger, angle, spread
+        self.hold, self.rest, self.min_room = hold, rest, min_room
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        self.rng = _seeded(seeds, 0x10CE)
+        low, high = self.trigger_range
+        self.trigger = low + (high - low) * self.rng.uniform()
+        self.left = np.zeros(batch_size, dtype=np.int64)  # steps of the current juke left
+        self.resting = np.zeros(batch_size, dtype=np.int64)
+        self.heading = np.zeros(batch_size)
+
+    def act(self, world) -> np.ndarray:
+        _, e_pos, e_head, p_pos, p_vel, limit = _poses(world)
+        u = self.rng.uniform(2)  # drawn every step: an environment's numbers never depend on its branch
+        off, vel, dist = _nearest(e_pos, p_pos, p_vel)
+        start = (self.left == 0) & (self.resting == 0) & (dist < self.trigger)
+        lead = off[:, 0] * vel[:, 1] - off[:, 1] * vel[:, 0]  # > 0: the pursuer heads to the evader's left
+        side = np.where(lead > 0, -1.0, np.where(lead < 0, 1.0, np.where(u[:, 0] < 0.5, -1.0, 1.0)))
+        away = np.arctan2(off[:, 1], off[:, 0])
+        turn = self.angle + self.spread * (2.0 * u[:, 1] - 1.0)
+        room = _room(e_pos, away + side * turn, limit)
+        other = _room(e_pos, away - side * turn, limit)
+        side = np.where((room < self.min_room) & (other > room), -side, side)
+        self.heading = np.where(start, wrap_angle(away + side * turn), self.heading)
+        self.left = np.where(start, self.hold, self.left)
+        juking = self.left > 0
+        self.resting = np.where(juking & (self.left == 1), self.rest, np.maximum(self.resting - ~juking, 0))
+        self.left = np.maximum(self.left - 1, 0)
+        return steer(e_head, np.where(juking, self.heading, _away(e_pos, p_pos, limit)))
+
+
+class MaxMinEvader:
+    """The turn whose worst moment over a look-ahead keeps farthest from every pursuer's reach.
+
+    Candidates: turn by Δ (one of `n_turns` over the circle) at the turn-rate limit, then swim
+    straight, at top speed, held inside the pool. A pursuer may be anywhere within v_p·t of where
+    it is now; a candidate scores the smallest gap (distance − v_p·t) to any pursuer at any of
+    `n_times` moments up to `horizon` s, minus a penalty for ending within `wall_margin` of a wall
+    and a small one per radian of turn.
+    """
+
+    name = "maxmin"
+
+    def __init__(self, n_turns: int = 16, horizon: float = 8.0, n_times: int = 16, wall_margin: float = 0.4,
+                 wall_weight: float = 1.0, turn_weight: float = 0.02):
+        self.turns = np.linspace(-np.pi, np.pi, n_turns, endpoint=False)
+        self.times = np.linspace(horizon / n_times, horizon, n_times)
+        self.wall_margin, self.wall_weight, self.turn_weight = wall_margin, wall_weight, turn_weight
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        pass
+
+    def _paths(self, speed: float, yaw_rate: float) -> tuple[np.ndarray, np.ndarray]:
+        """Displacements (T, K) in the evader's body frame (forward, left) along every candidate."""
+        t, turn = self.times[:, None], self.turns[None, :]
+        t_turn = np.abs(turn) / yaw_rate
+        arc = np.minimum(t, t_turn)
+        side = np.where(turn < 0, -1.0, 1.0)
+        forward = speed / yaw_rate * np.sin(yaw_rate * arc)
+        left = side * speed / yaw_rate * (1.0 - np.cos(yaw_rate * arc))
+        straight = speed * np.maximum(t - t_turn, 0.0)
+        return forward + straight * np.cos(turn), left + straight * np.sin(turn)
+
+    def act(self, world) -> np.ndarray:
+        cfg, e_pos, e_head, p_pos, _, limit = _poses(world)
+        forward, left = (a.astype(np.float32) for a in
+                         self._paths(cfg.evader_profile.max_speed, cfg.evader_profile.max_yaw_rate))
+        c, s = np.cos(e_head).astype(np.float32)[:, None, None], np.sin(e_head).astype(np.float32)[:, None, None]
+        fx = np.clip(e_pos[:, 0, None, None].astype(np.float32) + c * forward - s * left, -limit, limit)
+        fy = np.clip(e_pos[:, 1, None, None].astype(np.float32) + s * forward + c * left, -limit, limit)
+        nearest = None
+        for j in range(p_pos.shape[1]):
+            d2 = np.square(fx - p_pos[:, j, 0, None, None].astype(np.float32))
+            d2 += np.square(fy - p_pos[:, j, 1, None, None].astype(np.float32))
+            nearest = d2 if nearest is None else np.minimum(nearest, d2, out=nearest)
+        gap = np.sqrt(nearest) - np.float32(cfg.pursuer_profile.max_speed) * self.times.astype(np.float32)[:, None]
+        score = gap.min(axis=1).astype(np.float64)  # (B, K)
+        wall_gap = limit - np.maximum(np.abs(fx[:, -1]), np.abs(fy[:, -1]))
+        score -= self.wall_weight * np.maximum(self.wall_margin - wall_gap, 0.0)
+        score -= self.turn_weight * np.abs(self.turns)
+        return steer(e_head, e_head + self.turns[np.argmax(score, axis=1)])
+
+
+class GapEvader:
+    """Heads for the widest opening between the pursuers, as seen from the evader: through the gap
+    between two pursuers closing from either side, straight away from a team on one side.
+
+    The pursuers' bearings split the circle into openings; the evader aims along the bisector of
+    the one with the best score: its angular width times the room before a wall along the
+    bisector (up to `wall_range` m).
+    """
+
+    name = "gap"
+
+    def __init__(self, wall_range: float = 1.0):
+        self.wall_range = wall_range
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        pass
+
+    def act(self, world) -> np.ndarray:
+        _, e_pos, e_head, p_pos, _, limit = _poses(world)
+        off = p_pos - e_pos[:, None]
+        bearing = np.sort(np.arctan2(off[..., 1], off[..., 0]), axis=1)
+        width = np.diff(np.concatenate([bearing, bearing[:, :1] + 2.0 * np.pi], axis=1), axis=1)  # opening k: k → k+1
+        bisector = wrap_angle(bearing + 0.5 * width)
+        score = width * np.minimum(_room(e_pos[:, None], bisector, limit) / self.wall_range, 1.0)
+        return steer(e_head, np.take_along_axis(bisector, np.argmax(score, axis=1)[:, None], 1)[:, 0])
+
+
+class SwitchEvader:
+    """Plays one of `heuristic`, `juke`, `maxmin`, `gap` and changes to another at a random step.
+
+    Both strategies and the switching step (uniform in `switch_steps`) are drawn per episode; every
+    strategy runs every step (each keeps its own state), and the episode's current one is played.
+    """
+
+    name = "switch"
+
+    def __init__(self, switch_steps=(10, 40)):
+        self.strategies = [FleeEvader(), JukeEvader(), MaxMinEvader(), GapEvader()]
+        self.switch_steps = switch_steps
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        u = _seeded(seeds, 0x5A17C4).uniform(3)
+        k = len(self.strategies)
+        self.first = np.minimum((u[:, 0] * k).astype(np.int64), k - 1)
+        self.second = (self.first + 1 + np.minimum((u[:, 1] * (k - 1)).astype(np.int64), k - 2)) % k
+        low, high = self.switch_steps
+        self.switch_at = low + np.minimum((u[:, 2] * (high - low + 1)).astype(np.int64), high - low)
+        self.steps = 0
+        for strategy in self.strategies:
+            strategy.reset(batch_size, seeds, config)
+
+    def act(self, world) -> np.ndarray:
+        actions = np.stack([strategy.act(world) for strategy in self.strategies])
+        current = np.where(self.steps < self.switch_at, self.first, self.second)
+        self.steps += 1
+        return actions[current, np.arange(actions.shape[1])]
+
+
+class WallEvader:
+    """Runs laps along the walls `margin` m inside them, cutting the corners (held out of training).
+
+    Each step it aims at the point `lookahead` m further along the lap in either direction and
+    takes the direction whose point keeps farther from the pursuers' reach by the time it gets there
+    (distance − v_p · time), with `hysteresis` m in favour of the direction it runs now; the first
+    direction is drawn per episode.
+    """
+
+    name = "wall"
+
+    def __init__(self, margin: float = 0.4, lookahead: float = 0.8, hysteresis: float = 0.2):
+        self.margin, self.lookahead, self.hysteresis = margin, lookahead, hysteresis
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        self.direction = np.where(_seeded(seeds, 0x3A11).uniform() < 0.5, -1.0, 1.0)
+
+    @staticmethod
+    def _lap_position(p: np.ndarray, a: float) -> np.ndarray:
+        """Arc length (B,) along the square lap of half side a, anticlockwise from (a, −a), of p's nearest point."""
+        x, y = np.clip(p[:, 0], -a, a), np.clip(p[:, 1], -a, a)
+        on_x = np.abs(p[:, 0]) >= np.abs(p[:, 1])
+        return np.where(on_x, np.where(p[:, 0] >= 0, y + a, 5 * a - y), np.where(p[:, 1] >= 0, 3 * a - x, 7 * a + x))
+
+    @staticmethod
+    def _lap_point(s: np.ndarray, a: float) -> np.ndarray:
+        """The point (B, 2) at arc length s along the lap (inverse of _lap_position)."""
+        s = np.mod(s, 8 * a)
+        side, t = np.minimum((s // (2 * a)).astype(np.int64), 3), np.mod(s, 2 * a) - a
+        x = np.choose(side, [np.full_like(t, a), -t, np.full_like(t, -a), t])
+        y = np.choose(side, [t, np.full_like(t, a), -t, np.full_like(t, -a)])
+        return np.stack([x, y], axis=-1)
+
+    def act(self, world) -> np.ndarray:
+        cfg, e_pos, e_head, p_pos, _, limit = _poses(world)
+        a = limit - self.margin
+        s = self._lap_position(e_pos, a)
+        scores, targets = [], []
+        for direction in (1.0, -1.0):
+            target = self._lap_point(s + direction * self.lookahead, a)
+            time = np.linalg.norm(target - e_pos, axis=-1) / cfg.evader_profile.max_speed
+            reach = np.linalg.norm(target[:, None] - p_pos, axis=-1).min(axis=1) - cfg.pursuer_profile.max_speed * time
+            scores.append(reach + self.hysteresis * (self.direction == direction))
+            targets.append(target)
+        self.direction = np.where(scores[0] >= scores[1], 1.0, -1.0)
+        target = np.where((self.direction == 1.0)[:, None], targets[0], targets[1])
+        return steer(e_head, np.arctan2(target[:, 1] - e_pos[:, 1], target[:, 0] - e_pos[:, 0]))
+
+
+class FeintEvader:
+    """Fakes a swerve, then breaks the other way (held out of training).
+
+    It flees (away from the pursuers and the walls); when the nearest pursuer comes within its
+    trigger distance (drawn per episode in `trigger`) it swerves `feint_angle` to a random side of
+    that flight for `feint_steps` steps, breaks `break_angle` to the other side for `break_steps`,
+    then flees for `rest_steps` before the next feint. A swerve with less than `min_room` m before a
+    wall is not taken (it flees instead).
+    """
+
+    name = "feint"
+
+    def __init__(self, trigger=(0.9, 1.4), feint_angle: float = 1.0, break_angle: float = 1.4, feint_steps: int = 2,
+                 break_steps: int = 3, rest_steps: int = 2, min_room: float = 0.4):
+        self.trigger_range, self.feint_angle, self.break_angle = trigger, feint_angle, break_angle
+        self.feint_steps, self.break_steps, self.rest_steps, self.min_room = feint_steps, break_steps, rest_steps, min_room
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        self.rng = _seeded(seeds, 0xFE1A7)
+        low, high = self.trigger_range
+        self.trigger = low + (high - low) * self.rng.uniform()
+        self.phase = np.zeros(batch_size, dtype=np.int64)  # 0 flee, 1 feint, 2 break
+        self.left = np.zeros(batch_size, dtype=np.int64)  # steps of the phase left (of the rest, in phase 0)
+        self.side = np.ones(batch_size)
+
+    def act(self, world) -> np.ndarray:
+        _, e_pos, e_head, p_pos, p_vel, limit = _poses(world)
+        u = self.rng.uniform()
+        _, _, dist = _nearest(e_pos, p_pos, p_vel)
+        start = (self.phase == 0) & (self.left == 0) & (dist < self.trigger)
+        self.side = np.where(start, np.where(u < 0.5, -1.0, 1.0), self.side)
+        self.phase = np.where(start, 1, self.phase)
+        self.left = np.where(start, self.feint_steps, self.left)
+        away = _away(e_pos, p_pos, limit)
+        swerve = np.choose(self.phase, [np.zeros_like(away), self.side * self.feint_angle, -self.side * self.break_angle])
+        heading = away + swerve
+        heading = np.where(_room(e_pos, heading, limit) < self.min_room, away, heading)
+        self.left = np.maximum(self.left - 1, 0)
+        ends = (self.phase > 0) & (self.left == 0)
+        self.left = np.where(ends, np.where(self.phase == 1, self.break_steps, self.rest_steps), self.left)
+        self.phase = np.where(ends, (self.phase + 1) % 3, self.phase)
+        return steer(e_head, heading)
+
+
 CARD_KEY = "sharkswarm.model_card"  # models/model_card.py
 SHIPPED_EVADER = Path(__file__).resolve().parents[1] / "models" / "policies" / "evader_ddpg.onnx"
 
@@ -194,13 +499,24 @@ class _WorldRows:
         self.config, self.state = config, state
 
 
-EVADERS = {RandomEvader.name: RandomEvader, FleeEvader.name: FleeEvader, LearnedEvader.name: LearnedEvader}
+EVADERS = {cls.name: cls for cls in (RandomEvader, FleeEvader, LearnedEvader, JukeEvader, MaxMinEvader, GapEvader,
+                                     SwitchEvader, WallEvader, FeintEvader)}
+HELD_OUT_EVADERS = (WallEvader.name, FeintEvader.name)  # evaluation only: never trained, selected or tuned on
 
 
 def check_evader(name: str) -> str:
     """The name, or ValueError: one of EVADERS, or "learned:PATH" (a learned evader's graph)."""
     if name not in EVADERS and not name.startswith(LearnedEvader.name + ":"):
         raise ValueError(f"unknown evader {name!r}; choose from {sorted(EVADERS)} or 'learned:PATH'")
+    return name
+
+
+def check_training_evader(name: str, field: str = "evader") -> str:
+    """check_evader, and ValueError naming `field` for a held-out evader (HELD_OUT_EVADERS)."""
+    if check_evader(name) in HELD_OUT_EVADERS:
+        raise ValueError(f"{field}: evader {name!r} is held out for evaluation (held out: {list(HELD_OUT_EVADERS)}); "
+                         f"training, selection and tuning may use {sorted(set(EVADERS) - set(HELD_OUT_EVADERS))} "
+                         f"or 'learned:PATH'")
     return name
 
 
@@ -211,6 +527,6 @@ def learned_evader_graph(name: str) -> Path | None:
 
 
 def make_evader(name: str):
-    """An evader policy by name: "random", "heuristic", "learned" (the shipped graph) or "learned:PATH"."""
+    """An evader policy by name: one of EVADERS ("learned": the shipped graph) or "learned:PATH"."""
     kind, _, path = check_evader(name).partition(":")
     return LearnedEvader(path) if path else EVADERS[kind]()
