@@ -10,12 +10,14 @@ from pathlib import Path
 import click
 
 from ..cli import CONTEXT, Group, ListOption, run
-from ..sim.evaders import EVADERS, check_evader
-from ..sim.world import WorldConfig
+from ..sim.evaders import EVADERS, HELD_OUT_EVADERS, check_evader
+from ..sim.tracker_noise import MOCK_HIL
+from ..sim.world import START_LAYOUTS, WorldConfig
 from . import evaluate as ev
 from .onnx_policy import SHIPPED_PURSUER
 
-EVADER_HELP = f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx"
+EVADER_HELP = (f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx; "
+               f"held out of training: {', '.join(HELD_OUT_EVADERS)}")
 PURSUER_HELP = (f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference), planner:FILE.pt (the planner "
                 "continuing with that policy) or a policy file")
 
@@ -29,7 +31,8 @@ def _evader(ctx, param, value):
 
 
 def _world_options(command):
-    """--evader, --pursuers, --horizon and --seed: the simulated world of one evaluation."""
+    """--evader, --pursuers, --horizon, --seed and the world's options (_degradation_options): the simulated
+    world of one evaluation."""
     for option in reversed([
             click.option("--evader", default="heuristic", callback=_evader, help=EVADER_HELP),
             click.option("--pursuers", type=int, default=2, show_default=True, help="team size, 2–6"),
@@ -37,7 +40,32 @@ def _world_options(command):
                          help="control steps per episode"),
             click.option("--seed", type=int, default=0, show_default=True, help="seed of the trials")]):
         command = option(command)
+    return _degradation_options(command)
+
+
+def _degradation_options(command):
+    """--start, --tracker-noise and --contact (docs/evaluation.md)."""
+    for option in reversed([
+            click.option("--start", "starts", cls=ListOption, type=click.Choice(START_LAYOUTS),
+                         default=(WorldConfig.start,), show_default=True,
+                         help="start layout (sim/world.py); table: several after one flag"),
+            click.option("--tracker-noise", type=float, is_flag=False, flag_value=1.0, default=None, metavar="[SCALE]",
+                         help="pursuers observe through the mock pool's measured tracker degradation "
+                         "(sim/tracker_noise.py), its noise and dropout rate times SCALE (the flag alone: 1)"),
+            click.option("--contact", is_flag=True, help="robots are bodies that cannot pass through each other")]):
+        command = option(command)
     return command
+
+
+def _world_config(pursuers: int, horizon: int, start: str, tracker_noise: float | None, contact: bool) -> WorldConfig:
+    tracker = None if tracker_noise is None else MOCK_HIL.scaled(tracker_noise)
+    return WorldConfig(n_pursuers=pursuers, horizon=horizon, start=start, tracker=tracker, contact=contact)
+
+
+def _one_start(starts: tuple[str, ...]) -> str:
+    if len(starts) != 1:
+        raise click.BadParameter(f"one start layout here, got {list(starts)}", param_hint="--start")
+    return starts[0]
 
 
 def _training_options(command):
@@ -63,9 +91,10 @@ def cli() -> None:
 @click.option("--json", "json_path", help="write the figures as JSON here")
 @click.option("--plot", help="draw a few trials' trajectories to this PNG")
 @_world_options
-def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed) -> None:
+def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed, starts, tracker_noise,
+             contact) -> None:
     """Seeded trials: success rate (95 % Wilson CI) and time to capture."""
-    config = WorldConfig(n_pursuers=pursuers, horizon=horizon)
+    config = _world_config(pursuers, horizon, _one_start(starts), tracker_noise, contact)
     result, trials = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
     click.echo(result.summary())
     if json_path:
@@ -84,21 +113,26 @@ def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of the trials")
 @click.option("--horizon", type=int, default=WorldConfig.horizon, show_default=True, help="control steps per trial")
 @click.option("--json", "json_path", help="also write every cell's figures to this JSON file")
-def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path) -> None:
-    """Every pursuer against every evader as the markdown table of docs/results.md (95 % Wilson CI)."""
+@_degradation_options
+def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path, starts, tracker_noise,
+              contact) -> None:
+    """Every pursuer against every evader as the markdown table of docs/results.md (95 % Wilson CI), at each
+    start layout."""
     click.echo(f"{episodes} seeded trials per cell (seed {seed}), horizon {horizon} steps × {WorldConfig.dt} s")
-    click.echo("| pursuer | N | evader | success | 95 % CI | mean steps (s) to capture |\n|---|---|---|---|---|---|")
+    click.echo("| pursuer | N | start | evader | success | 95 % CI | mean steps (s) to capture |\n"
+               "|---|---|---|---|---|---|---|")
     cells = []
     for n in teams:
-        config = WorldConfig(n_pursuers=n, horizon=horizon)
-        for pursuer in pursuer_specs:
-            for evader in evaders:
-                r, _ = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
-                cells.append(asdict(r))
-                steps = "–" if r.mean_steps_to_capture is None else \
-                    f"{r.mean_steps_to_capture:.1f} ({r.mean_seconds_to_capture:.1f})"
-                click.echo(f"| {pursuer} | {n} | {evader} | {100 * r.success_rate:.1f} % | "
-                           f"{100 * r.ci_low:.1f}–{100 * r.ci_high:.1f} % | {steps} |")
+        for start in starts:
+            config = _world_config(n, horizon, start, tracker_noise, contact)
+            for pursuer in pursuer_specs:
+                for evader in evaders:
+                    r, _ = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
+                    cells.append(asdict(r))
+                    steps = "–" if r.mean_steps_to_capture is None else \
+                        f"{r.mean_steps_to_capture:.1f} ({r.mean_seconds_to_capture:.1f})"
+                    click.echo(f"| {pursuer} | {n} | {start} | {evader} | {100 * r.success_rate:.1f} % | "
+                               f"{100 * r.ci_low:.1f}–{100 * r.ci_high:.1f} % | {steps} |")
     if json_path:
         Path(json_path).write_text(json.dumps(cells, indent=2) + "\n")
 
@@ -108,9 +142,9 @@ def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path)
               help="pursuer policy (default: the best available, the shipped models/policies/pursuer.onnx)")
 @click.option("--out", default="demo.png", show_default=True, help="trajectory PNG")
 @_world_options
-def cmd_demo(pursuer, out, evader, pursuers, horizon, seed) -> None:
+def cmd_demo(pursuer, out, evader, pursuers, horizon, seed, starts, tracker_noise, contact) -> None:
     """One simulated pursuit with the best pursuer available: prints the outcome, writes a PNG."""
-    config = WorldConfig(n_pursuers=pursuers, horizon=horizon)
+    config = _world_config(pursuers, horizon, _one_start(starts), tracker_noise, contact)
     result, trials = ev.evaluate(pursuer, evader, config, episodes=1, seed=seed)
     outcome = (f"captured after {result.mean_seconds_to_capture:.1f} s" if result.successes
                else f"escaped for the whole {config.horizon * config.dt:.0f} s")

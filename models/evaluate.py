@@ -1,8 +1,10 @@
 """Seeded evaluation of pursuers against evaders (`shark-policy eval`).
 
-Trials start from random initial states (every pursuer at least 1 m from the evader);
-the report is the success rate with its 95 % Wilson interval and the mean steps (and
-seconds) to capture over the successful trials. All trials run as one batch.
+Trials start from seeded initial states in the world's start layout (every pursuer at least
+1 m from the evader); the report is the success rate with its 95 % Wilson interval, the mean
+steps (and seconds) to capture over the successful trials, the start layout, the tracker
+degradation the pursuers observed through and, with contact on, how often robots touched.
+All trials run as one batch.
 """
 
 from __future__ import annotations
@@ -91,13 +93,23 @@ class EvalResult:
     mean_seconds_to_capture: float | None
     horizon_steps: int
     dt: float
+    start: str = "uniform"
+    tracker_noise: dict | None = None  # the TrackerNoise fields; None: the true poses
+    contact: bool = False
+    mean_contacts: float | None = None  # per episode, with contact on: times two robots came into touch
+    episodes_with_contact: int | None = None
 
     def summary(self) -> str:
         steps = ("n/a" if self.mean_steps_to_capture is None else
                  f"{self.mean_steps_to_capture:.1f} steps ({self.mean_seconds_to_capture:.1f} s)")
+        world = [f"start {self.start}"] if self.start != "uniform" else []
+        if self.tracker_noise is not None:
+            world.append("tracker " + ", ".join(f"{k} {v:g}" for k, v in self.tracker_noise.items()))
+        if self.contact:
+            world.append(f"contacts {self.mean_contacts:.2f} per episode, in {self.episodes_with_contact} of {self.episodes}")
         return (f"{self.pursuer} ×{self.pursuers} vs {self.evader}: success {self.successes}/{self.episodes} "
                 f"= {100 * self.success_rate:.1f} % (95 % CI {100 * self.ci_low:.1f}–{100 * self.ci_high:.1f} %), "
-                f"mean time to capture {steps}")
+                f"mean time to capture {steps}" + "".join(f"; {w}" for w in world))
 
 
 def pursuer_actions(pursuer, obs: np.ndarray, world: PoolWorld) -> np.ndarray:
@@ -124,11 +136,12 @@ def rollout(pursuer, world: PoolWorld, seeds: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Trials:
-    """What happened in each trial: positions (T+1, B, R, 2), captured (B,), steps played (B,)."""
+    """What happened in each trial: positions (T+1, B, R, 2), captured (B,), steps played (B,), contacts (B,)."""
 
     positions: np.ndarray
     captured: np.ndarray
     steps: np.ndarray
+    contacts: np.ndarray
 
 
 def evaluate(pursuer_spec: str, evader_name: str, config: WorldConfig, episodes: int = 100,
@@ -148,8 +161,11 @@ def evaluate(pursuer_spec: str, evader_name: str, config: WorldConfig, episodes:
         successes=n_ok, success_rate=n_ok / episodes, ci_low=low, ci_high=high,
         mean_steps_to_capture=float(steps.mean()) if n_ok else None,
         mean_seconds_to_capture=float(world.capture_time[captured].mean()) if n_ok else None,
-        horizon_steps=config.horizon, dt=config.dt)
-    return result, Trials(positions, captured, world.t.copy())
+        horizon_steps=config.horizon, dt=config.dt, start=config.start,
+        tracker_noise=None if config.tracker is None else asdict(config.tracker), contact=config.contact,
+        mean_contacts=float(world.contacts.mean()) if config.contact else None,
+        episodes_with_contact=int((world.contacts > 0).sum()) if config.contact else None)
+    return result, Trials(positions, captured, world.t.copy(), world.contacts.copy())
 
 
 def write_json(result: EvalResult, path: str | Path) -> None:

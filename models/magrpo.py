@@ -69,8 +69,9 @@ import torch
 
 from .. import fields
 from ..fields import Fraction, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
-from ..sim.evaders import EvaderMix, check_evader, learned_evader_graph, make_evader
+from ..sim.evaders import EvaderMix, check_training_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
+from ..sim.tracker_noise import MOCK_HIL
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions, rollout
@@ -112,6 +113,11 @@ class TrainConfig:
     distance_reward: Literal["own", "nearest"] = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
     encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
     distance_lead: float = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
+    start: Literal["uniform", "lineup", "corners", "centre"] = "uniform"  # the training episodes' start layout (WorldConfig.start)
+    # the pursuers observe through the mock pool's measured tracker degradation (sim/tracker_noise.py), its
+    # noise and dropout rate times this; 0 = the true poses
+    tracker_noise: NonNegativeFloat = 0.0
+    contact: bool = False  # robots are bodies that cannot pass through each other (WorldConfig.contact)
     # what the group-normalised advantage (Eq. 5) is computed from: the per-agent mean episode
     # return R̄ (Algorithm 1, one advantage per trajectory) or the per-step reward-to-go
     # Σ_{t' ≥ t} r_t' / T, normalised over the group at each step
@@ -169,8 +175,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         fields.check(self, "training config")
         world_config(self)  # checks the world's fields
-        for name in training_evaders(self) + self.eval_evaders:
-            check_evader(name)
+        for name in training_evaders(self):
+            check_training_evader(name, "evader")
+        for name in self.eval_evaders:
+            check_training_evader(name, "eval_evaders")
         if not self.eval_evaders:
             raise ValueError("eval_evaders must name at least one evader")
         if self.discount < 1 and self.returns != "reward_to_go":
@@ -272,7 +280,8 @@ def world_config(cfg: TrainConfig) -> WorldConfig:
     return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
                        boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
                        encirclement_weight=cfg.encirclement_weight, distance_lead=cfg.distance_lead,
-                       observation=cfg.policy.observation)
+                       observation=cfg.policy.observation, start=cfg.start, contact=cfg.contact,
+                       tracker=MOCK_HIL.scaled(cfg.tracker_noise) if cfg.tracker_noise else None)
 
 
 # ---- warm start: behaviour cloning of a heuristic or the planner (not in the paper) -------

@@ -14,6 +14,9 @@ The lags are integrated exactly for a command held over a sub-step h
 (v ← v* + (v − v*)·e^(−h/τ)), so any sub-step is stable; the sub-step only sets the
 position/capture resolution. Walls: a robot's centre is held inside the pool
 (|x|, |y| ≤ half size − body radius); the velocity component into a wall is lost.
+With contact on (WorldConfig.contact), robots are discs of their hull's beam (`body_width`)
+that cannot overlap: after each sub-step, touching robots are pushed apart along their line
+of centres, and, as at a wall, the velocity into the other robot is lost (`separate_bodies`).
 Optional process noise adds Gaussian perturbations to v and r each sub-step.
 
 A policy action a = (a_ω, a_b) ∈ [−α, α]² maps affinely onto the command:
@@ -49,6 +52,10 @@ class MotionProfile:
     max_yaw_rate: float = 0.8  # rad/s, r_max (turn-rate limit)
     yaw_tau: float = 0.25  # s, τ_r
     body_radius: float = 0.0  # m, how far the centre stays from a wall
+    # m, the hull's beam: with contact on, a disc of this diameter no other robot enters. 0.2 m: the robot
+    # sharks are 0.68 m long (the paper, "Robot Shark") and 0.2 m wide as the mock camera draws them
+    # (vision/mock_camera.py); the beam, not the length, so that contact (0.2 m apart) comes after capture (R_c)
+    body_width: float = 0.2
     speed_noise: float = 0.0  # m/s per √s, process noise on v
     yaw_noise: float = 0.0  # rad/s per √s, process noise on r
 
@@ -62,7 +69,7 @@ class MotionProfile:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"motion profile: {name} must be > 0, got {getattr(self, name)}")
-        for name in ("body_radius", "speed_noise", "yaw_noise"):
+        for name in ("body_radius", "body_width", "speed_noise", "yaw_noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"motion profile: {name} must be >= 0, got {getattr(self, name)}")
         if self.max_speed > 5.0:
@@ -102,6 +109,7 @@ class ProfileArrays:
     max_yaw_rate: np.ndarray
     yaw_tau: np.ndarray
     body_radius: np.ndarray
+    body_width: np.ndarray
     speed_noise: np.ndarray
     yaw_noise: np.ndarray
 
@@ -185,3 +193,33 @@ def integrate_substep(pos, heading, speed, yaw_rate, v_target, r_target, decay, 
     new_pos[..., 1] = np.minimum(np.maximum(pos[..., 1] + travel * np.sin(mid32), -limit), limit)
     velocity = (new_pos - pos) / h
     return new_pos, heading, speed, yaw_rate, velocity
+
+
+def separate_bodies(pos: np.ndarray, width: np.ndarray, limit: np.ndarray, sweeps: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Robots moved apart so that no two discs of diameter `width` overlap, each pair by half the overlap
+    along its line of centres (`sweeps` passes over the pairs), centres held inside the walls.
+
+    pos (B, R, 2); width, limit (B, R) (the profile arrays; limit = half size − body radius). Returns the new
+    positions and which pairs touched before (B, R(R−1)/2, in the order of `np.triu_indices(R, 1)`).
+    """
+    first, second = np.triu_indices(pos.shape[1], 1)
+    pos = pos.copy()
+    touched = None
+    for _ in range(sweeps):
+        touching = np.zeros((pos.shape[0], first.size), dtype=bool)
+        for k, (i, j) in enumerate(zip(first, second)):
+            offset = pos[:, j] - pos[:, i]
+            dist = np.sqrt(offset[:, 0] ** 2 + offset[:, 1] ** 2)
+            reach = 0.5 * (width[:, i] + width[:, j])
+            overlap = reach - dist
+            touching[:, k] = overlap > 0
+            if not touching[:, k].any():
+                continue
+            # Coincident centres part along x (any direction would do; this one is deterministic).
+            unit = np.where((dist > 1e-12)[:, None], offset / np.maximum(dist, 1e-12)[:, None], [1.0, 0.0])
+            push = 0.5 * np.maximum(overlap, 0.0)[:, None] * unit
+            pos[:, i] -= push
+            pos[:, j] += push
+        touched = touching if touched is None else touched
+        np.clip(pos, -limit[..., None], limit[..., None], out=pos)
+    return pos, touched

@@ -52,7 +52,8 @@ class LookaheadPlanner:
         if n_headings < 1 or max_candidates < 1:
             raise ValueError(f"planner: n_headings and max_candidates must be >= 1, got {n_headings}, {max_candidates}")
         self.config = config
-        self.model_config = dataclasses.replace(config, horizon=lookahead, process_noise=False)
+        # The copies simulate the true state: no process noise, no tracker between them and the options.
+        self.model_config = dataclasses.replace(config, horizon=lookahead, process_noise=False, tracker=None)
         self.evader = evader
         make_evader(evader)  # fail now on an unknown name
         self.hold, self.lookahead, self.deviation_cost = hold, lookahead, deviation_cost

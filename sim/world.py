@@ -12,8 +12,20 @@ the robots' CPG can follow (a tail beat at 1–2 Hz needs a beat or so to change
 speed × 50 ms ≤ 2.5 cm ≪ R_c = 0.3 m, and matches the overhead camera's frame period
 within a factor of two. Horizon: 60 steps (30 s), the length of the paper's pool trial.
 
-Randomness (initial states, process noise, the random evader) comes from one stream
-per environment (sim/rng.py): a seed gives the same episode in any batch.
+Start layouts (`WorldConfig.start`), drawn from the environment's seed: `uniform` (every
+robot anywhere inside the margin, every pursuer at least min_start_distance from the evader),
+`lineup` (the pursuers side by side along one wall, facing in; the evader in the far half),
+`corners` (the pursuers in distinct corners facing the centre, beyond four at wall midpoints;
+the evader anywhere at least min_start_distance away), `centre` (the evader at the centre, the
+pursuers spread evenly in bearing around it on the margin's square, facing it).
+
+Off by default: `tracker` degrades what the pursuers observe as the overhead tracker would
+(sim/tracker_noise.py); `contact` makes the robots bodies that cannot pass through each other
+(sim/motion.py `separate_bodies`); `contacts` counts, per episode, the times two robots came
+into touch.
+
+Randomness (initial states, process noise, the random evader, the tracker's noise) comes from
+one stream per environment (sim/rng.py): a seed gives the same episode in any batch.
 """
 
 from __future__ import annotations
@@ -26,12 +38,14 @@ import numpy as np
 from ..fields import from_table
 
 from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
-                     action_to_command, command_targets, integrate_substep, lag_decay, wrap_angle)
+                     action_to_command, command_targets, integrate_substep, lag_decay, separate_bodies, wrap_angle)
 from .observation import DEFAULT_LAYOUT, check_layout, pursuer_observations
 from .reward import pursuer_rewards
 from .rng import BatchRng
+from .tracker_noise import TrackedPoses, TrackerNoise
 
 MIN_PURSUERS, MAX_PURSUERS = 2, 6
+START_LAYOUTS = ("uniform", "lineup", "corners", "centre")
 
 
 @dataclass(frozen=True)
@@ -56,6 +70,9 @@ class WorldConfig:
     evader_profile: MotionProfile = field(default_factory=lambda: EVADER_PROFILE)
     process_noise: bool = False  # draw the profiles' speed/yaw noise
     observation: str = DEFAULT_LAYOUT  # the pursuers' observation layout (sim/observation.py)
+    start: str = "uniform"  # the start layout: one of START_LAYOUTS (module docstring)
+    tracker: TrackerNoise | None = None  # the pursuers observe through this tracker degradation; None: the true poses
+    contact: bool = False  # robots are discs of their profile's body_width that cannot overlap
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
@@ -73,6 +90,10 @@ class WorldConfig:
         if self.distance_reward not in ("own", "nearest"):
             raise ValueError(f"distance_reward must be 'own' or 'nearest', got {self.distance_reward!r}")
         check_layout(self.observation)
+        if self.start not in START_LAYOUTS:
+            raise ValueError(f"start must be one of {list(START_LAYOUTS)}, got {self.start!r}")
+        if not isinstance(self.contact, bool):
+            raise ValueError(f"contact must be true or false, got {self.contact!r}")
         if self.boundary_metric not in ("chebyshev", "euclidean"):
             raise ValueError(f"boundary_metric must be 'chebyshev' or 'euclidean', got {self.boundary_metric!r}")
         room = 2.0 * (self.half_size - self.start_margin)
@@ -146,27 +167,48 @@ class PoolWorld:
         self.done = np.ones(batch_size, dtype=bool)
         self.captured = np.zeros(batch_size, dtype=bool)
         self.capture_time = np.full(batch_size, np.nan)  # s from the episode start
+        self.contacts = np.zeros(batch_size, dtype=np.int64)  # times two robots came into touch (contact on)
+        self.tracks: TrackedPoses | None = None  # what the pursuers observe, with a tracker degradation
+        self._touching = None  # (B, pairs): which robots touch now
 
     # ---- episodes -------------------------------------------------------------------
     def sample_initial_state(self, seeds) -> WorldState:
-        """Random initial states, one per seed (same seed → same state)."""
+        """Random initial states in the config's start layout, one per seed (same seed → same state)."""
         cfg = self.config
         seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint64))
         rng = BatchRng(seeds)
         b, r = seeds.size, cfg.n_robots
         lim = cfg.half_size - cfg.start_margin
-        heading = (rng.uniform(r) * 2.0 - 1.0) * np.pi
-        pos = (rng.uniform(r, 2) * 2.0 - 1.0) * lim
-        # Redraw pursuers that start too close (the last use of this stream, so the number
-        # of rounds other environments need does not change this environment's numbers).
+        if cfg.start == "lineup":
+            pos, heading = _lineup(rng, cfg.n_pursuers, lim)
+        elif cfg.start == "centre":
+            pos, heading = _around_the_centre(rng, cfg.n_pursuers, lim)
+        else:
+            heading = (rng.uniform(r) * 2.0 - 1.0) * np.pi
+            pos = (rng.uniform(r, 2) * 2.0 - 1.0) * lim
+            if cfg.start == "corners":
+                pos[:, :-1], heading[:, :-1] = _corners(rng, cfg.n_pursuers, lim)
+        return self._placed(rng, pos, heading, lim)
+
+    def _placed(self, rng: BatchRng, pos: np.ndarray, heading: np.ndarray, lim: float) -> WorldState:
+        """The state, with the robots that start too close redrawn: in `uniform` each pursuer too close to
+        the evader, in the other layouts (whose pursuers stand where the layout puts them) the evader.
+        Redrawing is the last use of this stream, so the number of rounds other environments need does
+        not change this environment's numbers."""
+        cfg = self.config
+        b, r = pos.shape[:2]
         for _ in range(1000):
             too_close = np.linalg.norm(pos[:, :-1] - pos[:, -1:], axis=-1) < cfg.min_start_distance
             if not too_close.any():
                 break
-            redraw = (rng.uniform(r - 1, 2) * 2.0 - 1.0) * lim
-            pos[:, :-1] = np.where(too_close[..., None], redraw, pos[:, :-1])
+            if cfg.start == "uniform":
+                redraw = (rng.uniform(r - 1, 2) * 2.0 - 1.0) * lim
+                pos[:, :-1] = np.where(too_close[..., None], redraw, pos[:, :-1])
+            else:
+                redraw = (rng.uniform(2) * 2.0 - 1.0) * lim
+                pos[:, -1] = np.where(too_close.any(axis=1)[:, None], redraw, pos[:, -1])
         else:  # pragma: no cover - the config check makes this practically unreachable
-            raise RuntimeError("could not place pursuers away from the evader")
+            raise RuntimeError(f"could not place the pursuers {cfg.min_start_distance} m from the evader")
         zeros = np.zeros((b, r))
         return WorldState(pos=pos, heading=heading, speed=zeros.copy(), yaw_rate=zeros.copy(),
                           vel=np.zeros((b, r, 2)))
@@ -204,13 +246,19 @@ class PoolWorld:
         self.done[:] = False
         self.captured[:] = False
         self.capture_time[:] = np.nan
+        self.contacts[:] = 0
+        self._touching = None
+        if self.config.tracker is not None:
+            self.tracks = TrackedPoses(self.config.tracker, seeds, self.config.dt)
+            self.tracks.reset(self.state.pos, self.state.heading)
         self.evader.reset(self.batch_size, seeds, self.config)
         return self.observe()
 
     def observe(self, layout: str | None = None) -> np.ndarray:
-        """The pursuers' observations (B, N, D) in `layout` (default: the config's)."""
+        """The pursuers' observations (B, N, D) in `layout` (default: the config's), through the tracker."""
         s = self._require_state()
-        return pursuer_observations(s.pos, s.vel, s.heading, self.config.n_pursuers,
+        pos, vel, heading = (s.pos, s.vel, s.heading) if self.tracks is None else self.tracks.observed()
+        return pursuer_observations(pos, vel, heading, self.config.n_pursuers,
                                     self.config.observation if layout is None else layout)
 
     def observe_for(self, pursuer, obs: np.ndarray) -> np.ndarray:
@@ -229,6 +277,8 @@ class PoolWorld:
         commands = action_to_command(all_actions, self.profiles.max_frequency, self.profiles.max_offset)
         active = ~self.done
         credit = self.advance(commands, cfg.dt, cfg.substeps)
+        if self.tracks is not None:
+            self.tracks.update(s.pos, s.heading)
         self.t += active
         terminated = active & self.captured
         truncated = active & ~self.captured & (self.t >= cfg.horizon)
@@ -272,6 +322,8 @@ class PoolWorld:
                      if cfg.process_noise else None)
             new = integrate_substep(s.pos, s.heading, s.speed, s.yaw_rate, v_target, r_target, decay,
                                     self.profiles, h, cfg.half_size, noise)
+            if cfg.contact:
+                new = self._collide(new, s.pos, moving, h)
             if moving.all():
                 s.pos, s.heading, s.speed, s.yaw_rate, s.vel = new
             else:
@@ -292,6 +344,17 @@ class PoolWorld:
         s.heading = wrap_angle(s.heading)
         return credit
 
+    def _collide(self, new: tuple, pos: np.ndarray, moving: np.ndarray, h: float) -> tuple:
+        """The sub-step's result with the bodies parted (velocities from the parted positions); counts
+        every pair of a moving environment that came into touch."""
+        parted, touching = separate_bodies(new[0], self.profiles.body_width, self.config.half_size
+                                           - self.profiles.body_radius)
+        touching &= moving[:, None]
+        began = touching if self._touching is None else touching & ~self._touching
+        self.contacts += began.sum(axis=1)
+        self._touching = touching
+        return (parted, *new[1:4], (parted - pos) / h)
+
     # ---- helpers --------------------------------------------------------------------
     def _require_state(self) -> WorldState:
         if self.state is None:
@@ -306,3 +369,48 @@ class PoolWorld:
         if not np.isfinite(a).all():
             raise ValueError(f"{what} contain NaN or infinite values")
         return np.clip(a, -ACTION_BOUND, ACTION_BOUND)
+
+
+def _lineup(rng: BatchRng, n: int, lim: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (B, N+1, 2) and headings: the pursuers evenly along a wall drawn per seed, facing in,
+    the evader anywhere in the far half."""
+    along, across, turn = rng.uniform(), rng.uniform(), rng.uniform()
+    b = along.size
+    pos = np.empty((b, n + 1, 2))
+    pos[:, :n, 0] = lim * (2.0 * np.arange(n) + 1.0 - n) / n  # wall y = −lim, before the turn
+    pos[:, :n, 1] = -lim
+    pos[:, n] = np.stack([(2.0 * along - 1.0) * lim, across * lim], axis=-1)
+    heading = np.empty((b, n + 1))
+    heading[:, :n] = 0.5 * np.pi
+    heading[:, n] = (2.0 * rng.uniform() - 1.0) * np.pi
+    quarter = np.minimum((turn * 4).astype(np.int64), 3)  # the wall: a quarter turn of the pool, 0–3
+    return _quarter_turn(pos, quarter), wrap_angle(heading + 0.5 * np.pi * quarter[:, None])
+
+
+def _corners(rng: BatchRng, n: int, lim: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pursuer positions (B, N, 2) in distinct corners facing the centre (a random order per seed), the
+    fifth and sixth at the midpoints of two facing walls."""
+    spots = np.array([[lim, lim], [-lim, lim], [-lim, -lim], [lim, -lim], [lim, 0.0], [-lim, 0.0]])
+    order = np.argsort(rng.uniform(4), axis=1)  # a random permutation of the corners
+    pos = spots[np.concatenate([order, np.tile([4, 5], (order.shape[0], 1))], axis=1)[:, :n]]
+    return pos, np.arctan2(-pos[..., 1], -pos[..., 0])
+
+
+def _around_the_centre(rng: BatchRng, n: int, lim: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (B, N+1, 2) and headings: the evader at the centre, heading drawn; the pursuers at evenly
+    spread bearings (turned by a random angle) where those bearings meet the margin's square, facing it."""
+    offset, evader_heading = rng.uniform(), rng.uniform()
+    bearing = 2.0 * np.pi * (offset[:, None] + np.arange(n) / n)
+    direction = np.stack([np.cos(bearing), np.sin(bearing)], axis=-1)
+    reach = lim / np.abs(direction).max(axis=-1)
+    pos = np.zeros((offset.size, n + 1, 2))
+    pos[:, :n] = direction * reach[..., None]
+    heading = np.concatenate([wrap_angle(bearing + np.pi), ((2.0 * evader_heading - 1.0) * np.pi)[:, None]], axis=1)
+    return pos, heading
+
+
+def _quarter_turn(pos: np.ndarray, quarter: np.ndarray) -> np.ndarray:
+    """pos (B, R, 2) turned anticlockwise by quarter[b] × 90° about the centre (exactly)."""
+    x, y = pos[..., 0], pos[..., 1]
+    q = quarter[:, None]
+    return np.stack([np.choose(q % 4, [x, -y, -x, y]), np.choose(q % 4, [y, x, -y, -x])], axis=-1)

@@ -1,0 +1,87 @@
+"""The pursuers' observations as the overhead tracker would deliver them (off unless WorldConfig.tracker is set).
+
+Each control step the tracker measures every robot: its position with Gaussian noise of
+`position_std` per axis, its heading with `heading_std`; with probability `dropout` a robot is
+not seen, and its last track is held (position, heading and velocity). Velocity is the finite
+difference of the measured positions over the time between the two sightings. The pursuers'
+observation shows the tracks `latency_steps` control steps late. The defaults are what the mock
+hardware-in-the-loop pool measures (`python scripts/measure_tracker.py`, docs/evaluation.md).
+Randomness comes from one stream per environment (sim/rng.py), seeded from the episode's seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .motion import wrap_angle
+from .rng import BatchRng
+
+
+@dataclass(frozen=True)
+class TrackerNoise:
+    """How the tracker degrades the pursuers' observations (module docstring); SI units."""
+
+    position_std: float = 0.0022  # m per axis: the mock pool's tracks against the simulator's poses
+    heading_std: float = 0.0079  # rad
+    dropout: float = 0.0  # per robot and control step: the robot unseen, its track held
+    latency_steps: int = 0  # control steps between a pose and the observation that shows it
+
+    def __post_init__(self) -> None:
+        for name in ("position_std", "heading_std"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"tracker noise: {name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"tracker noise: dropout must be in [0, 1), got {self.dropout!r}")
+        if not isinstance(self.latency_steps, int) or self.latency_steps < 0:
+            raise ValueError(f"tracker noise: latency_steps must be an integer >= 0, got {self.latency_steps!r}")
+
+    def scaled(self, factor: float) -> "TrackerNoise":
+        """This profile with its noise and dropout rate times `factor` (the latency unchanged)."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"tracker_noise: the scale must be a number > 0, got {factor!r}")
+        return dataclasses.replace(self, position_std=self.position_std * factor,
+                                   heading_std=self.heading_std * factor, dropout=self.dropout * factor)
+
+
+MOCK_HIL = TrackerNoise()  # the measured profile
+
+
+class TrackedPoses:
+    """Tracks of B environments' robots, measured once per control step (TrackerNoise)."""
+
+    def __init__(self, noise: TrackerNoise, seeds: np.ndarray, dt: float):
+        self.noise, self.dt = noise, dt
+        self.rng = BatchRng(np.asarray(seeds, dtype=np.uint64) ^ np.uint64(0x7EAC4ED0))
+        self.pos = self.heading = self.vel = self.age = None
+        self.shown: deque = deque(maxlen=noise.latency_steps + 1)
+
+    def _measure(self, pos: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = pos.shape[1]
+        return (pos + self.noise.position_std * self.rng.normal(r, 2),
+                wrap_angle(heading + self.noise.heading_std * self.rng.normal(r)))
+
+    def reset(self, pos: np.ndarray, heading: np.ndarray) -> None:
+        """The first sighting of every robot (at rest: velocity 0)."""
+        self.pos, self.heading = self._measure(pos, heading)
+        self.vel, self.age = np.zeros_like(pos), np.zeros(heading.shape)
+        self.shown.clear()
+        self.shown.extend([(self.pos, self.vel, self.heading)] * self.shown.maxlen)
+
+    def update(self, pos: np.ndarray, heading: np.ndarray) -> None:
+        """One control step later: a new sighting of every robot not dropped."""
+        seen_pos, seen_heading = self._measure(pos, heading)
+        dropped = self.rng.uniform(pos.shape[1]) < self.noise.dropout
+        vel = (seen_pos - self.pos) / ((self.age + 1.0) * self.dt)[..., None]
+        self.pos = np.where(dropped[..., None], self.pos, seen_pos)
+        self.heading = np.where(dropped, self.heading, seen_heading)
+        self.vel = np.where(dropped[..., None], self.vel, vel)
+        self.age = np.where(dropped, self.age + 1.0, 0.0)
+        self.shown.append((self.pos, self.vel, self.heading))
+
+    def observed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pos, vel, heading) as the pursuers' observation shows them now."""
+        return self.shown[0]
