@@ -84,5 +84,36 @@ def test_table_prints_every_cell_with_its_interval(tmp_path, capsys):
     assert main(["table", "--pursuer", "intercept", "pure_pursuit", "--evader", "random", "--teams", "2", "3",
                  "--episodes", "3", "--horizon", "5", "--json", str(out)]) == 0
     rows = capsys.readouterr().out.splitlines()[3:]
-    assert len(rows) == 4 and rows[0].startswith("| intercept | 2 | random | ")
+    assert len(rows) == 4 and rows[0].startswith("| intercept | 2 | uniform | random | ")
     assert len(json.loads(out.read_text())) == 4
+
+
+def test_eval_json_carries_the_start_layout_tracker_profile_and_contacts(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["eval", "--pursuer", "intercept", "--evader", "juke", "--episodes", "6", "--horizon", "30",
+                 "--start", "corners", "--tracker-noise", "2", "--contact", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["start"] == "corners" and data["contact"] is True
+    assert data["tracker_noise"]["position_std"] > 0 and set(data["tracker_noise"]) == {
+        "position_std", "heading_std", "dropout", "latency_steps"}
+    assert data["mean_contacts"] >= 0 and 0 <= data["episodes_with_contact"] <= 6
+    assert "start corners" in capsys.readouterr().out
+    assert main(["eval", "--pursuer", "intercept", "--evader", "wall", "--episodes", "2", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())  # a held-out evader evaluates; the defaults are today's world
+    assert (data["evader"], data["start"], data["tracker_noise"], data["contact"], data["mean_contacts"]) == (
+        "wall", "uniform", None, False, None)
+    assert main(["eval", "--pursuer", "intercept", "--start", "ring"]) == 2
+    assert "--start" in capsys.readouterr().err
+    assert main(["table", "--pursuer", "intercept", "--evader", "juke", "--episodes", "2", "--horizon", "4",
+                 "--start", "lineup", "centre"]) == 0
+    rows = capsys.readouterr().out.splitlines()[3:]
+    assert [row.split(" | ")[2] for row in rows] == ["lineup", "centre"]
+
+
+def test_contact_counts_are_per_episode_and_seeded():
+    cfg = WorldConfig(horizon=40, contact=True, n_pursuers=4, start="lineup")
+    a, trials = evaluate("intercept", "heuristic", cfg, episodes=10, seed=3)
+    b, _ = evaluate("intercept", "heuristic", cfg, episodes=10, seed=3)
+    assert a == b and trials.contacts.shape == (10,)
+    assert a.mean_contacts == pytest.approx(trials.contacts.mean())
+    assert a.episodes_with_contact == int((trials.contacts > 0).sum())

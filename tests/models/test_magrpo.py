@@ -55,6 +55,31 @@ def test_config_layers_and_errors(tmp_path):
         make_config("tiny", tmp_path / "bad.json")
 
 
+def test_the_training_config_cannot_select_a_held_out_evader():
+    from sharkswarm.sim.evaders import HELD_OUT_EVADERS
+
+    for name in HELD_OUT_EVADERS:
+        for key, value in (("evader", name), ("evader", f"heuristic+{name}"), ("eval_evaders", [name])):
+            with pytest.raises(ValueError, match=f"{key}: evader '{name}' is held out"):
+                make_config("tiny", overrides=[f"{key}={json.dumps(value) if isinstance(value, list) else value}"])
+    cfg = make_config("tiny", overrides=["evader=juke+maxmin+gap+switch", 'eval_evaders=["juke"]'])
+    assert cfg.evader == "juke+maxmin+gap+switch"
+
+
+def test_start_layout_tracker_noise_and_contact_reach_the_training_world():
+    from sharkswarm.models.magrpo import world_config
+    from sharkswarm.sim.tracker_noise import MOCK_HIL
+
+    default = world_config(make_config("tiny"))
+    assert (default.start, default.tracker, default.contact) == ("uniform", None, False)
+    wcfg = world_config(make_config("tiny", overrides=["start=lineup", "tracker_noise=2", "contact=true"]))
+    assert (wcfg.start, wcfg.tracker, wcfg.contact) == ("lineup", MOCK_HIL.scaled(2.0), True)
+    for bad, match in (("start=ring", "start must be one of"), ("tracker_noise=-1", "tracker_noise"),
+                       ("contact=2", "contact must be true or false")):
+        with pytest.raises(ValueError, match=match):
+            make_config("tiny", overrides=[bad])
+
+
 def test_smoke_train_and_resume(tmp_path):
     cfg = make_config("tiny")
     train(cfg, tmp_path, progress=False)
