@@ -25,8 +25,10 @@ from .rng import BatchRng
 class TrackerNoise:
     """How the tracker degrades the pursuers' observations (module docstring); SI units."""
 
-    position_std: float = 0.0022  # m per axis: the mock pool's tracks against the simulator's poses
-    heading_std: float = 0.0079  # rad
+    # Defaults: the mock pool's published tracks against the simulator's poses (10 episodes, 2 pursuers,
+    # 8880 robot-frames; docs/evaluation.md): 0.42 mm, 0.0103 rad, no frame unmeasured, lag 0 frames.
+    position_std: float = 0.00042  # m per axis
+    heading_std: float = 0.0103  # rad
     dropout: float = 0.0  # per robot and control step: the robot unseen, its track held
     latency_steps: int = 0  # control steps between a pose and the observation that shows it
 
