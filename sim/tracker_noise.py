@@ -5,7 +5,7 @@ Each control step the tracker measures every robot: its position with Gaussian n
 not seen, and its last track is held (position, heading and velocity). Velocity is the finite
 difference of the measured positions over the time between the two sightings. The pursuers'
 observation shows the tracks `latency_steps` control steps late. The defaults are what the mock
-hardware-in-the-loop pool measures (`python scripts/measure_tracker.py`, docs/evaluation.md).
+hardware-in-the-loop pool measures (`python benchmarks/measure_tracker.py`, docs/evaluation.md).
 Randomness comes from one stream per environment (sim/rng.py), seeded from the episode's seed.
 """
 

@@ -177,7 +177,7 @@ class PoolWorld:
         cfg = self.config
         seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint64))
         rng = BatchRng(seeds)
-        b, r = seeds.size, cfg.n_robots
+        r = cfg.n_robots
         lim = cfg.half_size - cfg.start_margin
         if cfg.start == "lineup":
             pos, heading = _lineup(rng, cfg.n_pursuers, lim)

@@ -74,8 +74,9 @@ def test_start_layout_tracker_noise_and_contact_reach_the_training_world():
     assert (default.start, default.tracker, default.contact) == ("uniform", None, False)
     wcfg = world_config(make_config("tiny", overrides=["start=lineup", "tracker_noise=2", "contact=true"]))
     assert (wcfg.start, wcfg.tracker, wcfg.contact) == ("lineup", MOCK_HIL.scaled(2.0), True)
-    for bad, match in (("start=ring", "start must be one of"), ("tracker_noise=-1", "tracker_noise"),
-                       ("contact=2", "contact must be true or false")):
+    for bad, match in (("start=ring", "training config.start: must be one of"),
+                       ("tracker_noise=-1", "training config.tracker_noise: must be >= 0"),
+                       ("contact=2", "training config.contact: expected true or false")):
         with pytest.raises(ValueError, match=match):
             make_config("tiny", overrides=[bad])
 

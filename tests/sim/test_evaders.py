@@ -1,11 +1,15 @@
-"""Evader policies: a mix of them in one batch plays each environment as its own evader would."""
+"""Evader policies: a mix of them in one batch plays each environment as its own evader would; the scripted
+evaders, each doing what it is named for; the held-out ones refused for training."""
 
 import numpy as np
 import pytest
 
-from sharkswarm.sim.evaders import EvaderMix, FleeEvader, LearnedEvader, RandomEvader
+from sharkswarm.sim.evaders import (EVADERS, HELD_OUT_EVADERS, EvaderMix, FleeEvader, GapEvader, JukeEvader,
+                                    LearnedEvader, MaxMinEvader, RandomEvader, SwitchEvader, WallEvader,
+                                    check_training_evader, make_evader)
+from sharkswarm.sim.motion import ACTION_BOUND
 from sharkswarm.sim.pursuers import Intercept
-from sharkswarm.sim.world import PoolWorld, WorldConfig
+from sharkswarm.sim.world import PoolWorld, WorldConfig, WorldState
 
 
 def _positions(evader, seeds, steps=20):
@@ -34,10 +38,6 @@ def test_a_mix_names_a_bad_assignment():
 
 
 # ---- the scripted evaders -------------------------------------------------------------------
-from sharkswarm.sim.evaders import (EVADERS, HELD_OUT_EVADERS, GapEvader, JukeEvader, MaxMinEvader, SwitchEvader,
-                                    WallEvader, check_training_evader, make_evader)
-from sharkswarm.sim.motion import ACTION_BOUND
-from sharkswarm.sim.world import WorldState
 
 SCRIPTED = ["juke", "maxmin", "gap", "switch", "wall", "feint"]
 

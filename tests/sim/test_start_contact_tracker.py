@@ -81,7 +81,7 @@ def test_bad_layout_and_tracker_fields_are_named():
         TrackerNoise(dropout=1.0)
     with pytest.raises(ValueError, match="latency_steps"):
         TrackerNoise(latency_steps=-1)
-    with pytest.raises(ValueError, match="world config.tracker: expected TrackerNoise"):
+    with pytest.raises(ValueError, match="world config.tracker.heading_std: expected a number"):
         WorldConfig.from_dict({"tracker": {"heading_std": "x"}})
     assert WorldConfig.from_dict(WorldConfig(tracker=MOCK_HIL).to_dict()) == WorldConfig(tracker=MOCK_HIL)
 

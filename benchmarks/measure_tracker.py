@@ -1,6 +1,6 @@
 """How far the mock pool's published tracks are from the simulator's poses: the tracker degradation profile.
 
-    python scripts/measure_tracker.py [--episodes 10] [--pursuers 2] [--seed 0] [--out runs/tracker-measure]
+    python benchmarks/measure_tracker.py [--episodes 10] [--pursuers 2] [--seed 0] [--out runs/tracker-measure]
 
 Runs `shark-runtime run --mock --episodes N --out OUT` (the same run loop: mock camera, real
 tracker, agents, mock radio), with the simulated world's pose of every robot noted at each
@@ -55,7 +55,7 @@ def main() -> None:
     n_robots = args.pursuers + 1
     rows = []  # (stamp, robot, measured, dx, dy, dheading, dvx, dvy)
     stamps = sorted(truth)
-    for key, msg in read_messages(out / "bus.mcap"):
+    for _, msg in read_messages(out / "bus.mcap"):
         if not isinstance(msg, schemas.Tracks):
             continue
         stamp = round(msg.stamp, 6)
