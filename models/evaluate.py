@@ -144,12 +144,16 @@ class Trials:
     contacts: np.ndarray
 
 
-def evaluate(pursuer_spec: str, evader_name: str, config: WorldConfig, episodes: int = 100,
+def evaluate(pursuer_spec, evader_name: str, config: WorldConfig, episodes: int = 100,
              seed: int = 0) -> tuple[EvalResult, Trials]:
-    """Evaluate a pursuer against an evader over seeded trials."""
+    """Evaluate a pursuer against an evader over seeded trials; `pursuer_spec` is what make_pursuer takes,
+    or a pursuer object (`act(obs)`, optionally `reset(batch)` and `observation`, as sim/pursuers.py)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    pursuer = make_pursuer(pursuer_spec, config, evader_name)
+    if isinstance(pursuer_spec, str):
+        pursuer = make_pursuer(pursuer_spec, config, evader_name)
+    else:
+        pursuer, pursuer_spec = pursuer_spec, getattr(pursuer_spec, "name", type(pursuer_spec).__name__)
     world = PoolWorld(config, batch_size=episodes, evader=make_evader(evader_name))
     positions = rollout(pursuer, world, episode_seeds(seed, episodes))
     captured = world.captured.copy()

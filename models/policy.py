@@ -15,7 +15,8 @@ One pursuer's network, observation o_t = [s_t, g_t, p_t] (sim/observation.py):
 
 Ablations (paper, Table: ablation), one switch each: `use_history=False` drops the temporal
 branch (H = F_rel); `use_relation=False` drops the relational branch (the current F_tem is
-the query); `backbone="mlp"` replaces both by an MLP on x_t.
+the query; `temporal_teammates=False` also zeroes x_t's mean teammate features); `backbone="mlp"`
+replaces both by an MLP on x_t.
 
 Two paths compute the same numbers: `forward` over whole trajectories (training, one
 batched call) and `step` with an explicit state for deployment (exported to ONNX):
@@ -60,6 +61,9 @@ class PolicyConfig:
     use_history: bool = True
     use_relation: bool = True
     backbone: str = "mamba"  # "mamba" or "mlp"
+    # the temporal branch's x_t holds the mean teammate features (False: zeroed, so that without the
+    # relational branch the policy sees no teammate at all — the strict reading of Table I's "no relation")
+    temporal_teammates: bool = True
     alpha: float = 2.0  # action amplitude α
     eta: float = 1e-3  # σ floor η
     observation: str = DEFAULT_LAYOUT  # the observation layout it reads (sim/observation.py)
@@ -175,6 +179,13 @@ class MambaPolicy(nn.Module):
         backward = self.relational_reversed(tokens.gather(1, reverse), return_state=False)[0].gather(1, reverse)
         return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
 
+    def _temporal_input(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
+        """Linear(x_t) of the temporal branch; x_t's mean teammate features zeroed unless temporal_teammates."""
+        x = summary_features(obs, teammate_mask)
+        if not self.config.temporal_teammates:
+            x = torch.cat([x[..., :TEAMMATES_START], torch.zeros_like(x[..., TEAMMATES_START:])], dim=-1)
+        return self.temporal_in(x)
+
     def _query(self, obs: Tensor, current: Tensor | None, teammate_mask: Tensor | None = None) -> Tensor:
         """obs (…, D), current temporal feature (…, h) → the fusion's query (F_rel, or F_tem without
         the relational branch), or the MLP backbone's features."""
@@ -202,7 +213,7 @@ class MambaPolicy(nn.Module):
             teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
         current = None
         if self.temporal is not None:
-            current = self.temporal(self.temporal_in(summary_features(obs, teammate_mask)))[0]  # (M, T, h)
+            current = self.temporal(self._temporal_input(obs, teammate_mask))[0]  # (M, T, h)
         query = self._query(obs, current, teammate_mask)
         if self.temporal is None:
             return self._head(query)
@@ -226,7 +237,7 @@ class MambaPolicy(nn.Module):
         current = None
         if self.temporal is not None:
             current, conv_state, ssm_state = self.temporal.step(
-                self.temporal_in(summary_features(obs, teammate_mask)), conv_state, ssm_state)
+                self._temporal_input(obs, teammate_mask), conv_state, ssm_state)
             window = torch.cat([window[:, 1:], current[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
         query = self._query(obs, current, teammate_mask)

@@ -12,6 +12,8 @@ torch.set_num_threads(1)
 
 VARIANTS = {"full": {}, "no_history": dict(use_history=False), "no_relation": dict(use_relation=False),
             "mlp": dict(backbone="mlp")}
+# the strict reading of "no relation" (no teammate features anywhere): nothing for a teammate mask to hide
+ALL_VARIANTS = {**VARIANTS, "no_relation_strict": dict(use_relation=False, temporal_teammates=False)}
 
 
 def rollout_obs(n, steps, seed=0):
@@ -36,10 +38,10 @@ def stepped(team, obs):
 
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 1e-5)])
-@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("variant", list(ALL_VARIANTS))
 def test_parallel_pass_equals_deployment_steps(dtype, tol, variant):
     torch.manual_seed(0)
-    team = TeamPolicy(PolicyConfig(**VARIANTS[variant])).to(dtype)
+    team = TeamPolicy(PolicyConfig(**ALL_VARIANTS[variant])).to(dtype)
     obs = rollout_obs(2, 200).to(dtype)
     with torch.no_grad():
         mu_p, sigma_p = team(obs)
@@ -70,6 +72,19 @@ def test_history_is_causal():
     with torch.no_grad():
         a, b = team(obs)[0], team(changed)[0]
     assert torch.equal(a[:, :, :10], b[:, :, :10]) and not torch.allclose(a[:, :, 10:], b[:, :, 10:])
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_no_relation_sees_teammates_only_through_the_temporal_branch(strict):
+    """use_relation=False keeps the mean teammate features in x_t; temporal_teammates=False drops them too."""
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4, use_relation=False, temporal_teammates=not strict))
+    obs = rollout_obs(2, 12).float()
+    moved = obs.clone()
+    moved[..., 15:] += 0.5  # every teammate feature
+    with torch.no_grad():
+        same = torch.equal(team(obs)[0], team(moved)[0])
+    assert same == strict
 
 
 def test_per_pursuer_networks():
