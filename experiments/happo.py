@@ -247,7 +247,7 @@ def update(agents: Agents, optimizers: list, batch: dict, cfg: HappoConfig, gene
         value_loss.backward()
         nn.utils.clip_grad_norm_(agents.critic.parameters(), cfg.max_grad_norm)
         critic_optimizer.step()
-    return dict(approx_kl=float(np.mean(kls)), value_loss=float(value_loss))
+    return dict(approx_kl=float(np.mean(kls)), value_loss=value_loss.item())
 
 
 # ---- training ------------------------------------------------------------------------------------

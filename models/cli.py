@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from dataclasses import asdict
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import click
@@ -232,6 +233,11 @@ def cmd_export_evader(evader_file, out, eval_episodes, seed) -> None:
     click.echo(f"exported the learned evader to {out}")
     for pursuer, rate in card.evaluation.get("capture_rate", {}).items():
         click.echo(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")
+
+
+# sub-commands of the packages above this one (pyproject.toml's entry points, e.g. `experiment`)
+for _plugin in entry_points(group="sharkswarm.shark_policy"):
+    _plugin.load()(cli)
 
 
 def main(argv: list[str] | None = None) -> int:
