@@ -21,7 +21,7 @@ Per iteration:
   5. K epochs of the critic's squared error against the normalised GAE targets.
 
 Environments (duck-typed): `n_envs`, `n_agents`, `obs_dim`, `action_dim`, `action_low`, `action_high`,
-`horizon`, `reset(seed) -> obs (E, N, D)` and `step(actions (E, N, A)) -> (obs, rewards (E, N),
+`horizon`, `reset(seed, iteration) -> obs (E, N, D)` and `step(actions (E, N, A)) -> (obs, rewards (E, N),
 terminated (E,))`, plus `success()` → the fraction of this iteration's episodes that succeeded (or None).
 `PoolVecEnv` is the pool world (sharkswarm.sim), `SpreadVecEnv` PettingZoo MPE's simple_spread (the
 standard task of the demonstration: `python -m sharkswarm.experiments.happo spread --out DIR`).
@@ -164,9 +164,9 @@ class Agents(nn.Module):
 
 # ---- one iteration -------------------------------------------------------------------------------
 @torch.no_grad()
-def collect(agents: Agents, env, seed: int) -> dict:
+def collect(agents: Agents, env, seed: int, iteration: int) -> dict:
     """Step 1: E synchronous episodes of T steps → the batch (tensors (T, E, …)), the episode returns."""
-    obs = torch.as_tensor(env.reset(seed), dtype=torch.float32)
+    obs = torch.as_tensor(env.reset(seed, iteration), dtype=torch.float32)
     low, high = env.action_low, env.action_high
     keys = ("obs", "actions", "logp", "rewards", "active", "terminal")
     steps = {k: [] for k in keys}
@@ -301,7 +301,7 @@ def train(cfg: HappoConfig, env, out: str | Path, stop_after: int | None = None,
             if stop_after is not None and it - start >= stop_after:
                 checkpoint(it)
                 return dict(iterations=it, env_steps=it * env.n_envs * env.horizon, cpu_s=cpu_s())
-            batch = collect(agents, env, seed=cfg.seed * 1_000_003 + it)
+            batch = collect(agents, env, seed=cfg.seed * 1_000_003 + it, iteration=it)
             stats = update(agents, optimizers, batch, cfg, generator)
             success = env.success()
             writer.writerow(dict(iteration=it + 1, env_steps=(it + 1) * env.n_envs * env.horizon,
@@ -353,7 +353,7 @@ class PoolVecEnv:
         from ..sim.world import PoolWorld
 
         self.config, self.n_envs, self.horizon = config, n_envs, config.horizon
-        self.evader_names, self.block, self.iteration = list(evaders), block, 0
+        self.evader_names, self.block = list(evaders), block
         self._kinds = list(dict.fromkeys(self.evader_names))
         self._evaders = [make_evader(k) for k in self._kinds]
         self._mix = EvaderMix
@@ -362,12 +362,11 @@ class PoolVecEnv:
         self.action_low, self.action_high = -ACTION_BOUND, ACTION_BOUND
         self.observation = config.observation
 
-    def reset(self, seed: int) -> np.ndarray:
+    def reset(self, seed: int, iteration: int) -> np.ndarray:
         n_blocks = -(-self.n_envs // self.block)
-        names = [self.evader_names[(self.iteration * n_blocks + k) % len(self.evader_names)] for k in range(n_blocks)]
+        names = [self.evader_names[(iteration * n_blocks + k) % len(self.evader_names)] for k in range(n_blocks)]
         assignment = np.repeat([self._kinds.index(n) for n in names], self.block)[: self.n_envs]
         self.world.evader = self._mix(self._evaders, assignment)
-        self.iteration += 1
         seeds = np.random.SeedSequence(seed).generate_state(self.n_envs, dtype=np.uint64)
         return self.world.reset(seeds)
 
@@ -398,7 +397,7 @@ class SpreadVecEnv:
     def _stack(self, per_env: list[dict]) -> np.ndarray:
         return np.stack([[d[a] for a in self.agent_names] for d in per_env]).astype(np.float32)
 
-    def reset(self, seed: int) -> np.ndarray:
+    def reset(self, seed: int, iteration: int) -> np.ndarray:
         return self._stack([env.reset(seed=seed * 10_007 + k)[0] for k, env in enumerate(self.envs)])
 
     def step(self, actions: np.ndarray):

@@ -9,8 +9,9 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# Lowest first. `sharkswarm` is the core (fields, version, cli) that every package builds on.
-LAYERS = ["sharkswarm", "sim", "models", "vision", "calibration", "comms", "runtime"]
+# Lowest first. `sharkswarm` is the core (fields, version, cli) that every package builds on; `experiments`
+# (the paper's comparisons) sits on top: nothing imports it (shark-policy finds its command by entry point).
+LAYERS = ["sharkswarm", "sim", "models", "vision", "calibration", "comms", "runtime", "experiments"]
 
 
 def _folders() -> dict[str, Path]:

@@ -105,13 +105,15 @@ MODULE_DISTRIBUTION = {
     "numpy": "numpy", "onnxruntime": "onnxruntime", "cv2": "opencv-python-headless", "zenoh": "eclipse-zenoh",
     "filterpy": "filterpy", "serial": "pyserial", "mcap": "mcap", "matplotlib": "matplotlib", "tomli_w": "tomli-w",
     "foxglove": "foxglove-sdk", "pettingzoo": "pettingzoo", "gymnasium": "gymnasium", "torch": "torch",
-    "onnx": "onnx", "tqdm": "tqdm", "websockets": "websockets", "click": "click",
+    "onnx": "onnx", "tqdm": "tqdm", "websockets": "websockets", "click": "click", "benchmarl": "benchmarl",
+    "torchrl": "torchrl", "tensordict": "tensordict", "ray": "ray", "mpe2": "mpe2",
 }
 # The files that may import an extra's modules (everything else runs on the base install).
 EXTRA_USERS = {
     "env": {"sim/env.py"},
     "train": {"models/magrpo.py", "models/mamba2.py", "models/policy.py", "models/export.py", "models/cli.py",
-              "models/ddpg_evader.py"},
+              "models/ddpg_evader.py", "experiments/happo.py", "experiments/cells.py", "experiments/baselines.py"},
+    "experiments": {"experiments/happo.py", "experiments/baselines.py", "experiments/suite.py"},
 }
 
 
