@@ -347,7 +347,7 @@ class PoolVecEnv:
     the training evaders in turn (`evaders`, as the M²GRPO trainer's groups take them)."""
 
     def __init__(self, config, n_envs: int, evaders: list[str], block: int = 10):
-        from ..sim.evaders import EvaderMix, make_evader
+        from ..sim.evaders import make_evader
         from ..sim.motion import ACTION_BOUND
         from ..sim.observation import observation_dim
         from ..sim.world import PoolWorld
@@ -356,17 +356,18 @@ class PoolVecEnv:
         self.evader_names, self.block = list(evaders), block
         self._kinds = list(dict.fromkeys(self.evader_names))
         self._evaders = [make_evader(k) for k in self._kinds]
-        self._mix = EvaderMix
         self.world = PoolWorld(config, n_envs)
         self.n_agents, self.obs_dim, self.action_dim = config.n_pursuers, observation_dim(config.n_pursuers), 2
         self.action_low, self.action_high = -ACTION_BOUND, ACTION_BOUND
         self.observation = config.observation
 
     def reset(self, seed: int, iteration: int) -> np.ndarray:
+        from ..sim.evaders import EvaderMix
+
         n_blocks = -(-self.n_envs // self.block)
         names = [self.evader_names[(iteration * n_blocks + k) % len(self.evader_names)] for k in range(n_blocks)]
         assignment = np.repeat([self._kinds.index(n) for n in names], self.block)[: self.n_envs]
-        self.world.evader = self._mix(self._evaders, assignment)
+        self.world.evader = EvaderMix(self._evaders, assignment)
         seeds = np.random.SeedSequence(seed).generate_state(self.n_envs, dtype=np.uint64)
         return self.world.reset(seeds)
 

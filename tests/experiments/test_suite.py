@@ -73,16 +73,21 @@ def test_quick_suite_writes_every_output_and_skips_finished_cells(tmp_path, caps
 
 
 @pytest.mark.slow
-def test_quick_suite_through_a_local_ray_cluster(tmp_path):
-    """A local Ray instance on the loopback (2 CPUs, no dashboard); the suite connects to it by address."""
+@pytest.mark.timeout(1800)
+def test_quick_suite_through_a_local_ray_cluster(tmp_path, monkeypatch):
+    """A local Ray instance on the loopback only (2 CPUs, no dashboard); the suite connects to it by address
+    from its own process, runs table1's cells as Ray tasks, and the instance is shut down on every path."""
+    # Ray binds its servers to the node's address unless it is kept to the loopback (read at import)
+    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1")
+    ray.init(num_cpus=2, include_dashboard=False)
     try:
         address = ray.get_runtime_context().gcs_address
+        assert address.startswith("127.0.0.1:"), address
         run = subprocess.run([sys.executable, "-m", "sharkswarm.models.cli", "experiment", "table1", "--quick",
                               "--seeds", "1", "--ray", address, "--out", str(tmp_path)],
-                             capture_output=True, text=True, timeout=900, env=dict(os.environ, RAY_ADDRESS=address))
+                             capture_output=True, text=True, timeout=1500, env=dict(os.environ))
     finally:
         ray.shutdown()
     assert run.returncode == 0, run.stderr[-3000:]
