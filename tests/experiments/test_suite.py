@@ -48,6 +48,7 @@ def test_summary_pools_the_seeds():
     assert row["steps_ci"] == pytest.approx(1.96 * every.std(ddof=1) / len(every) ** 0.5)
 
 
+@pytest.mark.timeout(900)  # four cell processes (≈ 15 CPU s each, mostly imports and set-up) on two cores
 def test_quick_suite_writes_every_output_and_skips_finished_cells(tmp_path, capsys):
     from sharkswarm.models.cli import main
 
@@ -72,24 +73,34 @@ def test_quick_suite_writes_every_output_and_skips_finished_cells(tmp_path, caps
     assert "--jobs must be >= 1" in capsys.readouterr().err
 
 
+# A local Ray instance in its own process, kept to the loopback (the variable is read when ray is imported; by
+# default Ray binds its servers to the node's address), shut down when its standard input closes.
+RAY_HEAD = ("import os, sys; os.environ['RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER'] = '0'; import ray; "
+            "ray.init(num_cpus=2, include_dashboard=False); print(ray.get_runtime_context().gcs_address, flush=True); "
+            "sys.stdin.read(); ray.shutdown()")
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_quick_suite_through_a_local_ray_cluster(tmp_path, monkeypatch):
-    """A local Ray instance on the loopback only (2 CPUs, no dashboard); the suite connects to it by address
-    from its own process, runs table1's cells as Ray tasks, and the instance is shut down on every path."""
-    # Ray binds its servers to the node's address unless it is kept to the loopback (read at import)
-    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
-
-    ray.init(num_cpus=2, include_dashboard=False)
+def test_quick_suite_through_a_local_ray_cluster(tmp_path):
+    """A local Ray instance (2 CPUs, loopback only, no dashboard); the suite connects to it by address from
+    its own process and runs table1's cells as Ray tasks; the instance is shut down on every path."""
+    env = dict(os.environ, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    head = subprocess.Popen([sys.executable, "-c", RAY_HEAD], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, env=env)
     try:
-        address = ray.get_runtime_context().gcs_address
+        address = head.stdout.readline().strip()
         assert address.startswith("127.0.0.1:"), address
         run = subprocess.run([sys.executable, "-m", "sharkswarm.models.cli", "experiment", "table1", "--quick",
                               "--seeds", "1", "--ray", address, "--out", str(tmp_path)],
-                             capture_output=True, text=True, timeout=1500, env=dict(os.environ))
+                             capture_output=True, text=True, timeout=1500, env=env)
     finally:
-        ray.shutdown()
+        head.stdin.close()
+        try:
+            head.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            head.kill()
+            head.wait()
     assert run.returncode == 0, run.stderr[-3000:]
     doc = json.loads((tmp_path / "table1.json").read_text())
     assert sorted(r["cell"]["variant"] for r in doc["cells"]) == sorted(suite.ABLATIONS)
