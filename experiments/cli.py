@@ -12,6 +12,8 @@ from pathlib import Path
 
 import click
 
+from ..cli import CONTEXT
+
 NAMES = ("fig4", "fig5", "fig6", "table1", "all")
 
 
@@ -40,7 +42,7 @@ def _command(name, out, seeds, scaling_seeds, jobs, ray, episodes, updates, quic
     return shlex.join(words + (["--quick"] if quick else []))
 
 
-@click.command("experiment")
+@click.command("experiment", context_settings=CONTEXT)
 @click.argument("name", type=click.Choice(NAMES))
 @click.option("--out", default="runs/experiments", show_default=True,
               help="results folder: cells/<id>/, NAME.json/.csv/.png/.md")

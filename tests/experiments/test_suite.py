@@ -70,7 +70,7 @@ def test_quick_suite_writes_every_output_and_skips_finished_cells(tmp_path, caps
     assert main(args) == 0  # finished cells are not run again
     assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("cells/*/result.json")}
     assert main(["experiment", "fig4", "--quick", "--jobs", "0", "--out", str(tmp_path / "x")]) == 2
-    assert "--jobs must be >= 1" in capsys.readouterr().err
+    assert "Invalid value for '--jobs'" in capsys.readouterr().err
 
 
 # A local Ray instance in its own process, kept to the loopback (the variable is read when ray is imported; by
