@@ -419,8 +419,33 @@ SPREAD_DEMO = dict(n_envs=20, lr=5e-4, epochs=5, entropy_coef=0.01, hidden=128, 
                    init_std=0.5)
 
 
+def plot_log(log_path: str | Path, png_path: str | Path, window: int = 20) -> None:
+    """The team's episode return against the env steps (each iteration and a `window`-iteration mean)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(Path(log_path).open()))
+    steps = np.array([float(r["env_steps"]) for r in rows])
+    returns = np.array([float(r["episode_return"]) for r in rows])
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    ax.plot(steps, returns, lw=0.5, alpha=0.4, color="C0")
+    if len(returns) >= window:
+        ax.plot(steps[window - 1:], np.convolve(returns, np.ones(window) / window, mode="valid"), color="C0",
+                label=f"HAPPO ({window}-iteration mean)")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return (team)")
+    ax.set_title("HAPPO on MPE simple_spread (continuous, 3 agents)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """`python -m sharkswarm.experiments.happo spread --out DIR [--env-steps N] [--seed S]`: the demonstration."""
+    """`python -m sharkswarm.experiments.happo spread --out DIR [--env-steps N] [--seed S]`: the demonstration
+    (OUT/log.csv, OUT/curve.png)."""
     parser = argparse.ArgumentParser(prog="python -m sharkswarm.experiments.happo", description=main.__doc__)
     parser.add_argument("task", choices=["spread"])
     parser.add_argument("--out", required=True)
@@ -431,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     cfg = HappoConfig(**{**SPREAD_DEMO, "env_steps": args.env_steps, "seed": args.seed})
     figures = train(cfg, SpreadVecEnv(cfg.n_envs), args.out, provenance={"task": "simple_spread_v4 N=3 T=25"})
+    plot_log(Path(args.out) / "log.csv", Path(args.out) / "curve.png")
     log.info("HAPPO on simple_spread: %s", figures)
     return 0
 

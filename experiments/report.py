@@ -79,7 +79,8 @@ def plot(name: str, summary: list[dict], path: Path) -> None:
         fig, axes = plt.subplots(1, 2, figsize=(8, 3.4), sharey=True)
         for ax, evader in zip(axes, ("learned", "random")):
             for k, method in enumerate(FIG6_METHODS):
-                rows = sorted(_rows(summary, method=method, evader=evader), key=lambda r: r["n_pursuers"])
+                rows = sorted(_rows(summary, method=method, evader=evader, variant="full" if method == "m2grpo" else ""),
+                              key=lambda r: r["n_pursuers"])
                 if rows:
                     x = [r["n_pursuers"] for r in rows]
                     ax.errorbar(x, [_rate(r) for r in rows], yerr=[[_rate(r) - _rate_ci(r)[0] for r in rows],
@@ -123,10 +124,10 @@ def markdown(name: str, summary: list[dict], command: str, cost: dict) -> str:
     if name == "table1":
         lines += ["| variant | vs learned % (95 % CI) | Δ | vs random % (95 % CI) | seeds' rates vs learned | paper % |",
                   "|---|---|---|---|---|---|"]
-        full = _rows(summary, method="m2grpo", variant="full", evader="learned")
+        full = _rows(summary, method="m2grpo", variant="full", n_pursuers=2, evader="learned")
         for variant, label in VARIANT_LABELS.items():
-            learned = _rows(summary, method="m2grpo", variant=variant, evader="learned")
-            rand = _rows(summary, method="m2grpo", variant=variant, evader="random")
+            learned = _rows(summary, method="m2grpo", variant=variant, n_pursuers=2, evader="learned")
+            rand = _rows(summary, method="m2grpo", variant=variant, n_pursuers=2, evader="random")
             if learned:
                 delta = f"{_rate(learned[0]) - _rate(full[0]):+.1f}" if full else ""
                 seeds = " / ".join(f"{100 * s:.1f}" for s in learned[0]["seed_rates"])
