@@ -57,11 +57,12 @@ class Cell:
 
 def recipe(cell: Cell, quick: bool, updates: int | None = None):
     """The M²GRPO training config of this cell's team size and seed (the variant's switches for M²GRPO);
-    its world and training evaders are every method's. Periodic evaluations off: the final policy is tested.
+    its world and training evaders are every method's. Its own evaluations off (none periodic, 10 trials at
+    the end, which pick a best.pt nobody reads): the final policy is tested, as every method's.
     `updates`: a shorter schedule (every method's budget shrinks with it), for measuring throughput."""
     from ..models import magrpo
 
-    overrides = [f"n_pursuers={cell.n_pursuers}", f"seed={cell.seed}", "eval_every=0",
+    overrides = [f"n_pursuers={cell.n_pursuers}", f"seed={cell.seed}", "eval_every=0", "eval_episodes=10",
                  *VARIANTS.get(cell.variant or "full"), *(QUICK if quick else []),
                  *([f"updates={updates}"] if updates else [])]
     return magrpo.make_config(RECIPE, overrides=overrides)
