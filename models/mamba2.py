@@ -18,6 +18,7 @@ Per head h (headdim P, state N; heads share B, C within a group), the SSM is
 `forward` evaluates it for a whole sequence with the chunked SSD algorithm (Dao & Gu
 2024, "ssd_minimal" as in mamba2-minimal): within chunks as a masked matrix product,
 between chunks as a short recurrence over chunk states. `step` advances one time step.
+`bidirectional` runs a forward and a reversed layer over short sequences (one chunk) at once.
 Both take and return the explicit state (conv_state (B, conv_dim, d_conv): the last
 d_conv xBC inputs, oldest first; ssm_state (B, nheads, headdim, d_state)), so a
 sequence can be split anywhere between the two paths. The step uses only ops that
@@ -169,11 +170,19 @@ class Mamba2(nn.Module):
                 return_state: bool = True) -> tuple[Tensor, tuple[Tensor, Tensor] | None]:
         """Whole sequence u (B, L, d_model), L ≥ 1, from `state` (zeros if None) → y, final state
         (None with return_state=False, which lets a one-chunk sequence skip the state passing)."""
-        z, xbc, dt = self._split(self.in_proj(u))
+        y, new_state = self.mix(self.in_proj(u), state, return_state)
+        return self.out_proj(y), new_state
+
+    def mix(self, zxbcdt: Tensor, state: tuple[Tensor, Tensor] | None = None,
+            return_state: bool = True) -> tuple[Tensor, tuple[Tensor, Tensor] | None]:
+        """The layer between its two projections: in_proj's output [z | xBC | dt] (B, L, ·) → the gated,
+        normalised y (B, L, d_inner) that out_proj reads, and the final state (as `forward`). A caller
+        that folds in_proj into the layer before it, or averages y before out_proj, starts or ends here."""
+        z, xbc, dt = self._split(zxbcdt)
         # Causal depthwise conv: prepend the last d_conv − 1 inputs held in the state (zeros without one).
         if state is None:
             xbc = F.pad(xbc.transpose(1, 2), (self.d_conv - 1, 0))  # (B, conv_dim, d_conv − 1 + L)
-            ssm_state = self.zero_state_like(u)[1] if return_state else None  # None: no final state wanted
+            ssm_state = self.zero_state_like(z)[1] if return_state else None  # None: no final state wanted
         else:
             conv_state, ssm_state = state
             xbc = torch.cat([conv_state[:, :, 1:], xbc.transpose(1, 2)], dim=-1)
@@ -182,11 +191,16 @@ class Mamba2(nn.Module):
         x, b, c, dt, a = self._ssm_inputs(xbc, dt)
         y, new_ssm_state = ssd(x * dt[..., None], (dt * a).to(x.dtype), b, c, self.chunk_size, ssm_state)
         y = (y + x * self.D[:, None]).flatten(-2)
-        return self.out_proj(self.norm(y, z)), ((new_conv_state, new_ssm_state) if return_state else None)
+        return self.norm(y, z), ((new_conv_state, new_ssm_state) if return_state else None)
 
     def step(self, u: Tensor, conv_state: Tensor, ssm_state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """One time step u (B, d_model) → y (B, d_model), new conv_state, new ssm_state."""
-        z, xbc, dt = self._split(self.in_proj(u))
+        y, conv_state, ssm_state = self.step_mix(self.in_proj(u), conv_state, ssm_state)
+        return self.out_proj(y), conv_state, ssm_state
+
+    def step_mix(self, zxbcdt: Tensor, conv_state: Tensor, ssm_state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """`mix` for one time step: in_proj's output (B, ·) → y (B, d_inner) before out_proj, new states."""
+        z, xbc, dt = self._split(zxbcdt)
         conv_state = torch.cat([conv_state[:, :, 1:], xbc[:, :, None]], dim=-1)
         xbc = (conv_state * self.conv1d.weight[:, 0]).sum(-1)
         if self.conv1d.bias is not None:
@@ -195,5 +209,59 @@ class Mamba2(nn.Module):
         decay = torch.exp(dt * a).to(x.dtype)  # (B, H)
         ssm_state = ssm_state * decay[..., None, None] + (dt[..., None] * x)[..., None] * b[:, :, None, :]
         y = torch.einsum("bhpn,bhn->bhp", ssm_state, c) + x * self.D[:, None]
-        y = y.flatten(-2)
-        return self.out_proj(self.norm(y, z)), conv_state, ssm_state
+        return self.norm(y.flatten(-2), z), conv_state, ssm_state
+
+
+def _band(weight: Tensor, lag: Tensor) -> Tensor:
+    """A depthwise conv's taps (C, K) as an (L, L, C) matrix: [t, j] = weight[:, K − 1 + lag[t, j]] where that
+    tap exists, else 0 — so out[t] = Σ_j band[t, j] x[j]."""
+    k = weight.shape[1]
+    tap = k - 1 + lag
+    exists = (tap >= 0) & (tap < k)
+    return weight.T[tap.clamp(0, k - 1)] * exists[..., None]
+
+
+def bidirectional(forward: Mamba2, backward: Mamba2, zxbcdt: Tensor, present: Tensor) -> Tensor:
+    """BiMamba2 over sequences of L ≤ chunk tokens: `forward` over the tokens in order and `backward`
+    over the present ones in reverse, in one pass.
+
+    zxbcdt (B, L, 2, ·): each direction's in_proj output ([z | xBC | dt]) for every token; present (B, L)
+    0/1, present tokens first. Returns y (B, L, 2, d_inner), what each direction's out_proj reads, at
+    each token's own position (rows of absent tokens are not meaningful).
+
+    The reversed scan is computed as the anti-causal scan of the tokens in their own order: the conv
+    reads tokens t … t + K − 1, the SSM carries token s into every t ≤ s, and absent tokens (after the
+    present ones) enter as zeros, as the reversed sequence's start padding would. The whole sequence
+    is one SSD chunk: y = (C Bᵀ ∘ L) Δx + D x per direction (`ssd` step 1), with C Bᵀ formed per
+    group and the decays L from segment sums of ΔA taken in each direction.
+    """
+    layers = (forward, backward)
+    di, cd, nh, ds, ng = forward.d_inner, forward.conv_dim, forward.nheads, forward.d_state, forward.ngroups
+    length = zxbcdt.shape[1]
+    z, xbc, dt = torch.split(zxbcdt, [di, cd, nh], dim=-1)
+    keep = present[:, :, None, None].to(zxbcdt.dtype)  # (B, L, 1, 1)
+    t = torch.arange(length, device=zxbcdt.device)
+    lag = t[None, :] - t[:, None]  # [t, j] = j − t
+    band = torch.stack([_band(forward.conv1d.weight[:, 0], lag), _band(backward.conv1d.weight[:, 0], -lag)])
+    conv = torch.einsum("dtjc,bjdc->btdc", band, xbc * keep)
+    if forward.conv1d.bias is not None:
+        conv = conv + torch.stack([m.conv1d.bias for m in layers])
+    x, b, c = torch.split(F.silu(conv), [di, ng * ds, ng * ds], dim=-1)
+    x = x.unflatten(-1, (nh, forward.headdim)) * keep[..., None]  # (B, L, 2, H, P); absent tokens carry nothing
+    b, c = (v.unflatten(-1, (ng, ds)) for v in (b, c))  # (B, L, 2, G, N)
+    dt = F.softplus(dt + torch.stack([m.dt_bias for m in layers]))  # (B, L, 2, H)
+    a = dt * -torch.exp(torch.stack([m.A_log.float() for m in layers])).to(dt.dtype)
+    # segment sums: forward Σ_{s < k ≤ t} a_k (s ≤ t), backward Σ_{t ≤ k < s} a_k (s ≥ t)
+    k = t[:, None, None]
+    tt, ss = t[None, :, None], t[None, None, :]
+    member = torch.stack([(ss < k) & (k <= tt), (tt <= k) & (k < ss)]).to(a.dtype)  # (2, L_k, L_t, L_s)
+    reach = torch.stack([ss[0] <= tt[0], ss[0] >= tt[0]]).to(a.dtype)  # (2, L_t, L_s)
+    decay = torch.exp(torch.einsum("bkdh,dkts->bdhts", a, member)) * reach[:, None]  # (B, 2, H, L_t, L_s)
+    cb = (c[:, :, None] * b[:, None, :]).sum(-1).permute(0, 3, 4, 1, 2)  # C_t·B_s per group (B, 2, G, L_t, L_s)
+    gain = cb.repeat_interleave(nh // ng, dim=2) * decay * dt.permute(0, 2, 3, 1)[..., None, :]
+    y = (gain[..., None] * x.permute(0, 2, 3, 1, 4)[:, :, :, None]).sum(-2)  # (B, 2, H, L_t, P)
+    y = y.permute(0, 3, 1, 2, 4) + x * torch.stack([m.D for m in layers])[..., None]  # (B, L, 2, H, P)
+    y = y.flatten(-2) * F.silu(z)  # the gated RMSNorm of each direction
+    groups = y.unflatten(-1, (ng, di // ng))
+    y = (groups * torch.rsqrt(groups.pow(2).mean(-1, keepdim=True) + forward.norm.eps)).flatten(-2)
+    return y * torch.stack([m.norm.weight for m in layers])

@@ -18,12 +18,20 @@ branch (H = F_rel); `use_relation=False` drops the relational branch (the curren
 the query; `temporal_teammates=False` also zeroes x_t's mean teammate features); `backbone="mlp"`
 replaces both by an MLP on x_t.
 
+How it is computed (the same function, fewer operations; tests/models/test_policy.py checks it
+against the layer-by-layer reference outputs): a Linear straight into a Mamba2's in_proj is one
+product; a LayerNorm only divides its centred input by a per-token scalar s, so in_proj(LN(W x + b))
+= (W_in γ C W) x / s + (W_in γ C b) / s + W_in β (C centres, γ, β the norm's affine) is a product of
+the 4–9 raw features rather than of the hidden-wide token; out_proj is linear, so the token average
+is taken before it; the attention keys and values of a step are projected once, when it enters the
+window.
+
 Two paths compute the same numbers: `forward` over whole trajectories (training, one
 batched call) and `step` with an explicit state for deployment (exported to ONNX):
 
     conv_state (M, conv_dim, d_conv), ssm_state (M, nheads, headdim, d_state)  temporal Mamba2
-    window (M, L, hidden)   the last L temporal features, oldest first
-    valid  (M, L) bool      which window slots hold a step of this episode
+    window (M, L, 2·hidden)   the attention keys | values of the last L temporal features, oldest first
+    valid  (M, L) bool        which window slots hold a step of this episode
 
 with M the number of pursuers being stepped; `init_state(M)` gives the episode-start state.
 
@@ -44,7 +52,7 @@ from torch import Tensor, nn
 
 from ..sim.observation import (DEFAULT_LAYOUT, EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM,
                                TEAMMATES_START, check_layout)
-from .mamba2 import Mamba2
+from .mamba2 import Mamba2, bidirectional
 
 SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
 CHECKPOINT_FORMAT = "sharkswarm-m2grpo-policy"
@@ -102,11 +110,15 @@ class Attention(nn.Module):
         self.heads = heads
         self.q, self.k, self.v, self.out = (nn.Linear(dim, dim) for _ in range(4))
 
+    def keys_values(self, features: Tensor) -> Tensor:
+        """[k | v] of features (…, h) → (…, 2h): what a window slot holds."""
+        return F.linear(features, torch.cat([self.k.weight, self.v.weight]), torch.cat([self.k.bias, self.v.bias]))
+
     def forward(self, query: Tensor, window: Tensor, valid: Tensor) -> Tensor:
-        """query (M, h), window (M, L, h), valid (M, L) with at least one True per row → (M, h)."""
-        d = window.shape[-1] // self.heads
+        """query (M, h), window of keys | values (M, L, 2h), valid (M, L) with at least one True per row → (M, h)."""
+        d = query.shape[-1] // self.heads
         q = self.q(query).unflatten(-1, (self.heads, d))  # unflatten keeps the batch axis dynamic in ONNX
-        k, v = (f(window).unflatten(-1, (self.heads, d)) for f in (self.k, self.v))
+        k, v = (t.unflatten(-1, (self.heads, d)) for t in window.chunk(2, dim=-1))
         scores = torch.einsum("mhd,mlhd->mhl", q, k) / d**0.5
         weights = scores.masked_fill(~valid[:, None, :], -torch.inf).softmax(-1)
         return self.out(torch.einsum("mhl,mlhd->mhd", weights, v).flatten(-2))
@@ -118,13 +130,28 @@ class Attention(nn.Module):
         the step path's window; here as one masked T × T product per sequence and head.
         """
         d = features.shape[-1] // self.heads
-        q, k, v = (f(x).unflatten(-1, (self.heads, d)).transpose(1, 2)  # (M, heads, T, d)
-                   for f, x in ((self.q, queries), (self.k, features), (self.v, features)))
+        q = self.q(queries).unflatten(-1, (self.heads, d)).transpose(1, 2)  # (M, heads, T, d)
+        k, v = (t.unflatten(-1, (self.heads, d)).transpose(1, 2) for t in self.keys_values(features).chunk(2, -1))
         t = torch.arange(features.shape[1], device=features.device)
         lag = t[:, None] - t[None, :]  # query step − key step
         scores = (q @ k.transpose(-1, -2)) / d**0.5
         weights = scores.masked_fill(~((lag >= 0) & (lag < window)), -torch.inf).softmax(-1)
         return self.out((weights @ v).transpose(1, 2).flatten(-2))
+
+
+def into_projection(x: Tensor, linear: nn.Linear, projection: Tensor, norm: nn.LayerNorm | None = None) -> Tensor:
+    """projection @ norm(linear(x)) (bias-free projection (P, h); norm a LayerNorm or none) as one product of x.
+
+    Without a norm it is (P W) x + P b. With one, LN(u) = γ (C u) / s + β with C u = u − mean(u) and
+    s = sqrt(mean((C u)²) + eps) a scalar per row, so P LN(W x + b) = (P γ C W) x / s + (P γ C b) / s + P β.
+    """
+    if norm is None:
+        return F.linear(x, projection @ linear.weight, projection @ linear.bias)
+    w_c = linear.weight - linear.weight.mean(0)  # C W
+    b_c = linear.bias - linear.bias.mean()  # C b
+    inv_s = torch.rsqrt(F.linear(x, w_c, b_c).square().mean(-1, keepdim=True) + norm.eps)
+    g = projection * norm.weight
+    return F.linear(x, g @ w_c, g @ b_c) * inv_s + projection @ norm.bias
 
 
 class MambaPolicy(nn.Module):
@@ -157,27 +184,28 @@ class MambaPolicy(nn.Module):
     def _relational(self, obs: Tensor, teammate_mask: Tensor | None = None) -> Tensor:
         """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
 
-        The N + 1 ≤ 7 tokens fit one SSD chunk, so both directions are one quadratic-form
-        pass (models/mamba2.py `ssd`), in training and in the exported step graph alike.
-        teammate_mask (..., N − 1) marks real teammates; they must come first (padding last),
-        so neither scan carries a padded token into a real one and padding changes nothing.
+        teammate_mask (..., N − 1) marks real teammates; they must come first (padding last), so
+        neither scan carries a padded token into a real one and padding changes nothing. Each
+        token's in_proj for both directions is one product of its raw features (`into_projection`),
+        both directions run as one pass (models/mamba2.py `bidirectional`), and the average over the
+        real tokens is taken before out_proj.
         """
         lead = obs.shape[:-1]
+        fwd, bwd = self.relational, self.relational_reversed
+        in_proj = torch.cat([fwd.in_proj.weight, bwd.in_proj.weight])  # both directions' (bias-free) in_proj
         mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
-        tokens = torch.cat([
-            self.token_norm["self_"](self.token_in["self_"](obs[..., SELF_SLICE]))[..., None, :],
-            self.token_norm["evader"](self.token_in["evader"](obs[..., EVADER_SLICE]))[..., None, :],
-            self.token_norm["teammate"](self.token_in["teammate"](mates))], dim=-2).flatten(0, -3)
+        projected = torch.cat([
+            into_projection(obs[..., SELF_SLICE], self.token_in["self_"], in_proj, self.token_norm["self_"])[..., None, :],
+            into_projection(obs[..., EVADER_SLICE], self.token_in["evader"], in_proj,
+                            self.token_norm["evader"])[..., None, :],
+            into_projection(mates, self.token_in["teammate"], in_proj, self.token_norm["teammate"])],
+            dim=-2).flatten(0, -3)  # (M', N + 1, 2 · in_proj width)
         weights = teammate_weights(obs, teammate_mask)
         present = torch.ones_like(weights[..., :1, :])  # self and evader: always there (shape-agnostic for ONNX)
-        valid = torch.cat([present, present, weights], dim=-2).flatten(0, -3)  # (M', N + 1, 1)
-        count = valid.sum(1, keepdim=True)
-        # The reversed pass reads the real tokens backwards; padded slots stay where they are.
-        slot = torch.arange(tokens.shape[1], device=tokens.device, dtype=tokens.dtype)[None, :, None]
-        reverse = torch.where(slot < count, count - 1 - slot, slot).long().expand_as(tokens)
-        forward = self.relational(tokens, return_state=False)[0]
-        backward = self.relational_reversed(tokens.gather(1, reverse), return_state=False)[0].gather(1, reverse)
-        return ((forward + backward) * valid).sum(1).div(count[:, 0]).unflatten(0, lead)
+        valid = torch.cat([present, present, weights], dim=-2).flatten(0, -3)[..., 0]  # (M', N + 1)
+        y = bidirectional(fwd, bwd, projected.unflatten(-1, (2, -1)), valid)  # (M', N + 1, 2, d_inner)
+        pooled = (y * valid[..., None, None]).sum(1) / valid.sum(1)[:, None, None]  # token averages before out_proj
+        return F.linear(pooled.flatten(1), torch.cat([fwd.out_proj.weight, bwd.out_proj.weight], 1)).unflatten(0, lead)
 
     def _temporal_input(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
         """Linear(x_t) of the temporal branch; x_t's mean teammate features zeroed unless temporal_teammates."""
@@ -213,11 +241,16 @@ class MambaPolicy(nn.Module):
             teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
         current = None
         if self.temporal is not None:
-            current = self.temporal(self._temporal_input(obs, teammate_mask))[0]  # (M, T, h)
+            y = self.temporal.mix(self._temporal_projection(obs, teammate_mask))[0]
+            current = self.temporal.out_proj(y)  # (M, T, h)
         query = self._query(obs, current, teammate_mask)
         if self.temporal is None:
             return self._head(query)
         return self._head(query + self.fusion.over_episode(query, current, self.config.window))  # Eq. 3
+
+    def _temporal_projection(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
+        """The temporal Mamba2's in_proj of temporal_in(x_t), one product of the summary features x_t."""
+        return into_projection(summary_features(obs, teammate_mask), self.temporal_in, self.temporal.in_proj.weight)
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Episode-start state (conv_state, ssm_state, window, valid) for `batch` pursuers, zeros / False."""
@@ -226,7 +259,7 @@ class MambaPolicy(nn.Module):
             conv, ssm = self.temporal.init_state(batch, dtype)
         else:  # no temporal branch: empty placeholders keep the step signature the same
             conv, ssm = torch.zeros(batch, 0, 1, dtype=dtype), torch.zeros(batch, 0, 1, 1, dtype=dtype)
-        return conv, ssm, torch.zeros(batch, lw, h, dtype=dtype), torch.zeros(batch, lw, dtype=torch.bool)
+        return conv, ssm, torch.zeros(batch, lw, 2 * h, dtype=dtype), torch.zeros(batch, lw, dtype=torch.bool)
 
     def step(self, obs: Tensor, conv_state: Tensor, ssm_state: Tensor, window: Tensor, valid: Tensor,
              teammate_mask: Tensor | None = None):
@@ -236,9 +269,10 @@ class MambaPolicy(nn.Module):
         """
         current = None
         if self.temporal is not None:
-            current, conv_state, ssm_state = self.temporal.step(
-                self._temporal_input(obs, teammate_mask), conv_state, ssm_state)
-            window = torch.cat([window[:, 1:], current[:, None]], dim=1)
+            y, conv_state, ssm_state = self.temporal.step_mix(self._temporal_projection(obs, teammate_mask),
+                                                              conv_state, ssm_state)
+            current = self.temporal.out_proj(y)
+            window = torch.cat([window[:, 1:], self.fusion.keys_values(current)[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
         query = self._query(obs, current, teammate_mask)
         fused = query if self.temporal is None else query + self.fusion(query, window, valid)  # Eq. 3

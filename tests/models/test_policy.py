@@ -1,5 +1,7 @@
 """The Mamba policy: parallel pass == step-by-step deployment; ablations; team sizes; policy files."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -191,3 +193,24 @@ def test_training_forward_applies_the_teammate_mask_on_mixed_team_sizes(variant)
     torch.testing.assert_close(mu_t, mu, atol=1e-6, rtol=0)
     torch.testing.assert_close(team_mu[0], alone_small.reshape(2, 2, 12, 2)[0], atol=1e-5, rtol=0)
     assert (unmasked[:4] - alone_small).abs().max() > 1e-2  # without the mask the padding leaks in
+
+
+REFERENCE = Path(__file__).parent / "data" / "policy_reference.pt"
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_outputs_equal_the_layer_by_layer_reference(dtype, tol, variant):
+    """The folded computation (module docstring) on fixed weights gives the μ, σ that the network's layers
+    applied one after the other gave (tests/models/data/policy_reference.pt, in float64): over whole
+    trajectories, step by step, and on a batch of two team sizes behind the teammate mask."""
+    ref = torch.load(REFERENCE, weights_only=False)
+    case = ref[variant]
+    team = TeamPolicy(PolicyConfig(**case["config"])).to(dtype).eval()
+    team.load_state_dict({k: v.to(dtype) if v.is_floating_point() else v for k, v in case["state_dict"].items()})
+    with torch.no_grad():
+        got = {"": team(ref["obs"].to(dtype)), "step_": stepped(team, ref["obs"].to(dtype)),
+               "masked_": team(ref["mixed_obs"].to(dtype), ref["mixed_mask"])}
+    for prefix, (mu, sigma) in got.items():
+        assert (mu.double() - case[prefix + "mu"]).abs().max() <= tol, prefix
+        assert (sigma.double() - case[prefix + "sigma"]).abs().max() <= tol, prefix
