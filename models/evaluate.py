@@ -119,6 +119,8 @@ def pursuer_actions(pursuer, obs: np.ndarray, world: PoolWorld) -> np.ndarray:
         return pursuer.plan(world)
     if isinstance(pursuer, RolloutPlanner):
         return pursuer.plan(world, world.observe_for(pursuer.policy, obs))
+    if getattr(pursuer, "steps_live_only", False):  # a learned pursuer: the finished episodes are not stepped
+        return pursuer.act(world.observe_for(pursuer, obs), live=~world.done)
     return pursuer.act(world.observe_for(pursuer, obs))
 
 

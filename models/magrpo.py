@@ -75,7 +75,7 @@ from ..sim.tracker_noise import MOCK_HIL
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions, rollout
-from .policy import LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
+from .policy import Episodes, LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
 ROLLOUT_TEACHER = "rollout"
@@ -310,7 +310,7 @@ def bc_collect(team: TeamPolicy, cfg: TrainConfig, round_: int) -> dict:
             # the rollout teacher continues with the student, in its state before this observation
             target = torch.as_tensor(teacher.plan(world, continuation=student) if rollout_teacher
                                      else pursuer_actions(teacher, obs, world), dtype=torch.float32)
-            mu = torch.as_tensor(student.act(obs), dtype=torch.float32)
+            mu = torch.as_tensor(student.act(obs, live=~world.done), dtype=torch.float32)
             behave = target if round_ == 0 else mu  # round 0: the teacher drives; then the policy (DAgger)
             all_obs.append(obs_t)
             targets.append(target)
@@ -327,7 +327,7 @@ def bc_fit(team: TeamPolicy, optimizer, data: dict, cfg: TrainConfig, generator:
     for _ in range(cfg.bc_updates):
         idx = torch.randint(b, (min(cfg.bc_batch, b),), generator=generator)
         obs, target, mask = data["obs"][idx], data["target"][idx], data["mask"][idx]
-        mu, sigma = team(obs)
+        mu, sigma = team(obs, active=mask > 0)
         count = mask.sum()
         mse = ((mu - target).square().sum(-1) * mask).sum() / count
         nll = -(torch.distributions.Normal(mu.detach(), sigma).log_prob(target).sum(-1) * mask).sum() / count
@@ -441,28 +441,34 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     # one initial state per group
     starts = hard_starts(team, cfg, update, evaders) if cfg.start_screen else world.sample_initial_state(seeds[b:])
     obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
-    state = team.init_state(b, n)
+    episodes = Episodes(team, b, n)  # steps the environments still playing
     alpha = cfg.policy.alpha
     all_obs, actions, logps, active = [], [], [], []
     rewards = np.zeros((b, n, t_max))
     term_returns = {k: np.zeros((b, n)) for k in REWARD_TERMS}
     speed_sum, speed_count = 0.0, 0
-    xi = None  # the correlated part of the exploration noise (noise_correlation)
+    xi = None  # the correlated part of the exploration noise (noise_correlation), (B, N, 2)
     for t in range(t_max):
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
-        mu, sigma, state = team.step(obs_t, state)
+        live = ~world.done
+        envs, mu, sigma = episodes.step(obs_t, live)
         dist = gaussian(mu, sigma, noise_std)
         if cfg.noise_correlation:  # a = μ + σ ε + ν ξ_t
-            xi = ar1_noise(xi, cfg.noise_correlation, mu)
-            action = mu + sigma * torch.randn_like(mu) + noise_std * xi
+            rows = torch.as_tensor(envs)
+            xi = torch.zeros(b, n, 2) if t == 0 else xi
+            xi[rows] = ar1_noise(None if t == 0 else xi[rows], cfg.noise_correlation, mu)
+            sampled = mu + sigma * torch.randn_like(mu) + noise_std * xi[rows]
         else:
-            action = dist.sample()
+            sampled = dist.sample()
         if cfg.action_logp == "applied":
-            action = action.clamp(-alpha, alpha)  # what the world applies
+            sampled = sampled.clamp(-alpha, alpha)  # what the world applies
+        action = torch.zeros(b, n, 2)  # a finished environment's action is ignored by the world
+        action[envs] = sampled
+        logp = torch.zeros(b, n)
+        logp[envs] = dist.log_prob(sampled).sum(-1)  # log π_θold(a | o, h): the step path equals the parallel pass
         all_obs.append(obs_t)
         actions.append(action)
-        logps.append(dist.log_prob(action).sum(-1))  # log π_θold(a | o, h): the step path equals the parallel pass
-        live = ~world.done
+        logps.append(logp)
         active.append(torch.as_tensor(live))
         result = world.step(action.double().numpy())
         rewards[..., t] = result.reward
@@ -496,7 +502,7 @@ def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfi
         for envs in [slice(None)] if cfg.minibatches == 1 else torch.randperm(b).tensor_split(cfg.minibatches):
             obs, actions, old_logp, mask = (batch[k][envs] for k in ("obs", "actions", "old_logp", "mask"))
             count = mask.sum()
-            dist = gaussian(*team(obs), noise_std)
+            dist = gaussian(*team(obs, active=mask > 0), noise_std)  # the steps the loss counts
             logp = dist.log_prob(actions).sum(-1)
             log_ratio = logp - old_logp
             ratio = log_ratio.exp()  # ρ_{g,t}^i

@@ -28,6 +28,7 @@ export to ONNX (opset 17).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -208,7 +209,7 @@ class Mamba2(nn.Module):
         x, b, c, dt, a = self._ssm_inputs(F.silu(xbc), dt)
         decay = torch.exp(dt * a).to(x.dtype)  # (B, H)
         ssm_state = ssm_state * decay[..., None, None] + (dt[..., None] * x)[..., None] * b[:, :, None, :]
-        y = torch.einsum("bhpn,bhn->bhp", ssm_state, c) + x * self.D[:, None]
+        y = (ssm_state * c[:, :, None, :]).sum(-1) + x * self.D[:, None]  # h C (a broadcast product: see `bidirectional`)
         return self.norm(y.flatten(-2), z), conv_state, ssm_state
 
 
@@ -221,9 +222,47 @@ def _band(weight: Tensor, lag: Tensor) -> Tensor:
     return weight.T[tap.clamp(0, k - 1)] * exists[..., None]
 
 
-def bidirectional(forward: Mamba2, backward: Mamba2, zxbcdt: Tensor, present: Tensor) -> Tensor:
-    """BiMamba2 over sequences of L ≤ chunk tokens: `forward` over the tokens in order and `backward`
-    over the present ones in reverse, in one pass.
+@dataclass(frozen=True)
+class BidirectionalWeights:
+    """What `bidirectional` reads of a forward and a reversed Mamba2 layer for sequences of L tokens (weight-only,
+    so a caller stepping many times on unchanged weights may keep it); index 0 forward, 1 backward."""
+
+    d_inner: int
+    d_state: int
+    ngroups: int
+    headdim: int
+    eps: float
+    band: Tensor  # (L_t, L_j, 2, conv_dim): the depthwise convs over the tokens, forward causal, backward anti-causal
+    conv_bias: Tensor | None  # (2, conv_dim)
+    dt_bias: Tensor  # (2, nheads)
+    a: Tensor  # (2, nheads): A = −exp(A_log)
+    d: Tensor  # (2, nheads)
+    norm_weight: Tensor  # (2, d_inner)
+    member: Tensor  # (2, L_k, L_t, L_s): a_k counts in the segment from s to t (forward s < k ≤ t, backward t ≤ k < s)
+    reach: Tensor  # (2, L_t, L_s): token s reaches token t (forward s ≤ t, backward s ≥ t)
+
+
+def bidirectional_weights(forward: Mamba2, backward: Mamba2, length: int) -> BidirectionalWeights:
+    """The two layers' parameters as `bidirectional` reads them for `length`-token sequences."""
+    layers = (forward, backward)
+    t = torch.arange(length, device=forward.D.device)
+    lag = t[None, :] - t[:, None]  # [t, j] = j − t
+    k, tt, ss = t[:, None, None], t[None, :, None], t[None, None, :]
+    dtype = forward.D.dtype
+    return BidirectionalWeights(
+        forward.d_inner, forward.d_state, forward.ngroups, forward.headdim, forward.norm.eps,
+        band=torch.stack([_band(forward.conv1d.weight[:, 0], lag), _band(backward.conv1d.weight[:, 0], -lag)], 2),
+        conv_bias=None if forward.conv1d.bias is None else torch.stack([m.conv1d.bias for m in layers]),
+        dt_bias=torch.stack([m.dt_bias for m in layers]),
+        a=-torch.exp(torch.stack([m.A_log.float() for m in layers])).to(dtype),
+        d=torch.stack([m.D for m in layers]), norm_weight=torch.stack([m.norm.weight for m in layers]),
+        member=torch.stack([(ss < k) & (k <= tt), (tt <= k) & (k < ss)]).to(dtype),
+        reach=torch.stack([ss[0] <= tt[0], ss[0] >= tt[0]]).to(dtype))
+
+
+def bidirectional(w: BidirectionalWeights, zxbcdt: Tensor, present: Tensor) -> Tensor:
+    """BiMamba2 over sequences of a few tokens: the forward layer over the tokens in order and the
+    backward one over the present tokens in reverse, in one pass (w: `bidirectional_weights`).
 
     zxbcdt (B, L, 2, ·): each direction's in_proj output ([z | xBC | dt]) for every token; present (B, L)
     0/1, present tokens first. Returns y (B, L, 2, d_inner), what each direction's out_proj reads, at
@@ -233,35 +272,26 @@ def bidirectional(forward: Mamba2, backward: Mamba2, zxbcdt: Tensor, present: Te
     reads tokens t … t + K − 1, the SSM carries token s into every t ≤ s, and absent tokens (after the
     present ones) enter as zeros, as the reversed sequence's start padding would. The whole sequence
     is one SSD chunk: y = (C Bᵀ ∘ L) Δx + D x per direction (`ssd` step 1), with C Bᵀ formed per
-    group and the decays L from segment sums of ΔA taken in each direction.
+    group and the decays L from segment sums of ΔA taken in each direction. Products over the short
+    token axes are broadcasts, not einsum: its batched matmul of many tiny matrices is slow on CPU.
     """
-    layers = (forward, backward)
-    di, cd, nh, ds, ng = forward.d_inner, forward.conv_dim, forward.nheads, forward.d_state, forward.ngroups
-    length = zxbcdt.shape[1]
-    z, xbc, dt = torch.split(zxbcdt, [di, cd, nh], dim=-1)
+    di, ds, ng = w.d_inner, w.d_state, w.ngroups
+    nh = w.dt_bias.shape[-1]
+    z, xbc, dt = torch.split(zxbcdt, [di, di + 2 * ng * ds, nh], dim=-1)
     keep = present[:, :, None, None].to(zxbcdt.dtype)  # (B, L, 1, 1)
-    t = torch.arange(length, device=zxbcdt.device)
-    lag = t[None, :] - t[:, None]  # [t, j] = j − t
-    band = torch.stack([_band(forward.conv1d.weight[:, 0], lag), _band(backward.conv1d.weight[:, 0], -lag)])
-    conv = torch.einsum("dtjc,bjdc->btdc", band, xbc * keep)
-    if forward.conv1d.bias is not None:
-        conv = conv + torch.stack([m.conv1d.bias for m in layers])
+    conv = (w.band * (xbc * keep)[:, None]).sum(2)  # band (L_t, L_j, 2, C) · xbc (B, 1, L_j, 2, C) → (B, L_t, 2, C)
+    if w.conv_bias is not None:
+        conv = conv + w.conv_bias
     x, b, c = torch.split(F.silu(conv), [di, ng * ds, ng * ds], dim=-1)
-    x = x.unflatten(-1, (nh, forward.headdim)) * keep[..., None]  # (B, L, 2, H, P); absent tokens carry nothing
+    x = x.unflatten(-1, (nh, w.headdim)) * keep[..., None]  # (B, L, 2, H, P); absent tokens carry nothing
     b, c = (v.unflatten(-1, (ng, ds)) for v in (b, c))  # (B, L, 2, G, N)
-    dt = F.softplus(dt + torch.stack([m.dt_bias for m in layers]))  # (B, L, 2, H)
-    a = dt * -torch.exp(torch.stack([m.A_log.float() for m in layers])).to(dt.dtype)
-    # segment sums: forward Σ_{s < k ≤ t} a_k (s ≤ t), backward Σ_{t ≤ k < s} a_k (s ≥ t)
-    k = t[:, None, None]
-    tt, ss = t[None, :, None], t[None, None, :]
-    member = torch.stack([(ss < k) & (k <= tt), (tt <= k) & (k < ss)]).to(a.dtype)  # (2, L_k, L_t, L_s)
-    reach = torch.stack([ss[0] <= tt[0], ss[0] >= tt[0]]).to(a.dtype)  # (2, L_t, L_s)
-    decay = torch.exp(torch.einsum("bkdh,dkts->bdhts", a, member)) * reach[:, None]  # (B, 2, H, L_t, L_s)
+    dt = F.softplus(dt + w.dt_bias)  # (B, L, 2, H)
+    segments = torch.einsum("bkdh,dkts->bdhts", dt * w.a, w.member)  # Σ ΔA over each segment (B, 2, H, L_t, L_s)
+    decay = torch.exp(segments) * w.reach[:, None]
     cb = (c[:, :, None] * b[:, None, :]).sum(-1).permute(0, 3, 4, 1, 2)  # C_t·B_s per group (B, 2, G, L_t, L_s)
     gain = cb.repeat_interleave(nh // ng, dim=2) * decay * dt.permute(0, 2, 3, 1)[..., None, :]
     y = (gain[..., None] * x.permute(0, 2, 3, 1, 4)[:, :, :, None]).sum(-2)  # (B, 2, H, L_t, P)
-    y = y.permute(0, 3, 1, 2, 4) + x * torch.stack([m.D for m in layers])[..., None]  # (B, L, 2, H, P)
+    y = y.permute(0, 3, 1, 2, 4) + x * w.d[..., None]  # (B, L, 2, H, P)
     y = y.flatten(-2) * F.silu(z)  # the gated RMSNorm of each direction
     groups = y.unflatten(-1, (ng, di // ng))
-    y = (groups * torch.rsqrt(groups.pow(2).mean(-1, keepdim=True) + forward.norm.eps)).flatten(-2)
-    return y * torch.stack([m.norm.weight for m in layers])
+    return (groups * torch.rsqrt(groups.pow(2).mean(-1, keepdim=True) + w.eps)).flatten(-2) * w.norm_weight

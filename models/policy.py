@@ -52,7 +52,7 @@ from torch import Tensor, nn
 
 from ..sim.observation import (DEFAULT_LAYOUT, EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM,
                                TEAMMATES_START, check_layout)
-from .mamba2 import Mamba2, bidirectional
+from .mamba2 import Mamba2, bidirectional, bidirectional_weights
 
 SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
 CHECKPOINT_FORMAT = "sharkswarm-m2grpo-policy"
@@ -119,9 +119,10 @@ class Attention(nn.Module):
         d = query.shape[-1] // self.heads
         q = self.q(query).unflatten(-1, (self.heads, d))  # unflatten keeps the batch axis dynamic in ONNX
         k, v = (t.unflatten(-1, (self.heads, d)) for t in window.chunk(2, dim=-1))
-        scores = torch.einsum("mhd,mlhd->mhl", q, k) / d**0.5
-        weights = scores.masked_fill(~valid[:, None, :], -torch.inf).softmax(-1)
-        return self.out(torch.einsum("mhl,mlhd->mhd", weights, v).flatten(-2))
+        # broadcast products, not einsum: its batched matmul of many tiny matrices is slow on CPU
+        scores = (q[:, None] * k).sum(-1) / d**0.5  # (M, L, heads)
+        weights = scores.masked_fill(~valid[:, :, None], -torch.inf).softmax(1)
+        return self.out((weights[..., None] * v).sum(1).flatten(-2))
 
     def over_episode(self, queries: Tensor, features: Tensor, window: int) -> Tensor:
         """Every step's attention over its window at once: queries, features (M, T, h) → (M, T, h).
@@ -139,19 +140,28 @@ class Attention(nn.Module):
         return self.out((weights @ v).transpose(1, 2).flatten(-2))
 
 
-def into_projection(x: Tensor, linear: nn.Linear, projection: Tensor, norm: nn.LayerNorm | None = None) -> Tensor:
-    """projection @ norm(linear(x)) (bias-free projection (P, h); norm a LayerNorm or none) as one product of x.
+def fold_projection(linear: nn.Linear, projection: Tensor, norm: nn.LayerNorm | None = None) -> tuple:
+    """The weight-only part of projection @ norm(linear(x)) (bias-free projection (P, h); norm a LayerNorm or
+    none), which `projected` applies to x as one product of the raw features.
 
     Without a norm it is (P W) x + P b. With one, LN(u) = γ (C u) / s + β with C u = u − mean(u) and
     s = sqrt(mean((C u)²) + eps) a scalar per row, so P LN(W x + b) = (P γ C W) x / s + (P γ C b) / s + P β.
     """
     if norm is None:
-        return F.linear(x, projection @ linear.weight, projection @ linear.bias)
+        return projection @ linear.weight, projection @ linear.bias
     w_c = linear.weight - linear.weight.mean(0)  # C W
     b_c = linear.bias - linear.bias.mean()  # C b
-    inv_s = torch.rsqrt(F.linear(x, w_c, b_c).square().mean(-1, keepdim=True) + norm.eps)
     g = projection * norm.weight
-    return F.linear(x, g @ w_c, g @ b_c) * inv_s + projection @ norm.bias
+    return g @ w_c, g @ b_c, projection @ norm.bias, w_c, b_c, norm.eps
+
+
+def projected(x: Tensor, folded: tuple) -> Tensor:
+    """projection @ norm(linear(x)) from `fold_projection`'s weights."""
+    if len(folded) == 2:
+        return F.linear(x, *folded)
+    weight, bias, offset, w_c, b_c, eps = folded
+    inv_s = torch.rsqrt(F.linear(x, w_c, b_c).square().mean(-1, keepdim=True) + eps)
+    return F.linear(x, weight, bias) * inv_s + offset
 
 
 class MambaPolicy(nn.Module):
@@ -177,6 +187,7 @@ class MambaPolicy(nn.Module):
         if self.temporal is not None:
             self.fusion = Attention(h, c.attention_heads)
         self.trunk = nn.Linear(h, h)
+        self._folded_cache = {}  # n_tokens → (the weights' versions, `_folded`)
         self.mu = nn.Linear(h, 2)
         self.sigma = nn.Linear(h, 2)
 
@@ -186,26 +197,23 @@ class MambaPolicy(nn.Module):
 
         teammate_mask (..., N − 1) marks real teammates; they must come first (padding last), so
         neither scan carries a padded token into a real one and padding changes nothing. Each
-        token's in_proj for both directions is one product of its raw features (`into_projection`),
+        token's in_proj for both directions is one product of its raw features (`fold_projection`),
         both directions run as one pass (models/mamba2.py `bidirectional`), and the average over the
         real tokens is taken before out_proj.
         """
         lead = obs.shape[:-1]
-        fwd, bwd = self.relational, self.relational_reversed
-        in_proj = torch.cat([fwd.in_proj.weight, bwd.in_proj.weight])  # both directions' (bias-free) in_proj
         mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
-        projected = torch.cat([
-            into_projection(obs[..., SELF_SLICE], self.token_in["self_"], in_proj, self.token_norm["self_"])[..., None, :],
-            into_projection(obs[..., EVADER_SLICE], self.token_in["evader"], in_proj,
-                            self.token_norm["evader"])[..., None, :],
-            into_projection(mates, self.token_in["teammate"], in_proj, self.token_norm["teammate"])],
-            dim=-2).flatten(0, -3)  # (M', N + 1, 2 · in_proj width)
+        folded = self._folded(n_tokens=2 + mates.shape[-2])
+        tokens = folded["tokens"]
+        zxbcdt = torch.cat([projected(obs[..., SELF_SLICE], tokens["self_"])[..., None, :],
+                            projected(obs[..., EVADER_SLICE], tokens["evader"])[..., None, :],
+                            projected(mates, tokens["teammate"])], dim=-2).flatten(0, -3)  # (M', N + 1, 2 · width)
         weights = teammate_weights(obs, teammate_mask)
         present = torch.ones_like(weights[..., :1, :])  # self and evader: always there (shape-agnostic for ONNX)
         valid = torch.cat([present, present, weights], dim=-2).flatten(0, -3)[..., 0]  # (M', N + 1)
-        y = bidirectional(fwd, bwd, projected.unflatten(-1, (2, -1)), valid)  # (M', N + 1, 2, d_inner)
+        y = bidirectional(folded["bidirectional"], zxbcdt.unflatten(-1, (2, -1)), valid)  # (M', N + 1, 2, d_inner)
         pooled = (y * valid[..., None, None]).sum(1) / valid.sum(1)[:, None, None]  # token averages before out_proj
-        return F.linear(pooled.flatten(1), torch.cat([fwd.out_proj.weight, bwd.out_proj.weight], 1)).unflatten(0, lead)
+        return F.linear(pooled.flatten(1), folded["out_proj"]).unflatten(0, lead)
 
     def _temporal_input(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
         """Linear(x_t) of the temporal branch; x_t's mean teammate features zeroed unless temporal_teammates."""
@@ -230,11 +238,14 @@ class MambaPolicy(nn.Module):
         return mu, sigma
 
     # ---- the two paths --------------------------------------------------------------
-    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None,
+                active: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Parallel pass over trajectories obs (M, T, D), each from its episode's first step → μ, σ (M, T, 2).
 
         teammate_mask (M, N − 1) or (M, T, N − 1) bool, real teammates first: lets trajectories of
         smaller teams, padded to a common width, share a batch (None: every slot is a teammate).
+        active (M, T) bool: the steps whose outputs are wanted (a trajectory's steps before its episode
+        ended); the per-step branches run on those alone and every other step reads μ = 0, σ = 1.
         """
         m, t, d = obs.shape
         if teammate_mask is not None:
@@ -243,14 +254,48 @@ class MambaPolicy(nn.Module):
         if self.temporal is not None:
             y = self.temporal.mix(self._temporal_projection(obs, teammate_mask))[0]
             current = self.temporal.out_proj(y)  # (M, T, h)
-        query = self._query(obs, current, teammate_mask)
-        if self.temporal is None:
-            return self._head(query)
-        return self._head(query + self.fusion.over_episode(query, current, self.config.window))  # Eq. 3
+        if active is None:
+            query = self._query(obs, current, teammate_mask)
+        else:  # the query of the active steps, zeros elsewhere
+            rows = active.nonzero(as_tuple=True)
+            query = obs.new_zeros(m, t, self.config.hidden).index_put(rows, self._query(
+                obs[rows], None if current is None else current[rows],
+                None if teammate_mask is None else teammate_mask[rows]))
+        fused = query if self.temporal is None else query + self.fusion.over_episode(query, current,
+                                                                                     self.config.window)  # Eq. 3
+        if active is None:
+            return self._head(fused)
+        mu, sigma = self._head(fused[rows])
+        return obs.new_zeros(m, t, 2).index_put(rows, mu), obs.new_ones(m, t, 2).index_put(rows, sigma)
 
     def _temporal_projection(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
         """The temporal Mamba2's in_proj of temporal_in(x_t), one product of the summary features x_t."""
-        return into_projection(summary_features(obs, teammate_mask), self.temporal_in, self.temporal.in_proj.weight)
+        return projected(summary_features(obs, teammate_mask), self._folded()["temporal"])
+
+    def _folded(self, n_tokens: int = 0) -> dict:
+        """The weight-only products the branches read (module docstring; the relational ones for n_tokens).
+
+        Under autograd they are formed on every call; otherwise they are kept until a weight changes
+        (a parameter's storage or in-place version: an optimiser step, load_state_dict, .to()), so that a
+        rollout's thousands of steps on one set of weights form them once.
+        """
+        key = tuple((p.data_ptr(), p._version) for p in self.parameters())
+        kept = self._folded_cache.get(n_tokens)
+        if kept is not None and kept[0] == key and not torch.is_grad_enabled():
+            return kept[1]
+        folded = {}
+        if self.temporal is not None:
+            folded["temporal"] = fold_projection(self.temporal_in, self.temporal.in_proj.weight)
+        if self.relational is not None and n_tokens:
+            fwd, bwd = self.relational, self.relational_reversed
+            in_proj = torch.cat([fwd.in_proj.weight, bwd.in_proj.weight])  # both directions' (bias-free) in_proj
+            folded["tokens"] = {kind: fold_projection(self.token_in[kind], in_proj, self.token_norm[kind])
+                                for kind in self.token_in}
+            folded["bidirectional"] = bidirectional_weights(fwd, bwd, n_tokens)
+            folded["out_proj"] = torch.cat([fwd.out_proj.weight, bwd.out_proj.weight], 1)
+        if not torch.is_grad_enabled():
+            self._folded_cache[n_tokens] = (key, folded)
+        return folded
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Episode-start state (conv_state, ssm_state, window, valid) for `batch` pursuers, zeros / False."""
@@ -296,21 +341,23 @@ class TeamPolicy(nn.Module):
         if not self.shared and n != self.n_pursuers:
             raise ValueError(f"per-pursuer policy was built for {self.n_pursuers} pursuers, got {n}")
 
-    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def forward(self, obs: Tensor, teammate_mask: Tensor | None = None,
+                active: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """obs (B, N, T, D) → μ, σ (B, N, T, 2); the shared network runs all B·N trajectories in one call.
 
         teammate_mask (B, N, K) or (B, N, T, K), K = (D − 15) / 4, real teammates first: a batch of
         mixed team sizes, padded to one width (MambaPolicy.forward). N counts rows here, so padded
-        pursuer rows are allowed; the caller ignores their outputs.
+        pursuer rows are allowed; the caller ignores their outputs. active (B, N, T) bool: only these
+        steps' outputs are wanted (MambaPolicy.forward).
         """
         b, n, t, d = obs.shape
         self._check(n)
         if self.shared:
             mask = None if teammate_mask is None else teammate_mask.flatten(0, 1)
-            mu, sigma = self.nets[0](obs.reshape(b * n, t, d), mask)
+            mu, sigma = self.nets[0](obs.reshape(b * n, t, d), mask, None if active is None else active.flatten(0, 1))
             return mu.reshape(b, n, t, 2), sigma.reshape(b, n, t, 2)
-        outs = [net(obs[:, i], None if teammate_mask is None else teammate_mask[:, i])
-                for i, net in enumerate(self.nets)]
+        outs = [net(obs[:, i], None if teammate_mask is None else teammate_mask[:, i],
+                    None if active is None else active[:, i]) for i, net in enumerate(self.nets)]
         return torch.stack([o[0] for o in outs], 1), torch.stack([o[1] for o in outs], 1)
 
     def init_state(self, batch: int, n: int) -> list[tuple[Tensor, ...]]:
@@ -368,30 +415,66 @@ def load_policy(path: str | Path) -> TeamPolicy:
     return team.eval()
 
 
+class Episodes:
+    """A TeamPolicy's step state over a batch of episodes, kept for the environments still playing only:
+    an episode that has ended never resumes, so its rows leave the state and are not stepped again."""
+
+    def __init__(self, team: TeamPolicy, batch: int, n_pursuers: int):
+        self.team, self.n = team, n_pursuers
+        self.envs = np.arange(batch)  # the environment of each row of the state, ascending
+        self.state = team.init_state(batch, n_pursuers)
+
+    def step(self, obs: Tensor, live: np.ndarray | None = None) -> tuple[np.ndarray, Tensor, Tensor]:
+        """obs (B, N, D) of every environment, live (B,) bool (None: all) → the environments stepped
+        and their μ, σ (E, N, 2)."""
+        if live is not None and not live[self.envs].all():
+            keep = np.flatnonzero(live[self.envs])
+            self.state = self.team.take_state(self.state, torch.as_tensor(keep), self.n)
+            self.envs = self.envs[keep]
+        mu, sigma, self.state = self.team.step(obs[torch.as_tensor(self.envs)], self.state)
+        return self.envs, mu, sigma
+
+    def fork(self, envs: np.ndarray) -> "Episodes":
+        """Episodes whose state is this one's for environments `envs` (repeats allowed; each still
+        playing), as a new batch 0 … len(envs) − 1; this one is unchanged."""
+        rows = np.searchsorted(self.envs, envs)
+        if not np.array_equal(self.envs[np.minimum(rows, len(self.envs) - 1)], envs):
+            raise ValueError("fork: some of these environments have finished their episodes")
+        other = Episodes.__new__(Episodes)
+        other.team, other.n, other.envs = self.team, self.n, np.arange(len(envs))
+        other.state = self.team.take_state(self.state, torch.as_tensor(rows), self.n)
+        return other
+
+
 class LearnedPursuer:
-    """A TeamPolicy behind the pursuer interface of sim/pursuers.py: deterministic actions μ."""
+    """A TeamPolicy behind the pursuer interface of sim/pursuers.py: deterministic actions μ.
+
+    `act(obs, live)` steps only the environments still playing (`live`, as the world's ~done; evaluate's
+    rollout passes it), the others get zero actions, which the world ignores."""
+
+    steps_live_only = True  # act() takes `live` (models/evaluate.py pursuer_actions)
 
     def __init__(self, team: TeamPolicy, name: str = "m2grpo"):
-        self.team, self.name, self.state, self.n = team, name, None, None
+        self.team, self.name, self.episodes = team, name, None
         self.observation = team.config.observation  # the layout the world must build for it
 
     def reset(self, batch_size: int) -> None:
-        self.state = None  # built at the first act(), when N is known
+        self.episodes = None  # built at the first act(), when N is known
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, live: np.ndarray | None = None) -> np.ndarray:
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
-        if self.state is None:
-            self.n = obs_t.shape[1]
-            self.state = self.team.init_state(obs_t.shape[0], self.n)
-        mu, _, self.state = self.team.step(obs_t, self.state)
-        return mu.double().numpy()
+        if self.episodes is None:
+            self.episodes = Episodes(self.team, obs_t.shape[0], obs_t.shape[1])
+        envs, mu, _ = self.episodes.step(obs_t, live)
+        actions = np.zeros((*obs.shape[:2], 2))
+        actions[envs] = mu.numpy()
+        return actions
 
     def fork(self, envs: np.ndarray) -> "LearnedPursuer":
         """A pursuer whose state is this one's for environments `envs` (repeats allowed), e.g. for
         the planner's copies of the world; this one is unchanged."""
         other = LearnedPursuer(self.team, self.name)
-        other.n = self.n
-        if self.state is not None:
-            other.state = self.team.take_state(self.state, torch.as_tensor(envs), self.n)
+        if self.episodes is not None:
+            other.episodes = self.episodes.fork(envs)
         return other

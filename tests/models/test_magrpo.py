@@ -315,7 +315,7 @@ def test_evaluation_builds_each_pursuers_layout(tmp_path):
     pursuer = LearnedPursuer(team)
     seen = []
     act = pursuer.act
-    pursuer.act = lambda obs: (seen.append(obs), act(obs))[1]
+    pursuer.act = lambda obs, **kw: (seen.append(obs), act(obs, **kw))[1]
     world = magrpo.PoolWorld(WorldConfig(horizon=3), 2)
     magrpo.rollout(pursuer, world, np.array([1, 2], dtype=np.uint64))
     world.reset(np.array([1, 2], dtype=np.uint64))
@@ -369,7 +369,8 @@ def test_minibatches_split_each_epoch_over_disjoint_environments(monkeypatch):
     advantages = torch.as_tensor(group_advantages(returns, cfg)[0].reshape(4, -1), dtype=torch.float32)
     seen = []
     forward = type(team).forward
-    monkeypatch.setattr(type(team), "forward", lambda self, obs, *a: seen.append(obs.clone()) or forward(self, obs, *a))
+    monkeypatch.setattr(type(team), "forward",
+                        lambda self, obs, *a, **kw: seen.append(obs.clone()) or forward(self, obs, *a, **kw))
     magrpo.ppo_update(team, optimizer, batch, advantages, cfg, 0.5)
     assert len(seen) == cfg.epochs * 2 and all(len(obs) == 2 for obs in seen)
     for first, second in zip(seen[::2], seen[1::2]):  # each epoch covers every environment once

@@ -167,7 +167,7 @@ def test_a_fork_continues_the_chosen_environments(shared):
     fork = pursuer.fork(envs)
     for k in range(4, 6):  # the fork and the original go on independently and agree row for row
         np.testing.assert_allclose(fork.act(obs[envs, :, k]), pursuer.act(obs[:, :, k])[envs], atol=1e-6)
-    assert LearnedPursuer(team).fork(envs).state is None  # before the first step: a fresh episode
+    assert LearnedPursuer(team).fork(envs).episodes is None  # before the first step: a fresh episode
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -214,3 +214,28 @@ def test_outputs_equal_the_layer_by_layer_reference(dtype, tol, variant):
     for prefix, (mu, sigma) in got.items():
         assert (mu.double() - case[prefix + "mu"]).abs().max() <= tol, prefix
         assert (sigma.double() - case[prefix + "sigma"]).abs().max() <= tol, prefix
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_active_steps_alone_give_the_same_outputs_and_gradients(variant):
+    torch.manual_seed(0)
+    team = TeamPolicy(PolicyConfig(window=4, **VARIANTS[variant])).double()
+    obs = rollout_obs(2, 12)
+    ends = torch.tensor([[12, 5], [7, 1]])  # each trajectory's steps before its episode ended (B, N)
+    active = torch.arange(12) < ends[..., None]
+    weights = torch.randn(2, 2, 12, 2, dtype=torch.float64) * active[..., None]
+
+    def loss_and_grads(**kw):
+        team.zero_grad()
+        mu, sigma = team(obs, **kw)
+        loss = (weights * (mu + sigma.log())).sum()
+        loss.backward()
+        return mu, sigma, [p.grad.clone() for p in team.parameters()]
+
+    mu, sigma, grads = loss_and_grads()
+    mu_a, sigma_a, grads_a = loss_and_grads(active=active)
+    torch.testing.assert_close(mu_a[active], mu[active], atol=1e-12, rtol=0)
+    torch.testing.assert_close(sigma_a[active], sigma[active], atol=1e-12, rtol=0)
+    assert (mu_a[~active] == 0).all() and (sigma_a[~active] == 1).all()
+    for g, g_a in zip(grads, grads_a):
+        torch.testing.assert_close(g_a, g, atol=1e-10, rtol=1e-8)
