@@ -266,8 +266,8 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
     rng = np.random.default_rng(cfg.seed)
     actor, critic = Actor(cfg.hidden), Critic(cfg.hidden)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr, foreach=True)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr, foreach=True)
     learners = ((actor, "actor"), (critic, "critic"), (actor_target, "actor_target"),
                 (critic_target, "critic_target"), (actor_opt, "actor_opt"), (critic_opt, "critic_opt"))
     if cfg.init_evader:

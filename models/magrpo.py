@@ -148,11 +148,11 @@ class TrainConfig:
     noise_correlation: Fraction = 0.0
     shared: bool = True  # one network for all pursuers (False: one per pursuer)
     seed: int = 1
-    eval_every: int = 20  # updates between evaluations (0: only at the end)
+    eval_every: NonNegativeInt = 20  # updates between evaluations (0: only at the end)
     eval_episodes: PositiveInt = 100
     eval_horizon: PositiveInt = 60
     eval_evaders: list[str] = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
-    checkpoint_every: int = 50
+    checkpoint_every: NonNegativeInt = 50  # updates between checkpoints (0: only at the end)
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: NonNegativeInt = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
     # a heuristic pursuer of sim/pursuers.py, "planner" (sim/planner.py) or "rollout" (the planner
@@ -333,7 +333,7 @@ def bc_fit(team: TeamPolicy, optimizer, data: dict, cfg: TrainConfig, generator:
         nll = -(torch.distributions.Normal(mu.detach(), sigma).log_prob(target).sum(-1) * mask).sum() / count
         optimizer.zero_grad()
         (mse + 0.1 * nll).backward()  # the NLL only shapes σ (μ detached); 0.1 keeps its scale below the MSE's
-        torch.nn.utils.clip_grad_norm_(team.parameters(), 1.0)
+        torch.nn.utils.clip_grad_norm_(team.parameters(), 1.0, foreach=True)
         optimizer.step()
     with torch.no_grad():  # the fit on (a sample of) the pooled data after this round
         idx = torch.arange(0, b, max(1, b // 256))
@@ -357,7 +357,7 @@ def provenance(cfg: TrainConfig) -> dict:
 
 def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
     """The warm start: bc_rounds DAgger rounds, logged to out/bc_log.csv; the result is saved as out/bc.pt."""
-    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.bc_lr)
+    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.bc_lr, foreach=True)
     generator = torch.Generator().manual_seed(cfg.seed)
     t0, pooled = time.perf_counter(), None
     with (out / "bc_log.csv").open("w", newline="") as f:
@@ -370,11 +370,10 @@ def behaviour_cloning(team: TeamPolicy, cfg: TrainConfig, out: Path) -> None:
             team.train()
             stats = bc_fit(team, optimizer, pooled, cfg, generator)
             team.eval()
-            evals = {name: evaluate_policy(team, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
-                                           seed=20_000 + round_) for name in ("heuristic", "random")}
+            evals = evaluate_policy(team, ["heuristic", "random"], cfg.n_pursuers, cfg.eval_episodes,
+                                    cfg.eval_horizon, seed=20_000 + round_)
             log.writerow([round_ + 1, int(pooled["mask"].sum().item()), stats["imitation_mse"], stats["sigma"],
-                          evals["heuristic"][0] / evals["heuristic"][1], evals["random"][0] / evals["random"][1],
-                          time.perf_counter() - t0])
+                          evals["heuristic"], evals["random"], time.perf_counter() - t0])
             f.flush()
     save_policy(team, out / "bc.pt", bc_rounds=cfg.bc_rounds, **provenance(cfg))
 
@@ -510,7 +509,7 @@ def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfi
             loss = -(surrogate * mask).sum() / count
             optimizer.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(team.parameters(), cfg.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(team.parameters(), cfg.max_grad_norm, foreach=True)
             optimizer.step()
         with torch.no_grad():  # the last minibatch of the last epoch
             stats = dict(objective=-loss.item(),
@@ -527,12 +526,15 @@ def policy_captures(team: TeamPolicy, evader: str, wcfg: WorldConfig, seeds: np.
     return world.captured.copy()
 
 
-def evaluate_policy(team: TeamPolicy, evader: str, n_pursuers: int, episodes: int, horizon: int,
-                    seed: int = 0) -> tuple[int, int]:
+def evaluate_policy(team: TeamPolicy, evaders: list[str], n_pursuers: int, episodes: int, horizon: int,
+                    seed: int = 0) -> dict[str, float]:
     """Deterministic (μ) trials on seeds disjoint from training's, in the default world (the paper's
-    rewards do not matter here, only captures) → (successes, episodes)."""
+    rewards do not matter here, only captures), every evader on the same `episodes` seeds, all in one
+    batch → the success rate against each evader."""
     wcfg = WorldConfig(n_pursuers=n_pursuers, horizon=horizon, observation=team.config.observation)
-    return int(policy_captures(team, evader, wcfg, episode_seeds(seed, episodes)).sum()), episodes
+    world = PoolWorld(wcfg, episodes * len(evaders), evader_policy(evaders, episodes))
+    rollout(LearnedPursuer(team), world, np.tile(episode_seeds(seed, episodes), len(evaders)))
+    return {name: float(caught.mean()) for name, caught in zip(evaders, world.captured.reshape(len(evaders), -1))}
 
 
 def plot_log(csv_path: Path, png_path: Path) -> None:
@@ -592,7 +594,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     team = TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
-    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr)
+    optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr, foreach=True)
     # θ̄ (policy_average): what is evaluated and saved; None = θ itself
     average = (torch.optim.swa_utils.AveragedModel(team, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(
         cfg.policy_average)) if cfg.policy_average else None)
@@ -677,10 +679,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         last = update + 1 == cfg.updates
         if last or (cfg.eval_every and (update + 1) % cfg.eval_every == 0):
             evaluated.eval()
-            for name in cfg.eval_evaders:
-                ok, total = evaluate_policy(evaluated, name, cfg.n_pursuers, cfg.eval_episodes, cfg.eval_horizon,
-                                            seed=10_000 + update)
-                row[f"eval_{name}"] = ok / total
+            rates = evaluate_policy(evaluated, list(cfg.eval_evaders), cfg.n_pursuers, cfg.eval_episodes,
+                                    cfg.eval_horizon, seed=10_000 + update)
+            row.update({f"eval_{name}": rate for name, rate in rates.items()})
             score = sum(row[f"eval_{name}"] for name in cfg.eval_evaders)
             if score > best:
                 best = score
@@ -693,7 +694,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
             csv.writer(f).writerow([row[k] for k in fields])
         bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{diagnostics['success_rate']:.2f}",
                         kl=f"{stats['approx_kl']:.4f}")
-        if (update + 1) % cfg.checkpoint_every == 0 or last:
+        if last or (cfg.checkpoint_every and (update + 1) % cfg.checkpoint_every == 0):
             checkpoint(update + 1)
     save_policy(average.module if average else team, out / "policy.pt", updates=cfg.updates, **prov)
     plot_log(log_path, out / "curves.png")

@@ -260,13 +260,15 @@ def bidirectional_weights(forward: Mamba2, backward: Mamba2, length: int) -> Bid
         reach=torch.stack([ss[0] <= tt[0], ss[0] >= tt[0]]).to(dtype))
 
 
-def bidirectional(w: BidirectionalWeights, zxbcdt: Tensor, present: Tensor) -> Tensor:
+def bidirectional(w: BidirectionalWeights, z: Tensor, conv: Tensor, dt: Tensor, present: Tensor) -> Tensor:
     """BiMamba2 over sequences of a few tokens: the forward layer over the tokens in order and the
     backward one over the present tokens in reverse, in one pass (w: `bidirectional_weights`).
 
-    zxbcdt (B, L, 2, ·): each direction's in_proj output ([z | xBC | dt]) for every token; present (B, L)
-    0/1, present tokens first. Returns y (B, L, 2, d_inner), what each direction's out_proj reads, at
-    each token's own position (rows of absent tokens are not meaningful).
+    Inputs per token and direction, (B, L, 2, ·): z and dt of in_proj's output and `conv`, the
+    depthwise convolutions of its xBC over the tokens, Σ_j w.band[t, j] xBC_j, with absent tokens'
+    xBC taken as 0 (the caller folds it into its projection). present (B, L) 0/1, present tokens first.
+    Returns y (B, L, 2, d_inner), what each direction's out_proj reads, at each token's own position
+    (rows of absent tokens are not meaningful).
 
     The reversed scan is computed as the anti-causal scan of the tokens in their own order: the conv
     reads tokens t … t + K − 1, the SSM carries token s into every t ≤ s, and absent tokens (after the
@@ -277,20 +279,18 @@ def bidirectional(w: BidirectionalWeights, zxbcdt: Tensor, present: Tensor) -> T
     """
     di, ds, ng = w.d_inner, w.d_state, w.ngroups
     nh = w.dt_bias.shape[-1]
-    z, xbc, dt = torch.split(zxbcdt, [di, di + 2 * ng * ds, nh], dim=-1)
-    keep = present[:, :, None, None].to(zxbcdt.dtype)  # (B, L, 1, 1)
-    conv = (w.band * (xbc * keep)[:, None]).sum(2)  # band (L_t, L_j, 2, C) · xbc (B, 1, L_j, 2, C) → (B, L_t, 2, C)
     if w.conv_bias is not None:
         conv = conv + w.conv_bias
     x, b, c = torch.split(F.silu(conv), [di, ng * ds, ng * ds], dim=-1)
-    x = x.unflatten(-1, (nh, w.headdim)) * keep[..., None]  # (B, L, 2, H, P); absent tokens carry nothing
+    keep = present[:, :, None, None, None].to(x.dtype)
+    x = x.unflatten(-1, (nh, w.headdim)) * keep  # (B, L, 2, H, P); absent tokens carry nothing
     b, c = (v.unflatten(-1, (ng, ds)) for v in (b, c))  # (B, L, 2, G, N)
     dt = F.softplus(dt + w.dt_bias)  # (B, L, 2, H)
     segments = torch.einsum("bkdh,dkts->bdhts", dt * w.a, w.member)  # Σ ΔA over each segment (B, 2, H, L_t, L_s)
     decay = torch.exp(segments) * w.reach[:, None]
     cb = (c[:, :, None] * b[:, None, :]).sum(-1).permute(0, 3, 4, 1, 2)  # C_t·B_s per group (B, 2, G, L_t, L_s)
     gain = cb.repeat_interleave(nh // ng, dim=2) * decay * dt.permute(0, 2, 3, 1)[..., None, :]
-    y = (gain[..., None] * x.permute(0, 2, 3, 1, 4)[:, :, :, None]).sum(-2)  # (B, 2, H, L_t, P)
+    y = gain @ x.permute(0, 2, 3, 1, 4)  # (B, 2, H, L_t, P)
     y = y.permute(0, 3, 1, 2, 4) + x * w.d[..., None]  # (B, L, 2, H, P)
     y = y.flatten(-2) * F.silu(z)  # the gated RMSNorm of each direction
     groups = y.unflatten(-1, (ng, di // ng))

@@ -196,23 +196,28 @@ class MambaPolicy(nn.Module):
         """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
 
         teammate_mask (..., N − 1) marks real teammates; they must come first (padding last), so
-        neither scan carries a padded token into a real one and padding changes nothing. Each
-        token's in_proj for both directions is one product of its raw features (`fold_projection`),
-        both directions run as one pass (models/mamba2.py `bidirectional`), and the average over the
-        real tokens is taken before out_proj.
+        neither scan carries a padded token into a real one and padding changes nothing. Every
+        token's in_proj for both directions and both directions' convolutions over the tokens are one
+        product of v = [x_t r_t | r_t | present_t] (`fold_projection`; r_t = 1 / s_t, x_t the token's
+        raw features), both scans run as one pass (models/mamba2.py `bidirectional`), and the average
+        over the real tokens is taken before out_proj.
         """
-        lead = obs.shape[:-1]
-        mates = obs[..., TEAMMATES_START:].unflatten(-1, (-1, TEAMMATE_DIM))
-        folded = self._folded(n_tokens=2 + mates.shape[-2])
-        tokens = folded["tokens"]
-        zxbcdt = torch.cat([projected(obs[..., SELF_SLICE], tokens["self_"])[..., None, :],
-                            projected(obs[..., EVADER_SLICE], tokens["evader"])[..., None, :],
-                            projected(mates, tokens["teammate"])], dim=-2).flatten(0, -3)  # (M', N + 1, 2 · width)
-        weights = teammate_weights(obs, teammate_mask)
-        present = torch.ones_like(weights[..., :1, :])  # self and evader: always there (shape-agnostic for ONNX)
-        valid = torch.cat([present, present, weights], dim=-2).flatten(0, -3)[..., 0]  # (M', N + 1)
-        y = bidirectional(folded["bidirectional"], zxbcdt.unflatten(-1, (2, -1)), valid)  # (M', N + 1, 2, d_inner)
-        pooled = (y * valid[..., None, None]).sum(1) / valid.sum(1)[:, None, None]  # token averages before out_proj
+        lead, d = obs.shape[:-1], obs.shape[-1]
+        obs = obs.reshape(-1, d)
+        n_tokens = 2 + (d - TEAMMATES_START) // TEAMMATE_DIM
+        folded = self._folded(n_tokens)
+        w = folded["bidirectional"]
+        centred = F.linear(obs, *folded["centre"]).unflatten(-1, (n_tokens, -1))  # C (W x_t + b) per token
+        present = torch.cat([obs.new_ones(len(obs), 2), teammate_weights(obs, None if teammate_mask is None else
+                                                                          teammate_mask.reshape(len(obs), -1))[..., 0]],
+                            -1)  # (M', N + 1): self, evader, real teammates
+        scale = torch.rsqrt(centred.square().mean(-1) + folded["eps"]) * present  # r_t, 0 for a padded token
+        v = torch.cat([obs * (scale @ folded["columns"]), scale, present], -1)
+        zdt, conv = F.linear(v, folded["tokens"]).split([n_tokens * 2 * (w.d_inner + w.dt_bias.shape[-1]),
+                                                         n_tokens * 2 * w.band.shape[-1]], -1)
+        z, dt = zdt.unflatten(-1, (n_tokens, 2, -1)).split([w.d_inner, w.dt_bias.shape[-1]], -1)
+        y = bidirectional(w, z, conv.unflatten(-1, (n_tokens, 2, -1)), dt, present)  # (M', N + 1, 2, d_inner)
+        pooled = (y * present[..., None, None]).sum(1) / present.sum(1)[:, None, None]  # averages before out_proj
         return F.linear(pooled.flatten(1), folded["out_proj"]).unflatten(0, lead)
 
     def _temporal_input(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
@@ -287,15 +292,46 @@ class MambaPolicy(nn.Module):
         if self.temporal is not None:
             folded["temporal"] = fold_projection(self.temporal_in, self.temporal.in_proj.weight)
         if self.relational is not None and n_tokens:
-            fwd, bwd = self.relational, self.relational_reversed
-            in_proj = torch.cat([fwd.in_proj.weight, bwd.in_proj.weight])  # both directions' (bias-free) in_proj
-            folded["tokens"] = {kind: fold_projection(self.token_in[kind], in_proj, self.token_norm[kind])
-                                for kind in self.token_in}
-            folded["bidirectional"] = bidirectional_weights(fwd, bwd, n_tokens)
-            folded["out_proj"] = torch.cat([fwd.out_proj.weight, bwd.out_proj.weight], 1)
+            folded.update(self._fold_relational(n_tokens))
         if not torch.is_grad_enabled():
             self._folded_cache[n_tokens] = (key, folded)
         return folded
+
+    def _fold_relational(self, n_tokens: int) -> dict:
+        """The relational branch's weight-only products for N + 1 = n_tokens tokens (`_relational`)."""
+        fwd, bwd = self.relational, self.relational_reversed
+        w = bidirectional_weights(fwd, bwd, n_tokens)
+        di, cd, nh = fwd.d_inner, fwd.conv_dim, fwd.nheads
+        width, d = di + cd + nh, TEAMMATES_START + TEAMMATE_DIM * (n_tokens - 2)
+        in_proj = torch.cat([fwd.in_proj.weight, bwd.in_proj.weight])  # both directions' (bias-free) in_proj
+        zdt_rows = [k * width + i for k in (0, 1) for i in [*range(di), *range(di + cd, width)]]  # [z | dt] each
+        xbc_rows = [k * width + di + i for k in (0, 1) for i in range(cd)]
+        kinds = ["self_", "evader"] + ["teammate"] * (n_tokens - 2)
+        columns = [SELF_SLICE, EVADER_SLICE] + [slice(TEAMMATES_START + TEAMMATE_DIM * j,
+                                                      TEAMMATES_START + TEAMMATE_DIM * (j + 1)) for j in range(n_tokens - 2)]
+
+        def per_token(rows: list[int]) -> Tensor:
+            """Each token's in_proj rows as a map of v = [x r | r | present] (n_tokens, len(rows), d + 2 n_tokens)."""
+            folds = {k: fold_projection(self.token_in[k], in_proj[rows], self.token_norm[k]) for k in self.token_in}
+            out = in_proj.new_zeros(n_tokens, len(rows), d + 2 * n_tokens)
+            for t, (kind, cols) in enumerate(zip(kinds, columns)):
+                weight, bias, offset = folds[kind][:3]
+                out[t, :, cols], out[t, :, d + t], out[t, :, d + n_tokens + t] = weight, bias, offset
+            return out
+
+        band = w.band.flatten(-2)  # (L_t, L_j, 2 · conv_dim)
+        conv = (band[..., None] * per_token(xbc_rows)[None]).sum(1)  # Σ_j band[t, j] xBC_j as a map of v
+        centre_w = in_proj.new_zeros(n_tokens, self.config.hidden, d)
+        for t, (kind, cols) in enumerate(zip(kinds, columns)):
+            centre_w[t, :, cols] = self.token_in[kind].weight - self.token_in[kind].weight.mean(0)
+        centre_b = torch.cat([self.token_in[k].bias - self.token_in[k].bias.mean() for k in kinds])
+        token_of_column = torch.zeros(n_tokens, d, dtype=in_proj.dtype, device=in_proj.device)
+        for t, cols in enumerate(columns):
+            token_of_column[t, cols] = 1.0
+        return dict(bidirectional=w, tokens=torch.cat([per_token(zdt_rows).flatten(0, 1), conv.flatten(0, 1)]),
+                    centre=(centre_w.flatten(0, 1), centre_b), columns=token_of_column,
+                    eps=torch.tensor([self.token_norm[k].eps for k in kinds], dtype=in_proj.dtype),
+                    out_proj=torch.cat([fwd.out_proj.weight, bwd.out_proj.weight], 1))
 
     def init_state(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Episode-start state (conv_state, ssm_state, window, valid) for `batch` pursuers, zeros / False."""

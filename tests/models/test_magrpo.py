@@ -499,3 +499,9 @@ def test_policy_average_is_the_moving_average_of_the_weights_and_leaves_training
     assert any(not torch.equal(got[name], weights[-1][name]) for name in expected)  # not θ itself
     with pytest.raises(ValueError, match="policy_average"):
         make_config("tiny", overrides=["policy_average=1.0"])
+
+
+def test_checkpoint_every_0_checkpoints_only_at_the_end(tmp_path):
+    cfg = make_config("tiny", overrides=["checkpoint_every=0", "updates=3"])
+    train(cfg, tmp_path, progress=False)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["update"] == 3
