@@ -188,6 +188,7 @@ class MambaPolicy(nn.Module):
             self.fusion = Attention(h, c.attention_heads)
         self.trunk = nn.Linear(h, h)
         self._folded_cache = {}  # n_tokens → (the weights' versions, `_folded`)
+        self._weights = None
         self.mu = nn.Linear(h, 2)
         self.sigma = nn.Linear(h, 2)
 
@@ -284,7 +285,9 @@ class MambaPolicy(nn.Module):
         (a parameter's storage or in-place version: an optimiser step, load_state_dict, .to()), so that a
         rollout's thousands of steps on one set of weights form them once.
         """
-        key = tuple((p.data_ptr(), p._version) for p in self.parameters())
+        if self._weights is None:
+            self._weights = list(self.parameters())  # the same Parameter objects for the module's life
+        key = tuple((p.data_ptr(), p._version) for p in self._weights)
         kept = self._folded_cache.get(n_tokens)
         if kept is not None and kept[0] == key and not torch.is_grad_enabled():
             return kept[1]
