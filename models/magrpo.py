@@ -94,6 +94,10 @@ def log_fields(cfg: "TrainConfig") -> list[str]:
 @dataclass
 class TrainConfig:
     n_pursuers: int = 2
+    # Several team sizes (not in the paper; the shared network serves any): update u trains a team of
+    # team_sizes[u % len(team_sizes)], in round(groups · n_pursuers / N) groups (at least one), so every
+    # update plays about as many pursuer-steps; empty = n_pursuers only. Evaluations use n_pursuers.
+    team_sizes: list[int] = field(default_factory=list)
     # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (taken in
     # turn, see evader_turns; a name given twice gets twice the turns); "mixed" = "heuristic+random"
     evader: str = "mixed"
@@ -175,6 +179,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         fields.check(self, "training config")
         world_config(self)  # checks the world's fields
+        for n in self.team_sizes:
+            world_config(self, n)
+        if self.team_sizes and not self.shared:
+            raise ValueError("team_sizes needs shared = true (one network serves every team size)")
         for name in training_evaders(self):
             check_training_evader(name, "evader")
         for name in self.eval_evaders:
@@ -227,6 +235,16 @@ PRESETS = {
                     evader="heuristic+learned+learned+heuristic+learned+random", evader_turns="group",
                     eval_evaders=["heuristic", "random", "learned"], eval_every=25, eval_episodes=500,
                     policy=dict(observation="ego-v2")),
+    # The robust pursuer's rounds (models/population.py, docs/results.md): the `scratch` recipe continued
+    # from a trained policy (init_policy, set per round) against a population of evaders (evader, set per
+    # round), over every team size 2–6 (half the updates at 2, where the targets are strictest), with a
+    # lower start of the exploration noise and lr, as befits fine-tuning.
+    "robust": dict(group_size=10, groups=8, updates=300, anneal_lr=True, horizon=60, epochs=2, minibatches=4,
+                   lr=2e-4, capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_start=0.3,
+                   noise_end=0.15, encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
+                   evader="heuristic+learned+random", evader_turns="group", team_sizes=[2, 3, 2, 4, 2, 5, 2, 6],
+                   eval_evaders=["heuristic", "random", "learned"], eval_every=0, eval_episodes=200,
+                   policy=dict(observation="ego-v2")),
     # For tests: a few seconds.
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
                  eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
@@ -262,10 +280,10 @@ def training_evaders(cfg: TrainConfig) -> list[str]:
 
 def group_evaders(cfg: TrainConfig, update: int) -> list[str]:
     """The evader of each group of this update (evader_turns)."""
-    evaders = training_evaders(cfg)
+    evaders, groups = training_evaders(cfg), team_plan(cfg, update)[1]
     if cfg.evader_turns == "update":
-        return [evaders[update % len(evaders)]] * cfg.groups
-    return [evaders[(update * cfg.groups + k) % len(evaders)] for k in range(cfg.groups)]
+        return [evaders[update % len(evaders)]] * groups
+    return [evaders[(update * cfg.groups + k) % len(evaders)] for k in range(groups)]
 
 
 def evader_policy(names: list[str], group_size: int):
@@ -276,8 +294,16 @@ def evader_policy(names: list[str], group_size: int):
     return EvaderMix([make_evader(k) for k in kinds], np.repeat([kinds.index(n) for n in names], group_size))
 
 
-def world_config(cfg: TrainConfig) -> WorldConfig:
-    return WorldConfig(n_pursuers=cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
+def team_plan(cfg: TrainConfig, update: int) -> tuple[int, int]:
+    """(N, groups) of this update's team (team_sizes)."""
+    if not cfg.team_sizes:
+        return cfg.n_pursuers, cfg.groups
+    n = cfg.team_sizes[update % len(cfg.team_sizes)]
+    return n, max(1, round(cfg.groups * cfg.n_pursuers / n))
+
+
+def world_config(cfg: TrainConfig, n_pursuers: int | None = None) -> WorldConfig:
+    return WorldConfig(n_pursuers=n_pursuers or cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
                        boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
                        encirclement_weight=cfg.encirclement_weight, distance_lead=cfg.distance_lead,
                        observation=cfg.policy.observation, start=cfg.start, contact=cfg.contact,
@@ -417,13 +443,14 @@ def reward_to_go(rewards: np.ndarray, discount: float) -> np.ndarray:
 def hard_starts(team: TeamPolicy, cfg: TrainConfig, update: int, evaders: list[str]):
     """One initial state per group: of `start_screen` candidates, the one the current μ does worst from
     against the group's evader — not caught (farthest nearest pursuer at the end first), else caught latest."""
-    k, wcfg = cfg.start_screen, world_config(cfg)
-    world = PoolWorld(wcfg, cfg.groups * k, evader_policy(evaders, k))
-    seeds = np.random.SeedSequence([cfg.seed, update, 1]).generate_state(cfg.groups * k, dtype=np.uint64)
+    (n, groups), k = team_plan(cfg, update), cfg.start_screen
+    wcfg = world_config(cfg, n)
+    world = PoolWorld(wcfg, groups * k, evader_policy(evaders, k))
+    seeds = np.random.SeedSequence([cfg.seed, update, 1]).generate_state(groups * k, dtype=np.uint64)
     rollout(LearnedPursuer(team), world, seeds)  # from the candidates world.sample_initial_state(seeds)
     gap = np.linalg.norm(world.state.pos[:, :-1] - world.state.pos[:, -1:], axis=-1).min(axis=1)
-    hardness = np.where(world.captured, world.t, wcfg.horizon + gap).reshape(cfg.groups, k)
-    return world.sample_initial_state(seeds[np.arange(cfg.groups) * k + hardness.argmax(axis=1)])
+    hardness = np.where(world.captured, world.t, wcfg.horizon + gap).reshape(groups, k)
+    return world.sample_initial_state(seeds[np.arange(groups) * k + hardness.argmax(axis=1)])
 
 
 @torch.no_grad()
@@ -434,12 +461,13 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     returns R̄ = Σ_t r_t / T, or (groups, G, N, T) rewards-to-go / T — and the diagnostics.
     """
     evaders = group_evaders(cfg, update)
-    n, g, b, t_max = cfg.n_pursuers, cfg.group_size, cfg.group_size * cfg.groups, cfg.horizon
-    world = PoolWorld(world_config(cfg), b, evader_policy(evaders, g))
-    seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + cfg.groups, dtype=np.uint64)
+    (n, groups), g, t_max = team_plan(cfg, update), cfg.group_size, cfg.horizon
+    b = g * groups
+    world = PoolWorld(world_config(cfg, n), b, evader_policy(evaders, g))
+    seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + groups, dtype=np.uint64)
     # one initial state per group
     starts = hard_starts(team, cfg, update, evaders) if cfg.start_screen else world.sample_initial_state(seeds[b:])
-    obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(cfg.groups), g)))
+    obs = world.reset(seeds[:b], state=starts.take(np.repeat(np.arange(groups), g)))
     episodes = Episodes(team, b, n)  # steps the environments still playing
     alpha = cfg.policy.alpha
     all_obs, actions, logps, active = [], [], [], []
@@ -482,12 +510,12 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
         returns = reward_to_go(rewards, cfg.discount) / t_max  # Σ_{t' ≥ t} γ^(t'−t) r_t' / T
     batch = dict(obs=torch.stack(all_obs, 2), actions=torch.stack(actions, 2), old_logp=torch.stack(logps, 2),
                  mask=torch.stack(active, 1)[:, None, :].expand(b, n, t_max).float())
-    shares = variance_shares({k: v.reshape(cfg.groups, g, n) for k, v in term_returns.items()},
-                             rewards.sum(-1).reshape(cfg.groups, g, n))
+    shares = variance_shares({k: v.reshape(groups, g, n) for k, v in term_returns.items()},
+                             rewards.sum(-1).reshape(groups, g, n))
     diagnostics = dict(success_rate=float(world.captured.mean()), mean_speed=speed_sum / max(speed_count, 1),
                        **{f"var_share_{k}": v for k, v in shares.items()})
     label = evaders[0] if len(set(evaders)) == 1 else "+".join(evaders)
-    return batch, returns.reshape(cfg.groups, g, *returns.shape[1:]), diagnostics, label
+    return batch, returns.reshape(groups, g, *returns.shape[1:]), diagnostics, label
 
 
 def ppo_update(team, optimizer, batch, advantages: torch.Tensor, cfg: TrainConfig, noise_std: float) -> dict:
@@ -689,7 +717,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
                             **{f"eval_{name}": row[f"eval_{name}"] for name in cfg.eval_evaders}, **prov)
         elapsed = time.perf_counter() - tick
         row.update(wall_s=time.perf_counter() - t0, cpu_s=cpu_s(),
-                   steps_per_s=cfg.group_size * cfg.groups * cfg.horizon / elapsed)
+                   steps_per_s=batch["obs"].shape[0] * cfg.horizon / elapsed)
         with log_path.open("a", newline="") as f:
             csv.writer(f).writerow([row[k] for k in fields])
         bar.set_postfix(ret=f"{row['mean_return']:.2f}", succ=f"{diagnostics['success_rate']:.2f}",

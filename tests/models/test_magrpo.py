@@ -505,3 +505,18 @@ def test_checkpoint_every_0_checkpoints_only_at_the_end(tmp_path):
     cfg = make_config("tiny", overrides=["checkpoint_every=0", "updates=3"])
     train(cfg, tmp_path, progress=False)
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["update"] == 3
+
+
+def test_team_sizes_take_turns_with_about_as_many_pursuer_steps_each(tmp_path):
+    from sharkswarm.models import magrpo
+
+    cfg = make_config("tiny", overrides=["team_sizes=2,6,3", "groups=3", "updates=3"])
+    plans = [magrpo.team_plan(cfg, u) for u in range(4)]
+    assert plans == [(2, 3), (6, 1), (3, 2), (2, 3)]
+    team = magrpo.TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
+    for update, (n, groups) in enumerate(plans[:3]):
+        batch, returns, _, _ = magrpo.collect(team, cfg, update, 0.5)
+        assert batch["obs"].shape[:2] == (groups * cfg.group_size, n) and returns.shape[:3] == (groups, cfg.group_size, n)
+    train(cfg, tmp_path, progress=False)  # one network trains on every size
+    with pytest.raises(ValueError, match="shared"):
+        make_config("tiny", overrides=["team_sizes=2,3", "shared=false"])
