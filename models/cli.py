@@ -187,6 +187,24 @@ def cmd_train(preset, config_file, out, fresh, threads, quiet, overrides) -> Non
                f"best: {out}/best.pt, log: {out}/log.csv, curves: {out}/curves.png")
 
 
+@cli.command("population")
+@click.option("--out", required=True, help="run folder: config.json, rounds.csv, round_K/ (response, pursuer, figures)")
+@click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (0: torch's default)")
+@click.option("--quiet", is_flag=True, help="no progress bars")
+@click.argument("overrides", nargs=-1, metavar="[KEY=VALUE]...")
+def cmd_population(out, threads, quiet, overrides) -> None:
+    """Train the pursuers against a growing population of evaders: iterated best response (needs the train extra).
+
+    Resumes in OUT. OVERRIDES are population config keys (models/population.py), e.g. rounds=4 updates=200,
+    and train.KEY=VALUE for the MAGRPO config of every round (over the preset robust)."""
+    population = _training_module("population", threads)
+    rows = population.run_population(population.make_population_config(list(overrides)), out, progress=not quiet)
+    for row in rows:
+        click.echo(f"round {row['round']}: its best response caught {100 * row['response_catch']:.1f} % "
+                   f"(95 % CI {100 * row['response_ci_low']:.1f}–{100 * row['response_ci_high']:.1f} %), "
+                   f"the pool {100 * row['pool_mean_catch']:.1f} % on average")
+
+
 @cli.command("export")
 @click.argument("checkpoint")
 @click.option("--out", required=True, help="the .onnx file to write")

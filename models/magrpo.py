@@ -117,7 +117,9 @@ class TrainConfig:
     distance_reward: Literal["own", "nearest"] = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
     encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
     distance_lead: float = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
-    start: Literal["uniform", "lineup", "corners", "centre"] = "uniform"  # the training episodes' start layout (WorldConfig.start)
+    # the training episodes' start layout (WorldConfig.start), or several taken in turn: update u plays
+    # start[(u // len(team_sizes)) % len(start)], so that every team size meets every layout
+    start: list[Literal["uniform", "lineup", "corners", "centre"]] = field(default_factory=lambda: ["uniform"])
     # the pursuers observe through the mock pool's measured tracker degradation (sim/tracker_noise.py), its
     # noise and dropout rate times this; 0 = the true poses
     tracker_noise: NonNegativeFloat = 0.0
@@ -179,6 +181,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         fields.check(self, "training config")
         world_config(self)  # checks the world's fields
+        if not self.start:
+            raise ValueError("training config.start: name at least one layout")
         for n in self.team_sizes:
             world_config(self, n)
         if self.team_sizes and not self.shared:
@@ -280,7 +284,7 @@ def training_evaders(cfg: TrainConfig) -> list[str]:
 
 def group_evaders(cfg: TrainConfig, update: int) -> list[str]:
     """The evader of each group of this update (evader_turns)."""
-    evaders, groups = training_evaders(cfg), team_plan(cfg, update)[1]
+    evaders, groups = training_evaders(cfg), update_plan(cfg, update)[1]
     if cfg.evader_turns == "update":
         return [evaders[update % len(evaders)]] * groups
     return [evaders[(update * cfg.groups + k) % len(evaders)] for k in range(groups)]
@@ -294,19 +298,18 @@ def evader_policy(names: list[str], group_size: int):
     return EvaderMix([make_evader(k) for k in kinds], np.repeat([kinds.index(n) for n in names], group_size))
 
 
-def team_plan(cfg: TrainConfig, update: int) -> tuple[int, int]:
-    """(N, groups) of this update's team (team_sizes)."""
-    if not cfg.team_sizes:
-        return cfg.n_pursuers, cfg.groups
-    n = cfg.team_sizes[update % len(cfg.team_sizes)]
-    return n, max(1, round(cfg.groups * cfg.n_pursuers / n))
+def update_plan(cfg: TrainConfig, update: int) -> tuple[int, int, str]:
+    """(N, groups, start layout) of this update (team_sizes, start)."""
+    sizes = cfg.team_sizes or [cfg.n_pursuers]
+    n = sizes[update % len(sizes)]
+    return n, max(1, round(cfg.groups * cfg.n_pursuers / n)), cfg.start[(update // len(sizes)) % len(cfg.start)]
 
 
-def world_config(cfg: TrainConfig, n_pursuers: int | None = None) -> WorldConfig:
+def world_config(cfg: TrainConfig, n_pursuers: int | None = None, start: str | None = None) -> WorldConfig:
     return WorldConfig(n_pursuers=n_pursuers or cfg.n_pursuers, horizon=cfg.horizon, capture_credit=cfg.capture_credit,
                        boundary_weight=cfg.boundary_weight, distance_reward=cfg.distance_reward,
                        encirclement_weight=cfg.encirclement_weight, distance_lead=cfg.distance_lead,
-                       observation=cfg.policy.observation, start=cfg.start, contact=cfg.contact,
+                       observation=cfg.policy.observation, start=start or cfg.start[0], contact=cfg.contact,
                        tracker=MOCK_HIL.scaled(cfg.tracker_noise) if cfg.tracker_noise else None)
 
 
@@ -443,8 +446,8 @@ def reward_to_go(rewards: np.ndarray, discount: float) -> np.ndarray:
 def hard_starts(team: TeamPolicy, cfg: TrainConfig, update: int, evaders: list[str]):
     """One initial state per group: of `start_screen` candidates, the one the current μ does worst from
     against the group's evader — not caught (farthest nearest pursuer at the end first), else caught latest."""
-    (n, groups), k = team_plan(cfg, update), cfg.start_screen
-    wcfg = world_config(cfg, n)
+    (n, groups, start), k = update_plan(cfg, update), cfg.start_screen
+    wcfg = world_config(cfg, n, start)
     world = PoolWorld(wcfg, groups * k, evader_policy(evaders, k))
     seeds = np.random.SeedSequence([cfg.seed, update, 1]).generate_state(groups * k, dtype=np.uint64)
     rollout(LearnedPursuer(team), world, seeds)  # from the candidates world.sample_initial_state(seeds)
@@ -461,9 +464,9 @@ def collect(team: TeamPolicy, cfg: TrainConfig, update: int, noise_std: float):
     returns R̄ = Σ_t r_t / T, or (groups, G, N, T) rewards-to-go / T — and the diagnostics.
     """
     evaders = group_evaders(cfg, update)
-    (n, groups), g, t_max = team_plan(cfg, update), cfg.group_size, cfg.horizon
+    (n, groups, start), g, t_max = update_plan(cfg, update), cfg.group_size, cfg.horizon
     b = g * groups
-    world = PoolWorld(world_config(cfg, n), b, evader_policy(evaders, g))
+    world = PoolWorld(world_config(cfg, n, start), b, evader_policy(evaders, g))
     seeds = np.random.SeedSequence([cfg.seed, update]).generate_state(b + groups, dtype=np.uint64)
     # one initial state per group
     starts = hard_starts(team, cfg, update, evaders) if cfg.start_screen else world.sample_initial_state(seeds[b:])

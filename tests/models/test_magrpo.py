@@ -74,7 +74,7 @@ def test_start_layout_tracker_noise_and_contact_reach_the_training_world():
     assert (default.start, default.tracker, default.contact) == ("uniform", None, False)
     wcfg = world_config(make_config("tiny", overrides=["start=lineup", "tracker_noise=2", "contact=true"]))
     assert (wcfg.start, wcfg.tracker, wcfg.contact) == ("lineup", MOCK_HIL.scaled(2.0), True)
-    for bad, match in (("start=ring", "training config.start: must be one of"),
+    for bad, match in (("start=ring", r"training config.start\[0\]: must be one of"),
                        ("tracker_noise=-1", "training config.tracker_noise: must be >= 0"),
                        ("contact=2", "training config.contact: expected true or false")):
         with pytest.raises(ValueError, match=match):
@@ -507,11 +507,20 @@ def test_checkpoint_every_0_checkpoints_only_at_the_end(tmp_path):
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["update"] == 3
 
 
+def test_start_layouts_take_turns_after_every_team_size():
+    from sharkswarm.models import magrpo
+
+    cfg = make_config("tiny", overrides=["team_sizes=2,3", "start=uniform,lineup"])
+    assert [magrpo.update_plan(cfg, u)[::2] for u in range(5)] == [
+        (2, "uniform"), (3, "uniform"), (2, "lineup"), (3, "lineup"), (2, "uniform")]
+    assert magrpo.world_config(cfg, 3, "lineup").start == "lineup"
+
+
 def test_team_sizes_take_turns_with_about_as_many_pursuer_steps_each(tmp_path):
     from sharkswarm.models import magrpo
 
     cfg = make_config("tiny", overrides=["team_sizes=2,6,3", "groups=3", "updates=3"])
-    plans = [magrpo.team_plan(cfg, u) for u in range(4)]
+    plans = [magrpo.update_plan(cfg, u)[:2] for u in range(4)]
     assert plans == [(2, 3), (6, 1), (3, 2), (2, 3)]
     team = magrpo.TeamPolicy(cfg.policy, cfg.shared, cfg.n_pursuers)
     for update, (n, groups) in enumerate(plans[:3]):
