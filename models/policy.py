@@ -221,13 +221,6 @@ class MambaPolicy(nn.Module):
         pooled = (y * present[..., None, None]).sum(1) / present.sum(1)[:, None, None]  # averages before out_proj
         return F.linear(pooled.flatten(1), folded["out_proj"]).unflatten(0, lead)
 
-    def _temporal_input(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
-        """Linear(x_t) of the temporal branch; x_t's mean teammate features zeroed unless temporal_teammates."""
-        x = summary_features(obs, teammate_mask)
-        if not self.config.temporal_teammates:
-            x = torch.cat([x[..., :TEAMMATES_START], torch.zeros_like(x[..., TEAMMATES_START:])], dim=-1)
-        return self.temporal_in(x)
-
     def _query(self, obs: Tensor, current: Tensor | None, teammate_mask: Tensor | None = None) -> Tensor:
         """obs (…, D), current temporal feature (…, h) → the fusion's query (F_rel, or F_tem without
         the relational branch), or the MLP backbone's features."""
@@ -275,8 +268,12 @@ class MambaPolicy(nn.Module):
         return obs.new_zeros(m, t, 2).index_put(rows, mu), obs.new_ones(m, t, 2).index_put(rows, sigma)
 
     def _temporal_projection(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
-        """The temporal Mamba2's in_proj of temporal_in(x_t), one product of the summary features x_t."""
-        return projected(summary_features(obs, teammate_mask), self._folded()["temporal"])
+        """The temporal Mamba2's in_proj of temporal_in(x_t), one product of the summary features x_t (the
+        mean teammate features zeroed unless temporal_teammates)."""
+        x = summary_features(obs, teammate_mask)
+        if not self.config.temporal_teammates:
+            x = torch.cat([x[..., :TEAMMATES_START], torch.zeros_like(x[..., TEAMMATES_START:])], dim=-1)
+        return projected(x, self._folded()["temporal"])
 
     def _folded(self, n_tokens: int = 0) -> dict:
         """The weight-only products the branches read (module docstring; the relational ones for n_tokens).
