@@ -26,11 +26,12 @@ import csv
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
 from .. import fields
-from ..fields import Fraction, PositiveInt
+from ..fields import Fraction, PositiveInt, Range
 from ..sim.evaders import check_training_evader, make_evader
 from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
@@ -45,7 +46,7 @@ EXPLOITABILITY_SEEDS = (77, 78, 79)  # the test's best responses (docs/results.m
 @dataclass
 class PopulationConfig:
     rounds: PositiveInt = 6  # at most this many rounds
-    target: Fraction = 0.9  # stop once π_k catches its fresh best response at least this often
+    target: Annotated[float, Range(ge=0, le=1)] = 0.9  # stop once π_k catches its fresh best response this often
     init_policy: str = str(Path(__file__).parent / "policies" / "m2grpo_scratch.pt")  # π_0: the from-scratch policy
     base_evaders: list[str] = field(default_factory=lambda: ["heuristic", "random", "learned", "juke", "maxmin",
                                                               "gap", "switch"])
