@@ -66,8 +66,9 @@ def ssd(x: Tensor, a: Tensor, b: Tensor, c: Tensor, chunk: int,
     """Chunked SSD scan. x (B, L, H, P) already scaled by Δ, a = Δ·A (B, L, H), b, c (B, L, H, N),
     initial_state (B, H, P, N) → y (B, L, H, P) without the D skip, final state (B, H, P, N).
 
-    initial_state None: start from zeros and skip the final state. A sequence that is then one
-    chunk needs only step 1 (nothing enters it from outside), the relational branch's case.
+    initial_state None: start from zeros and skip the final state (a whole-trajectory pass that
+    needs only the outputs); a sequence that is then one chunk needs only step 1 (nothing enters it
+    from outside).
 
     A sequence shorter than `chunk` is one chunk; otherwise L is zero-padded up to a multiple
     of `chunk`: a padded step has a = 0 (no decay) and b = x = 0 (no input), so it leaves the

@@ -18,13 +18,16 @@ branch (H = F_rel); `use_relation=False` drops the relational branch (the curren
 the query; `temporal_teammates=False` also zeroes x_t's mean teammate features); `backbone="mlp"`
 replaces both by an MLP on x_t.
 
-How it is computed (the same function, fewer operations; tests/models/test_policy.py checks it
-against the layer-by-layer reference outputs): a Linear straight into a Mamba2's in_proj is one
-product; a LayerNorm only divides its centred input by a per-token scalar s, so in_proj(LN(W x + b))
-= (W_in γ C W) x / s + (W_in γ C b) / s + W_in β (C centres, γ, β the norm's affine) is a product of
-the 4–9 raw features rather than of the hidden-wide token; out_proj is linear, so the token average
-is taken before it; the attention keys and values of a step are projected once, when it enters the
-window.
+How it is computed (the same function, fewer and larger operations; tests/models/test_policy.py
+checks it against the layer-by-layer reference outputs): a Linear straight into a Mamba2's in_proj is
+one product; a LayerNorm only divides its centred input by a per-token scalar s, so in_proj(LN(W x +
+b)) = (W_in γ C W) x / s + (W_in γ C b) / s + W_in β (C centres, γ, β the norm's affine) is a product
+of the 4–9 raw features rather than of the hidden-wide token, and with the depthwise convolutions
+over the tokens (linear too) every token's in_proj and conv for both directions is one product; the
+reversed scan is the anti-causal scan of the same tokens (models/mamba2.py `bidirectional`); out_proj
+is linear, so the token average is taken before it; a step's attention keys and values are projected
+once, when it enters the window. These weight-only products are kept between calls while no weight
+changes (`_folded`), and `forward` can skip the steps after an episode's end (`active`).
 
 Two paths compute the same numbers: `forward` over whole trajectories (training, one
 batched call) and `step` with an explicit state for deployment (exported to ONNX):
@@ -251,7 +254,7 @@ class MambaPolicy(nn.Module):
             teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
         current = None
         if self.temporal is not None:
-            y = self.temporal.mix(self._temporal_projection(obs, teammate_mask))[0]
+            y = self.temporal.mix(self._temporal_projection(obs, teammate_mask), return_state=False)[0]
             current = self.temporal.out_proj(y)  # (M, T, h)
         if active is None:
             query = self._query(obs, current, teammate_mask)
