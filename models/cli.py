@@ -205,6 +205,23 @@ def cmd_population(out, threads, quiet, overrides) -> None:
                    f"the pool {100 * row['pool_mean_catch']:.1f} % on average")
 
 
+@cli.command("exploitability")
+@click.option("--pursuer", required=True, help="the frozen pursuer: a policy file (.pt) or a heuristic")
+@click.option("--out", required=True, help="folder: seed_S/ (each best response, its graph and figures)")
+@click.option("--seeds", cls=ListOption, type=int, default=(77, 78, 79), show_default=True,
+              help="one fresh best response per seed, several after one flag")
+@click.option("--steps", type=int, default=20_000, show_default=True, help="DDPG lockstep steps of each")
+@click.option("--episodes", type=int, default=500, show_default=True, help="trials against each")
+@click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (0: torch's default)")
+@click.option("--quiet", is_flag=True, help="no progress bars")
+def cmd_exploitability(pursuer, out, seeds, steps, episodes, threads, quiet) -> None:
+    """How often the pursuer catches fresh DDPG evaders trained against it (needs the train extra)."""
+    population = _training_module("population", threads)
+    for r in population.exploitability(pursuer, out, seeds, steps, episodes, progress=not quiet):
+        click.echo(f"seed {r['seed']}: caught {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
+                   f"(95 % CI {100 * r['ci_low']:.1f}–{100 * r['ci_high']:.1f} %)")
+
+
 @cli.command("export")
 @click.argument("checkpoint")
 @click.option("--out", required=True, help="the .onnx file to write")

@@ -173,6 +173,27 @@ def run_population(cfg: PopulationConfig, out: str | Path, progress: bool = True
     return rows
 
 
+def exploitability(pursuer: str, out: str | Path, seeds=EXPLOITABILITY_SEEDS, steps: int = 20_000,
+                   episodes: int = 500, progress: bool = True) -> list[dict]:
+    """The exploitability test: for each seed a fresh DDPG evader trained `steps` lockstep steps against the
+    frozen pursuer (as `shark-policy train-evader --fresh seed=S steps=… pursuers=PURSUER`), then the
+    pursuer's catch rate against it on `episodes` fresh trials → one record per seed (OUT/seed_S/ keeps
+    each evader; finished seeds are skipped)."""
+    cfg = PopulationConfig(response_steps=steps, test_episodes=episodes, rounds=1)
+    records = []
+    for seed in seeds:
+        folder = Path(out) / f"seed_{seed}"
+        if not (folder / "evader.pt").exists():
+            evader_cfg = ddpg_evader.make_evader_config([f"seed={seed}", f"steps={steps}", f"pursuers={pursuer}"])
+            ddpg_evader.train_evader(evader_cfg, folder, resume=False, progress=progress)
+        graph = folder / "evader.onnx"
+        if not graph.exists():
+            ddpg_evader.export_evader(folder / "evader.pt", graph, eval_episodes=0)
+        record = _cached(folder / "caught.json", lambda: _caught(pursuer, f"learned:{graph}", cfg, seed=90_000 + seed))
+        records.append(dict(record, seed=seed, response_cpu_s=_cpu_s(folder)))
+    return records
+
+
 def _caught(pursuer: str, evader: str, cfg: PopulationConfig, seed: int) -> dict:
     caught = round(catch_rates(pursuer, [evader], 2, cfg.test_episodes, seed)[evader] * cfg.test_episodes)
     low, high = wilson_interval(caught, cfg.test_episodes)

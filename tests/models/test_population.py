@@ -49,3 +49,11 @@ def test_a_tiny_population_run_resumes_and_records_every_round(tmp_path):
     assert len(list(csv.DictReader((tmp_path / "pop" / "rounds.csv").open()))) == 2
     again = population.run_population(cfg, tmp_path / "pop", progress=False)  # everything there: skipped
     assert again == rows
+
+
+def test_exploitability_trains_one_fresh_evader_per_seed_and_skips_finished_ones(tmp_path):
+    records = population.exploitability("intercept", tmp_path, seeds=(5, 6), steps=30, episodes=4, progress=False)
+    assert [r["seed"] for r in records] == [5, 6] and all(0 <= r["rate"] <= 1 for r in records)
+    assert (tmp_path / "seed_6" / "evader.onnx").exists()
+    assert population.exploitability("intercept", tmp_path, seeds=(5, 6), steps=30, episodes=4,
+                                     progress=False) == records
