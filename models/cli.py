@@ -21,6 +21,10 @@ EVADER_HELP = (f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learne
                f"held out of training: {', '.join(HELD_OUT_EVADERS)}")
 PURSUER_HELP = (f"{', '.join(ev.HEURISTIC_PURSUERS)}, planner (privileged reference), planner:FILE.pt (the planner "
                 "continuing with that policy) or a policy file")
+# One torch thread unless asked: torch's default (a thread per core) spins its idle threads, which on a
+# shared or small machine costs several times the CPU of one thread for these small batches.
+THREADS = click.option("--threads", type=int, default=1, show_default=True,
+                       help="torch CPU threads (0: torch's default)")
 
 
 def _evader(ctx, param, value):
@@ -73,8 +77,7 @@ def _training_options(command):
     """--out, --fresh, --threads, --quiet and the KEY=VALUE overrides of a training command."""
     for option in reversed([
             click.option("--fresh", is_flag=True, help="do not resume from OUT/checkpoint.pt"),
-            click.option("--threads", type=int, default=1, show_default=True,
-                         help="torch CPU threads (0: torch's default)"),
+            THREADS,
             click.option("--quiet", is_flag=True, help="no progress bar"),
             click.argument("overrides", nargs=-1, metavar="[KEY=VALUE]...")]):
         command = option(command)
@@ -91,10 +94,12 @@ def cli() -> None:
 @click.option("--episodes", type=int, default=100, show_default=True, help="seeded trials")
 @click.option("--json", "json_path", help="write the figures as JSON here")
 @click.option("--plot", help="draw a few trials' trajectories to this PNG")
+@THREADS
 @_world_options
-def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed, starts, tracker_noise,
+def cmd_eval(pursuer, episodes, json_path, plot, threads, evader, pursuers, horizon, seed, starts, tracker_noise,
              contact) -> None:
     """Seeded trials: success rate (95 % Wilson CI) and time to capture."""
+    _torch_threads(threads, (pursuer,))
     config = _world_config(pursuers, horizon, _one_start(starts), tracker_noise, contact)
     result, trials = ev.evaluate(pursuer, evader, config, episodes=episodes, seed=seed)
     click.echo(result.summary())
@@ -114,11 +119,13 @@ def cmd_eval(pursuer, episodes, json_path, plot, evader, pursuers, horizon, seed
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of the trials")
 @click.option("--horizon", type=int, default=WorldConfig.horizon, show_default=True, help="control steps per trial")
 @click.option("--json", "json_path", help="also write every cell's figures to this JSON file")
+@THREADS
 @_degradation_options
-def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path, starts, tracker_noise,
+def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path, threads, starts, tracker_noise,
               contact) -> None:
     """Every pursuer against every evader as the markdown table of docs/results.md (95 % Wilson CI), at each
     start layout."""
+    _torch_threads(threads, pursuer_specs)
     click.echo(f"{episodes} seeded trials per cell (seed {seed}), horizon {horizon} steps × {WorldConfig.dt} s")
     click.echo("| pursuer | N | start | evader | success | 95 % CI | mean steps (s) to capture |\n"
                "|---|---|---|---|---|---|---|")
@@ -142,9 +149,11 @@ def cmd_table(pursuer_specs, evaders, teams, episodes, seed, horizon, json_path,
 @click.option("--pursuer", default=str(SHIPPED_PURSUER) if SHIPPED_PURSUER.is_file() else "intercept",
               help="pursuer policy (default: the best available, the shipped models/policies/pursuer.onnx)")
 @click.option("--out", default="demo.png", show_default=True, help="trajectory PNG")
+@THREADS
 @_world_options
-def cmd_demo(pursuer, out, evader, pursuers, horizon, seed, starts, tracker_noise, contact) -> None:
+def cmd_demo(pursuer, out, threads, evader, pursuers, horizon, seed, starts, tracker_noise, contact) -> None:
     """One simulated pursuit with the best pursuer available: prints the outcome, writes a PNG."""
+    _torch_threads(threads, (pursuer,))
     config = _world_config(pursuers, horizon, _one_start(starts), tracker_noise, contact)
     result, trials = ev.evaluate(pursuer, evader, config, episodes=1, seed=seed)
     outcome = (f"captured after {result.mean_seconds_to_capture:.1f} s" if result.successes
@@ -155,19 +164,27 @@ def cmd_demo(pursuer, out, evader, pursuers, horizon, seed, starts, tracker_nois
     click.echo(f"trajectory written to {out}")
 
 
+def _torch_threads(threads: int, pursuers: tuple[str, ...] = ()) -> None:
+    """torch on `threads` CPU threads (0: torch's default) — for every command if torch is its engine, else
+    only when one of `pursuers` is a torch policy (.pt): ONNX graphs and heuristics run without torch."""
+    if threads and (not pursuers or any(p.endswith(".pt") for p in pursuers)):
+        try:
+            import torch
+        except ImportError:  # a .pt pursuer then fails with its own message (models/evaluate.py)
+            return
+        torch.set_num_threads(threads)
+
+
 def _training_module(name: str, threads: int = 0):
-    """models/<name>.py, with torch on `threads` CPU threads (0: torch's default); ValueError without the
+    """models/<name>.py, with torch on `threads` CPU threads (_torch_threads); ValueError without the
     train extra (torch, onnx)."""
     import importlib
 
     try:
-        import torch
-
         module = importlib.import_module(f"{__package__}.{name}")
     except ImportError as err:
         raise ValueError(f"{name} needs torch and onnx (pip install 'sharkswarm[train]'): {err}")
-    if threads:
-        torch.set_num_threads(threads)
+    _torch_threads(threads)
     return module
 
 
@@ -189,7 +206,7 @@ def cmd_train(preset, config_file, out, fresh, threads, quiet, overrides) -> Non
 
 @cli.command("population")
 @click.option("--out", required=True, help="run folder: config.json, rounds.csv, round_K/ (response, pursuer, figures)")
-@click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (0: torch's default)")
+@THREADS
 @click.option("--quiet", is_flag=True, help="no progress bars")
 @click.argument("overrides", nargs=-1, metavar="[KEY=VALUE]...")
 def cmd_population(out, threads, quiet, overrides) -> None:
@@ -212,7 +229,7 @@ def cmd_population(out, threads, quiet, overrides) -> None:
               help="one fresh best response per seed, several after one flag")
 @click.option("--steps", type=int, default=20_000, show_default=True, help="DDPG lockstep steps of each")
 @click.option("--episodes", type=int, default=500, show_default=True, help="trials against each")
-@click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (0: torch's default)")
+@THREADS
 @click.option("--quiet", is_flag=True, help="no progress bars")
 def cmd_exploitability(pursuer, out, seeds, steps, episodes, threads, quiet) -> None:
     """How often the pursuer catches fresh DDPG evaders trained against it (needs the train extra)."""
@@ -229,11 +246,12 @@ def cmd_exploitability(pursuer, out, seeds, steps, episodes, threads, quiet) -> 
 @click.option("--eval-episodes", type=int, default=100, show_default=True,
               help="trials per evader measured on the exported graph for the model card (0: none)")
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of the model card's trials")
-def cmd_export(checkpoint, out, pursuer_index, eval_episodes, seed) -> None:
+@THREADS
+def cmd_export(checkpoint, out, pursuer_index, eval_episodes, seed, threads) -> None:
     """Export CHECKPOINT (a policy file or training checkpoint, .pt) as a recurrent ONNX step graph with
     its model card (needs the train extra)."""
-    card = _training_module("export").export_policy(checkpoint, out, pursuer_index=pursuer_index,
-                                                    eval_episodes=eval_episodes, seed=seed)
+    card = _training_module("export", threads).export_policy(checkpoint, out, pursuer_index=pursuer_index,
+                                                             eval_episodes=eval_episodes, seed=seed)
     click.echo(f"exported {card.variant} {card.role} policy to {out} (team sizes {card.team_sizes}, "
                f"dt {card.dt} s, history L = {card.history_length})")
     for evader, figures in card.evaluation.items():

@@ -117,3 +117,22 @@ def test_contact_counts_are_per_episode_and_seeded():
     assert a == b and trials.contacts.shape == (10,)
     assert a.mean_contacts == pytest.approx(trials.contacts.mean())
     assert a.episodes_with_contact == int((trials.contacts > 0).sum())
+
+
+def test_torch_runs_on_the_threads_asked_only_for_a_torch_pursuer(tmp_path, monkeypatch):
+    torch = pytest.importorskip("torch")
+    from sharkswarm.models.policy import PolicyConfig, TeamPolicy, save_policy
+
+    path = tmp_path / "p.pt"
+    save_policy(TeamPolicy(PolicyConfig(window=4), True, 2), path)
+    calls = []
+    monkeypatch.setattr(torch, "set_num_threads", calls.append)
+    assert main(["eval", "--pursuer", "intercept", "--episodes", "2", "--horizon", "4"]) == 0
+    assert calls == []  # a heuristic: torch is not the engine
+    assert main(["eval", "--pursuer", str(path), "--episodes", "2", "--horizon", "4"]) == 0
+    assert calls == [1]  # one thread by default
+    assert main(["table", "--pursuer", "intercept", str(path), "--evader", "random", "--episodes", "2",
+                 "--horizon", "4", "--threads", "2"]) == 0
+    assert calls == [1, 2]
+    assert main(["eval", "--pursuer", str(path), "--episodes", "2", "--horizon", "4", "--threads", "0"]) == 0
+    assert calls == [1, 2]  # 0: torch's default, left alone
