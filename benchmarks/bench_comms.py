@@ -33,8 +33,8 @@ import zenoh
 from sharkswarm.comms import frame as rf
 from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus, BusConfig, Keys
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.comms.signing import Keyring
 from sharkswarm.sim.world import WorldConfig

@@ -46,7 +46,7 @@ from sharkswarm.sim.motion import (EVADER_PROFILE, PURSUER_PROFILE, ProfileArray
                                    integrate_substep, lag_decay, wrap_angle)
 from sharkswarm.vision.frames import VideoSource, to_gray
 from sharkswarm.vision.markers import MarkerConfig
-from sharkswarm.vision.mock_camera import CameraRig, MockCamera, RobotPose, TailBeat
+from sharkswarm.hil.camera import CameraRig, MockCamera, RobotPose, TailBeat
 from sharkswarm.vision.tracker import COASTING, TRACKING, Tracker, TrackerConfig
 
 HALF = 2.0

@@ -6,8 +6,8 @@
 - frame: the RF frame codec of docs/rf-protocol.md (`encode`, `decode`, `StreamDecoder`)
 - signing: RF keys, timestamps and the receiver's checks, freshness included (`Keyring`, `FrameGuard`)
 - serial_link: the host's radio port on pyserial (`SerialLink`)
-- mock_firmware, mock_radio, clock: the simulated robots behind a pty (`SimulatedPool`, `MockRadio`)
 - vectors: the shared RF test vectors (comms/firmware/rf_vectors.json)
 
-Imports: sim (the mock firmware's pool) and the core; never runtime (tests/test_architecture.py).
+Imports: the core only (the mock radio and firmware are sharkswarm.hil's); never hil or runtime
+(tests/test_architecture.py).
 """

@@ -1,7 +1,7 @@
 """The run loop: episodes on a pool — the simulated one (`--mock`) or the real one (`--config`) — and the run folder.
 
 A pool (the `Pool` interface below) is a camera source and a radio port: `MockPool`
-(runtime/mock.py: the simulated camera and the mock firmware's pty, over the simulated
+(hil/pool.py: the simulated camera and the mock firmware's pty, over the simulated
 world) or `LivePool` (runtime/live.py: a camera, stream or video and the serial device).
 `Run` drives either the same way. Per camera frame: the tracker node publishes the frame's
 Tracks; on a simulated pool, at a control tick the loop waits until every live agent's
@@ -77,9 +77,17 @@ class Pool(Protocol):
 def open_pool(config: RuntimeConfig, team: Team, without_radio: bool = False) -> Pool:
     """The mock pool for the mock camera, else the configured camera and serial radio."""
     if config.is_mock:
-        from .mock import MockPool
+        from sharkswarm.hil.pool import MockPool
 
-        return MockPool(config, team)
+        from .tracking import marker_config, mock_rig
+
+        if list(team.ids) != list(range(len(team.ids))):
+            raise ValueError(f"the mock pool needs robot ids 0…{len(team.ids) - 1} in world order "
+                             f"(pursuers first, the evader last), got {list(team.ids)}")
+        cam = config.camera
+        return MockPool(team.world, mock_rig(config), marker_config(config), cam.fps, seed=config.run.seed,
+                        noise_std=cam.noise_std, blur_sigma_px=cam.blur_sigma_px,
+                        failsafe_timeout=config.radio.failsafe_timeout, repeat_period=config.radio.repeat_period)
     from .live import LivePool
 
     return LivePool(config, without_radio)

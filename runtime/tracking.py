@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
-from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
-from sharkswarm.comms import schemas
 from sharkswarm import vision
-from sharkswarm.vision import LOST, TRACKING, CameraRig, Frame, MarkerConfig, TrackerConfig
+from sharkswarm.calibration import Calibration
+from sharkswarm.comms import schemas
+from sharkswarm.hil.camera import CameraRig, true_calibration
+from sharkswarm.vision import LOST, TRACKING, Frame, MarkerConfig, TrackerConfig
 
 from .config import RuntimeConfig
 
@@ -27,15 +26,10 @@ def mock_rig(config: RuntimeConfig) -> CameraRig:
     return CameraRig(image_size=(config.camera.width, config.camera.height), half_size=config.pool.half_size)
 
 
-def mock_calibration(rig: CameraRig) -> Calibration:
-    """The mock camera's true calibration (its pinhole model, no estimation error)."""
-    return Calibration(rig.image_size, Intrinsics(rig.K, rig.distortion), PoolMapping(np.linalg.inv(rig.homography())))
-
-
 def load_calibration(config: RuntimeConfig) -> Calibration:
     if config.camera.calibration:
         return Calibration.load(config.path(config.camera.calibration))
-    return mock_calibration(mock_rig(config))
+    return true_calibration(mock_rig(config))
 
 
 class Tracker:

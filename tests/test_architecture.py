@@ -1,7 +1,7 @@
 """The packages' import direction: a lower layer never imports a higher one (docs/conventions.md, "Layers").
 
-Every module's imports are read with `ast` (function-level imports too); type-only imports under
-`if TYPE_CHECKING:` never run and do not count (vision names calibration's Calibration in its type hints).
+Every module's imports are read with `ast`: function-level and type-only (`if TYPE_CHECKING:`) imports count
+too, so a dependency cannot hide in a type hint (vision names what it needs of a calibration as a protocol).
 """
 
 import ast
@@ -11,7 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # Lowest first. `sharkswarm` is the core (fields, version, cli) that every package builds on; `experiments`
 # (the paper's comparisons) sits on top: nothing imports it (shark-policy finds its command by entry point).
-LAYERS = ["sharkswarm", "sim", "models", "vision", "calibration", "comms", "runtime", "experiments"]
+LAYERS = ["sharkswarm", "sim", "models", "vision", "calibration", "comms", "hil", "runtime", "experiments"]
 
 
 def _folders() -> dict[str, Path]:
@@ -19,24 +19,13 @@ def _folders() -> dict[str, Path]:
     return {name.rpartition(".")[2]: ROOT / folder for name, folder in dirs.items()}
 
 
-def _type_checking_nodes(tree: ast.AST) -> set[int]:
-    """ids of the nodes inside `if TYPE_CHECKING:` blocks."""
-    inside = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
-            inside.update(id(n) for stmt in node.body for n in ast.walk(stmt))
-    return inside
-
-
-def imported_packages(path: Path, package: str) -> set[str]:
-    """The sharkswarm packages a module of `package` imports (absolute or relative)."""
-    tree = ast.parse(path.read_text(), str(path))
-    skip = _type_checking_nodes(tree)
+def imported_packages(path: Path, package: str, source: str | None = None) -> set[str]:
+    """The sharkswarm packages a module of `package` imports (absolute or relative); `source`: its text if not
+    the file's."""
+    tree = ast.parse(path.read_text() if source is None else source, str(path))
     depth = len(path.relative_to(_folders()[package]).parts)  # 1: a module at the package's top level
     found = set()
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             names = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
@@ -71,6 +60,8 @@ def test_no_package_imports_a_higher_layer():
 def test_the_check_sees_relative_absolute_and_type_only_imports():
     module = ROOT / "calibration" / "pool.py"
     assert "vision" in imported_packages(module, "calibration")
-    assert imported_packages(ROOT / "vision" / "tracker.py", "vision") <= {"sharkswarm"}  # its TYPE_CHECKING import
+    type_only = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from sharkswarm.calibration import Calibration\n"
+    assert imported_packages(ROOT / "vision" / "tracker.py", "vision", type_only) == {"calibration"}
     assert "sim" in imported_packages(ROOT / "models" / "cli.py", "models")  # from ..sim.evaders import …
     assert "comms" in imported_packages(ROOT / "runtime" / "session.py", "runtime")
+    assert "sim" in imported_packages(ROOT / "hil" / "firmware.py", "hil")

@@ -79,7 +79,7 @@ def test_wheel_ships_the_firmware_codec_and_policies(wheel_names):
     names = list(wheel_names)
     assert "sharkswarm/comms/firmware/rf_frame.c" in names
     assert "sharkswarm/comms/firmware/rf_vectors.json" in names
-    assert not any(n.startswith(("models/", "runtime/", "sim/", "benchmarks/", "tools/")) for n in names)
+    assert not any(n.startswith(("models/", "runtime/", "sim/", "hil/", "benchmarks/", "tools/")) for n in names)
     shipped = sorted((ROOT / "models" / "policies").glob("*.onnx"))
     for graph in shipped:
         assert f"sharkswarm/models/policies/{graph.name}" in names

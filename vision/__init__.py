@@ -1,13 +1,13 @@
-"""sharkswarm.vision: camera frame sources, the mock overhead camera, marker detection and the pose tracker.
+"""sharkswarm.vision: camera frame sources, marker detection and the pose tracker.
 
-Imports: sim and the core (calibration only for type hints: calibration builds on vision).
+Imports: the core only. Calibration builds on vision; vision names what it needs of a calibration as
+the `PoolProjection` protocol and never imports it (tests/test_architecture.py).
 """
 
 from .frames import Frame, FrameSource, FrameSourceError, ImageFolderSource, VideoSource, open_source
 from .markers import MarkerConfig, MarkerDetector, MarkerSighting
-from .mock_camera import CameraRig, MockCamera, RobotPose, world_poses
-from .tracker import COASTING, LOST, TRACKING, Track, Tracker, TrackerConfig
+from .tracker import COASTING, LOST, TRACKING, PoolProjection, Track, Tracker, TrackerConfig
 
 __all__ = ["Frame", "FrameSource", "FrameSourceError", "ImageFolderSource", "VideoSource", "open_source",
-           "MarkerConfig", "MarkerDetector", "MarkerSighting", "CameraRig", "MockCamera", "RobotPose",
-           "world_poses", "COASTING", "LOST", "TRACKING", "Track", "Tracker", "TrackerConfig"]
+           "MarkerConfig", "MarkerDetector", "MarkerSighting", "COASTING", "LOST", "TRACKING", "PoolProjection", "Track",
+           "Tracker", "TrackerConfig"]

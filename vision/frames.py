@@ -3,7 +3,7 @@
 A frame source has `read() -> Frame | None` (None at the end of a stream), `image_size`
 (width, height) in px, and `close()`; it is also an iterator of frames and a context
 manager. Sources: a live camera or stream (cv2.VideoCapture index or URL), a recorded
-video file, a folder of images, and the mock camera (vision/mock_camera.py).
+video file, a folder of images, and the mock camera (hil/camera.py, sharkswarm.hil).
 Timestamps are capture times in seconds from the start of the stream.
 """
 

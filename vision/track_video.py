@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from itertools import chain, islice
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -12,15 +12,12 @@ import numpy as np
 from .frames import Frame, FrameSource, FrameSourceError
 from .markers import MarkerConfig
 from .track_log import TrackCsvWriter
-from .tracker import TRACKING, Track, Tracker, TrackerConfig
-
-if TYPE_CHECKING:  # calibration builds on vision's frames and detectors; vision needs only its interface
-    from sharkswarm.calibration import Calibration
+from .tracker import TRACKING, PoolProjection, Track, Tracker, TrackerConfig
 
 STATUS_COLOURS = {"tracking": (0, 200, 0), "coasting": (0, 200, 255), "lost": (0, 0, 255)}  # BGR
 
 
-def annotate(image: np.ndarray, tracks: list[Track], calibration: Calibration) -> np.ndarray:
+def annotate(image: np.ndarray, tracks: list[Track], calibration: PoolProjection) -> np.ndarray:
     """A BGR copy of `image` with each non-lost track's position, heading arrow, id and status."""
     out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
     for t in tracks:
@@ -36,7 +33,7 @@ def annotate(image: np.ndarray, tracks: list[Track], calibration: Calibration) -
     return out
 
 
-def track_video(source: FrameSource, calibration: Calibration, tracks_out: str | Path,
+def track_video(source: FrameSource, calibration: PoolProjection, tracks_out: str | Path,
                 annotated_out: str | Path | None = None, config: TrackerConfig | None = None,
                 markers: MarkerConfig | None = None,
                 check: tuple[int, Callable[[list[Frame]], object]] | None = None) -> Tracker:

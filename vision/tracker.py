@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -37,8 +37,23 @@ from filterpy.kalman import KalmanFilter
 from .frames import Frame, to_gray
 from .markers import CORNER_REFINEMENT, MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
 
-if TYPE_CHECKING:  # calibration builds on vision's frames and detectors; vision needs only its interface
-    from sharkswarm.calibration import Calibration
+
+
+class PoolProjection(Protocol):
+    """What vision needs of a camera calibration (sharkswarm.calibration's `Calibration` is one, built on
+    vision's frames and detectors): the image ↔ pool mapping of one camera."""
+
+    def require_pool_mapping(self) -> object:
+        """Raise unless the image → pool mapping is known."""
+
+    def check_image_size(self, size: tuple[int, int]) -> None:
+        """Raise unless frames of `size` (width, height) px are this camera's."""
+
+    def image_to_pool(self, points: np.ndarray) -> np.ndarray:
+        """Image points (K, 2) px → pool points (K, 2) m."""
+
+    def pool_to_image(self, points: np.ndarray) -> np.ndarray:
+        """Pool points (K, 2) m → image points (K, 2) px."""
 
 TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 
@@ -155,7 +170,7 @@ class TrackerStats:
 class Tracker:
     """Tracker(calibration, config).update(frame) -> list[Track], one call per frame in time order."""
 
-    def __init__(self, calibration: Calibration, config: TrackerConfig | None = None,
+    def __init__(self, calibration: PoolProjection, config: TrackerConfig | None = None,
                  markers: MarkerConfig | None = None):
         calibration.require_pool_mapping()  # a tracker without the image → pool mapping cannot place robots
         self.calibration = calibration

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from sharkswarm.calibration import Calibration, CalibrationError, Intrinsics, PoolMapping
-from sharkswarm.vision.mock_camera import CameraRig
+from sharkswarm.hil.camera import CameraRig
 
 RIG = CameraRig(tilt_deg=6.0, dist_coeffs=(-0.1, 0.02, 0.001, -0.001, 0.0))
 

@@ -5,7 +5,7 @@ import pytest
 from sharkswarm.calibration import CalibrationError
 from sharkswarm.calibration.intrinsics import CharucoBoardSpec, calibrate_intrinsics
 from sharkswarm.vision.frames import Frame
-from sharkswarm.vision.mock_camera import CameraRig
+from sharkswarm.hil.camera import CameraRig
 
 RIG = CameraRig(image_size=(800, 600), camera_matrix=np.array([[700.0, 0, 405], [0, 700.0, 296], [0, 0, 1]]),
                 dist_coeffs=(-0.15, 0.05, 0.0, 0.0, 0.0))

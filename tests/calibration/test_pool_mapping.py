@@ -5,7 +5,7 @@ from sharkswarm.calibration import CalibrationError, Intrinsics
 from sharkswarm.calibration.pool import calibrate_pool, check_calibration
 from sharkswarm.vision.frames import Frame
 from sharkswarm.vision.markers import MarkerConfig
-from sharkswarm.vision.mock_camera import CameraRig, MockCamera, RobotPose
+from sharkswarm.hil.camera import CameraRig, MockCamera, RobotPose
 
 RIG = CameraRig(tilt_deg=6.0, roll_deg=2.0, dist_coeffs=(-0.08, 0.01, 0.0, 0.0, 0.0))
 INTRINSICS = Intrinsics(RIG.K, RIG.distortion)

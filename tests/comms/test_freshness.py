@@ -10,8 +10,8 @@ import threading
 import pytest
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.comms.signing import ECHO_WINDOW, TICKS_PER_S
 

@@ -6,8 +6,8 @@ import logging
 import pytest
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.comms.signing import FileStore, FrameGuard, Keyring, KeyFileError, TimestampSource, parse_key_file
 from sharkswarm.comms.vectors import sealed

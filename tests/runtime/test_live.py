@@ -6,16 +6,17 @@ import time
 import pytest
 import tomli_w
 
-from sharkswarm.comms.mock_firmware import SimulatedPool
+from sharkswarm.hil.firmware import SimulatedPool
 from sharkswarm.comms.signing import Keyring
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
 from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import BUS_FILE, read_frame_index, read_messages
 from sharkswarm.runtime.replay import replay
 from sharkswarm.runtime.team import Team
-from sharkswarm.runtime.tracking import mock_calibration, mock_rig
+from sharkswarm.hil.camera import true_calibration
+from sharkswarm.runtime.tracking import mock_rig
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def recorded(tmp_path_factory, policy_path):
     mock = mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0})
     with Run(mock, folder / "recorded", print_fn=lambda s: None) as run:
         run.run(1)
-    mock_calibration(mock_rig(mock)).save(folder / "pool.json")
+    true_calibration(mock_rig(mock)).save(folder / "pool.json")
     Keyring.generate([0, 1, 2]).save(folder / "rf-keys")  # radio.keys (the live test's firmware replaces them)
     return folder
 
@@ -79,7 +80,7 @@ def test_a_live_run_refuses_a_calibration_from_another_camera(recorded, policy_p
     import dataclasses
 
     rig = mock_rig(mock_config(2))
-    mock_calibration(dataclasses.replace(rig, tilt_deg=rig.tilt_deg + 9.0)).save(recorded / "tilted.json")
+    true_calibration(dataclasses.replace(rig, tilt_deg=rig.tilt_deg + 9.0)).save(recorded / "tilted.json")
     config = _live_config(recorded, policy_path, "absent", camera={"source": "recorded/camera.mkv",
                                                                    "calibration": "tilted.json"})
     out = recorded / "wrong-calibration"

@@ -5,7 +5,8 @@ import numpy as np
 from sharkswarm.comms import schemas
 from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.plots import ALERT_COLOURS, HOLD_S, _annotate, alert_level
-from sharkswarm.runtime.tracking import mock_calibration, mock_rig
+from sharkswarm.hil.camera import true_calibration
+from sharkswarm.runtime.tracking import mock_rig
 
 
 def _pixels(image, colour) -> int:
@@ -23,7 +24,7 @@ def _frame(calibration, stamp, d0, d1, held):
 
 def test_each_pursuer_gets_its_circle_red_within_rc_yellow_within_half_a_metre_held():
     assert [alert_level(d, 0.3) for d in (0.2, 0.3, 0.4, 0.5, 0.6)] == [2, 2, 1, 1, 0]
-    calibration = mock_calibration(mock_rig(mock_config(2)))
+    calibration = true_calibration(mock_rig(mock_config(2)))
     held = {}
     image = _frame(calibration, 1.0, 0.25, 0.45, held)  # pursuer 0 captures, pursuer 1 is close
     assert _pixels(image, ALERT_COLOURS[2]) > 50 and _pixels(image, ALERT_COLOURS[1]) > 50

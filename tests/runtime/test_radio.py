@@ -11,8 +11,8 @@ import pytest
 from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus, BusConfig
 from sharkswarm.comms.bus_security import write_security
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.runtime.config import mock_config

@@ -14,13 +14,14 @@ import pytest
 import tomli_w
 
 from sharkswarm.comms.frame import Failsafe
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.session import free_endpoint
 from sharkswarm.runtime.team import Team
-from sharkswarm.runtime.tracking import mock_calibration, mock_rig
+from sharkswarm.hil.camera import true_calibration
+from sharkswarm.runtime.tracking import mock_rig
 
 DOCS = Path(__file__).parents[2] / "docs" / "runtime.md"
 
@@ -82,7 +83,7 @@ def test_split_deployment_on_loopback_runs_an_episode_to_capture(tmp_path, polic
         result = run.run(1)[0]
     if not result.captured:
         pytest.skip(f"the recorded episode ended without a tracked capture ({result.line()})")
-    mock_calibration(mock_rig(mock)).save(tmp_path / "pool.json")
+    true_calibration(mock_rig(mock)).save(tmp_path / "pool.json")
     firmware = SimulatedPool(Team.from_config(mock, run.dt).world, failsafe_timeout=3.0)
     firmware.keys.save(tmp_path / "rf-keys")  # radio.keys (default "rf-keys"): the robots' keys, next to the config
     radio = MockRadio(firmware)

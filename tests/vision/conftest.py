@@ -5,7 +5,7 @@ import pytest
 
 from sharkswarm.calibration import Intrinsics
 from sharkswarm.calibration.pool import calibrate_pool
-from sharkswarm.vision.mock_camera import CameraRig, MockCamera, RobotPose
+from sharkswarm.hil.camera import CameraRig, MockCamera, RobotPose
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,7 @@ import pytest
 
 from sharkswarm.vision.frames import to_gray
 from sharkswarm.vision.markers import MarkerConfig, MarkerDetector, marker_pose, square_corners
-from sharkswarm.vision.mock_camera import MockCamera, RobotPose
+from sharkswarm.hil.camera import MockCamera, RobotPose
 
 
 def test_square_corners_follow_opencv_order_and_pose_round_trips():

@@ -6,7 +6,7 @@ import cv2
 import pytest
 
 from sharkswarm.runtime.cli import main
-from sharkswarm.vision.mock_camera import MockCamera
+from sharkswarm.hil.camera import MockCamera
 from sharkswarm.vision.track_log import CSV_COLUMNS
 
 
@@ -80,7 +80,7 @@ def test_a_truncated_video_fails_naming_it_and_keeps_the_rows_before(pool_video,
 def test_a_calibration_from_another_camera_is_refused(pool_video, tmp_path, capsys):
     from sharkswarm.calibration import Intrinsics
     from sharkswarm.calibration.pool import calibrate_pool
-    from sharkswarm.vision.mock_camera import CameraRig
+    from sharkswarm.hil.camera import CameraRig
     other_rig = CameraRig(tilt_deg=9.0)  # same 1920x1080 image size as the video's rig
     other = calibrate_pool([MockCamera(lambda t: [], other_rig).read()],
                            intrinsics=Intrinsics(other_rig.K, other_rig.distortion))

@@ -4,7 +4,7 @@ import pytest
 from sharkswarm.calibration import Calibration, CalibrationError
 from sharkswarm.vision.frames import Frame
 from sharkswarm.vision.markers import MarkerConfig, MarkerSighting, square_corners
-from sharkswarm.vision.mock_camera import MockCamera, RobotPose
+from sharkswarm.hil.camera import MockCamera, RobotPose
 from sharkswarm.vision.tracker import COASTING, LOST, TRACKING, Tracker, TrackerConfig
 
 BLANK = np.zeros((1080, 1920), np.uint8)

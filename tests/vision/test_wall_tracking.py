@@ -1,6 +1,6 @@
 """Robots pressed against the pool walls, at the runtime's mock-camera settings.
 
-The runtime (runtime/tracking.py, runtime/mock.py) renders the pool with
+The runtime (runtime/tracking.py, hil/pool.py) renders the pool with
 MockCamera(CameraRig((960, 540), half_size=2), fps=20, blur 0.5 px) and tracks it with
 the rig's true calibration and TrackerConfig(); sim robots' centres may reach the wall
 and slide along it. Each scenario drives one robot at 0.3 m/s (the evader's top speed)
@@ -14,7 +14,7 @@ import pytest
 from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
 from sharkswarm.vision.frames import Frame
 from sharkswarm.vision.markers import MarkerSighting, square_corners
-from sharkswarm.vision.mock_camera import CameraRig, MockCamera, RobotPose
+from sharkswarm.hil.camera import CameraRig, MockCamera, RobotPose
 from sharkswarm.vision.tracker import LOST, TRACKING, Tracker, TrackerConfig
 
 HALF = 2.0

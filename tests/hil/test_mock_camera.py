@@ -1,10 +1,15 @@
 import numpy as np
 import pytest
 
+from sharkswarm.hil.camera import CameraRig, MockCamera, RobotPose
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 from sharkswarm.vision.frames import to_gray
 from sharkswarm.vision.markers import MarkerDetector, square_corners
-from sharkswarm.vision.mock_camera import CameraRig, MockCamera, RobotPose
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return CameraRig(tilt_deg=6.0)
 
 
 def test_frames_carry_index_timestamp_and_size(rig):
@@ -50,7 +55,7 @@ def test_noise_is_seeded():
 
 
 def test_tail_beat_swings_the_heads_and_last_poses_hold_the_truth():
-    from sharkswarm.vision.mock_camera import TailBeat
+    from sharkswarm.hil.camera import TailBeat
     beat = TailBeat(20.0, 2.0)
     cam = MockCamera(lambda t: [RobotPose(0, 0.0, 0.0, 0.5), RobotPose(1, 1.0, 0.5, -0.5)], CameraRig(),
                      tail_beat=beat, color=False)

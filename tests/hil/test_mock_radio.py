@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import FaultModel, MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 
 STEP = 0.05  # s per pool step

@@ -1,7 +1,7 @@
 """The mock pool: the simulated world behind a mock radio (pty + simulated firmware) and a mock camera.
 
-A `Pool` of the run loop (runtime/episodes.py), as the real pool (runtime/live.py) is: its
-camera source renders the simulated world, its radio port is the pty whose far end is every
+A pool of the run loop (runtime/episodes.py `Pool`), as the real pool (runtime/live.py) is:
+its camera source renders the simulated world, its radio port is the pty whose far end is every
 robot's simulated firmware. Time is simulated: `step()` advances the world one camera frame
 period through SimulatedPool.step on its ManualClock (servicing the radio first), and the
 camera renders the world at that time. Nothing else of the runtime is mocked.
@@ -9,33 +9,29 @@ camera renders the world at that time. Nothing else of the runtime is mocked.
 
 from __future__ import annotations
 
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import FaultModel, MockRadio
 from sharkswarm.comms.serial_link import SerialLink
-from sharkswarm.vision import Frame, MockCamera
+from sharkswarm.sim.world import WorldConfig
+from sharkswarm.vision import Frame, MarkerConfig
 
-from .config import RuntimeConfig
-from .team import Team
-from .tracking import marker_config, mock_rig
+from .camera import CameraRig, MockCamera
+from .firmware import SimulatedPool
+from .radio import FaultModel, MockRadio
 
 
 class MockPool:
-    """SimulatedPool + MockRadio + MockCamera for a team; robots are simulated by robot id order."""
+    """SimulatedPool + MockRadio + MockCamera for a team; robots are simulated by robot id order
+    (ids 0…R−1: pursuers first, the evader last)."""
 
     simulated = True
 
-    def __init__(self, config: RuntimeConfig, team: Team, faults: FaultModel = FaultModel()):
-        if list(team.ids) != list(range(len(team.ids))):
-            raise ValueError(f"the mock pool needs robot ids 0…{len(team.ids) - 1} in world order "
-                             f"(pursuers first, the evader last), got {list(team.ids)}")
-        self.config = config
-        self.fps = config.camera.fps
-        self.frame_period = 1.0 / config.camera.fps
-        self.pool = SimulatedPool(team.world, seed=config.run.seed, failsafe_timeout=config.radio.failsafe_timeout)
-        self.radio = MockRadio(self.pool, faults, seed=config.run.seed)
-        self.camera = MockCamera(self.pool.world, mock_rig(config), marker_config(config), fps=config.camera.fps,
-                                 noise_std=config.camera.noise_std, blur_sigma_px=config.camera.blur_sigma_px,
-                                 color=False, seed=config.run.seed, clock=lambda: self.time)
+    def __init__(self, world: WorldConfig, rig: CameraRig, markers: MarkerConfig, fps: float, seed: int = 0,
+                 noise_std: float = 0.0, blur_sigma_px: float = 0.5, failsafe_timeout: float = 1.0,
+                 repeat_period: float = 0.1, faults: FaultModel = FaultModel()):
+        self.fps, self.frame_period, self.repeat_period = fps, 1.0 / fps, repeat_period
+        self.pool = SimulatedPool(world, seed=seed, failsafe_timeout=failsafe_timeout)
+        self.radio = MockRadio(self.pool, faults, seed=seed)
+        self.camera = MockCamera(self.pool.world, rig, markers, fps=fps, noise_std=noise_std,
+                                 blur_sigma_px=blur_sigma_px, color=False, seed=seed, clock=lambda: self.time)
         self.frames = 0
         self._shown = False  # a frame of the current period has been read
 
@@ -58,7 +54,7 @@ class MockPool:
     def open_link(self) -> SerialLink:
         """The host's serial link on the mock radio's pty, with the simulated robots' RF keys; its timestamps
         run on the simulated clock the robots run on."""
-        return SerialLink(self.radio.port, self.pool.keys, repeat_period=self.config.radio.repeat_period,
+        return SerialLink(self.radio.port, self.pool.keys, repeat_period=self.repeat_period,
                           wall=self.pool.host_wall).start()
 
     def reset(self, seed: int) -> None:

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from .mock_firmware import SimulatedPool
+from .firmware import SimulatedPool
 
 MAX_PENDING = 4096  # bytes buffered from the host without a delimiter before they are dropped
 

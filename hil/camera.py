@@ -20,8 +20,9 @@ from typing import Callable, Iterable, NamedTuple
 import cv2
 import numpy as np
 
-from .frames import Frame, FrameSource
-from .markers import MarkerConfig, square_corners
+from sharkswarm.calibration import Calibration, Intrinsics, PoolMapping
+from sharkswarm.vision.frames import Frame, FrameSource
+from sharkswarm.vision.markers import MarkerConfig, square_corners
 
 SUPERSAMPLE = 4
 QUIET_ZONE_CELLS = 1  # white border around a marker, in marker cells
@@ -311,3 +312,8 @@ class MockCamera(FrameSource):
         frame = Frame(self._index, t, self.render(self.last_poses))
         self._index += 1
         return frame
+
+
+def true_calibration(rig: CameraRig) -> Calibration:
+    """The rig's exact calibration (its pinhole model, no estimation error): what the mock pool's tracker uses."""
+    return Calibration(rig.image_size, Intrinsics(rig.K, rig.distortion), PoolMapping(np.linalg.inv(rig.homography())))

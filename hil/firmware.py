@@ -20,10 +20,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..sim.world import PoolWorld, WorldConfig
-from . import frame as rf
+from sharkswarm.comms import frame as rf
+from sharkswarm.comms.signing import MAVLINK_EPOCH, FrameGuard, Keyring, TimestampSource, ticks
+from sharkswarm.sim.world import PoolWorld, WorldConfig
+
 from .clock import ManualClock, WallClock
-from .signing import MAVLINK_EPOCH, FrameGuard, Keyring, TimestampSource, ticks
 
 DEFAULT_FAILSAFE_TIMEOUT = 1.0  # s of host clock past the last accepted SET_CPG before the tail stops
 CHALLENGED = ("unsynced", "late")  # authentic, new, not fresh: answered, so that the host echoes the answer
