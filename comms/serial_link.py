@@ -77,6 +77,7 @@ class SerialLink:
         self._next_repeat = 0.0
         self._lock = threading.RLock()
         self._stop = threading.Event()
+        self._open = threading.Event()  # set while the port is open: wait_connected() waits on it
         self._thread: threading.Thread | None = None
 
     # ---- commands -------------------------------------------------------------------
@@ -203,10 +204,16 @@ class SerialLink:
             if self._port is not None:
                 self._port.close()
                 self._port = None
+                self._open.clear()
 
     @property
     def connected(self) -> bool:
         return self._port is not None
+
+    def wait_connected(self, timeout: float) -> bool:
+        """Block until the port is open (the background thread opens it) or `timeout` s have passed; whether
+        it is open."""
+        return self._open.wait(timeout)
 
     def __enter__(self) -> "SerialLink":
         return self
@@ -241,6 +248,7 @@ class SerialLink:
         self._down_logged = False
         self._backoff = self.backoff_initial
         self._port = port
+        self._open.set()
         port.write(b"\x00")  # end whatever partial frame the far end holds
         return True
 
@@ -251,6 +259,7 @@ class SerialLink:
         except Exception:  # noqa: BLE001 - the port is already broken
             pass
         self._port = None
+        self._open.clear()
         self._down_logged = True
         self._next_open = self.monotonic() + self._backoff
         self._backoff = min(2.0 * self._backoff, self.backoff_max)

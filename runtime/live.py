@@ -35,10 +35,7 @@ def open_radio(config: RuntimeConfig, without_radio: bool = False) -> SerialLink
     """The started serial link; RadioLinkError if its port does not open within radio.connect_timeout_s
     (unless `without_radio`)."""
     link = open_radio_link(config).start()
-    deadline = time.monotonic() + config.radio.connect_timeout_s
-    while not link.connected and time.monotonic() < deadline:
-        time.sleep(0.01)
-    if not link.connected and not without_radio:
+    if not link.wait_connected(config.radio.connect_timeout_s) and not without_radio:
         link.close()
         raise RadioLinkError(f"radio.port: cannot open {config.radio_url()} within "
                              f"{config.radio.connect_timeout_s:g} s; no robot would hear a command "

@@ -4,8 +4,8 @@ import logging
 import time
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.comms.mock_firmware import SimulatedPool
-from sharkswarm.comms.mock_radio import MockRadio
+from sharkswarm.hil.firmware import SimulatedPool
+from sharkswarm.hil.radio import MockRadio
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.comms.signing import Keyring
 
@@ -76,6 +76,16 @@ def test_unopenable_port_is_retried_not_raised(tmp_path):
         assert link.poll() == [] and not link.connected and link.unsent == 1
 
 
+def test_wait_connected_blocks_until_the_thread_opens_the_port(tmp_path):
+    with SerialLink("loop://", KEYS).start() as link:
+        assert link.wait_connected(5.0) and link.connected
+    assert not link.wait_connected(0.0)  # closed
+    with SerialLink(str(tmp_path / "no-such-port"), KEYS).start() as link:
+        started = time.monotonic()
+        assert not link.wait_connected(0.1)
+        assert time.monotonic() - started >= 0.1
+
+
 def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
     pool = SimulatedPool()
     radio = MockRadio(pool, link_path=tmp_path / "radio")
@@ -89,7 +99,7 @@ def test_link_reconnects_after_the_port_disappears(tmp_path, caplog):
                 link.poll()
                 if not link.connected:
                     break
-            assert not link.connected
+            assert not link.connected and not link.wait_connected(0.0)
             radio.plug()
             for _ in range(500):
                 link.poll()
