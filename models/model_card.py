@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 from dataclasses import MISSING, asdict, dataclass, field, fields
 
-CARD_KEY = "sharkswarm.model_card"
+from ..graphs import CARD_KEY  # noqa: F401 - the card's metadata key, where models/export.py writes it
 CARD_VERSION = 1
 # The observation in words, for someone building it without this code base (firmware, another
 # language). Keys of OBSERVATION_RULES and FIELD_DEFINITIONS go into the card as they are.

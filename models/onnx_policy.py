@@ -28,7 +28,8 @@ import numpy as np
 
 from ..sim.observation import (EVADER_SLICE, LAYOUT_FIELDS, SELF_SLICE, TEAMMATE_DIM, TEAMMATES_START, WORLD_V1,
                                check_layout)
-from .model_card import CARD_KEY, ModelCard
+from ..graphs import CARD_KEY, open_graph
+from .model_card import ModelCard
 
 SHIPPED_PURSUER = Path(__file__).parent / "policies" / "pursuer.onnx"  # the shipped policy, exported
 OBS_INPUTS = ("self_obs", "evader_obs", "teammates", "teammate_mask")
@@ -64,25 +65,12 @@ class OnnxPolicy:
     """An exported step graph and its model card."""
 
     def __init__(self, path: str | Path, threads: int = 1):
-        import onnxruntime as ort
-
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"policy graph {str(path)!r} does not exist")
-        blob = path.read_bytes()
-        self.path = path
-        self.model_id = hashlib.sha256(blob).hexdigest()[:16]
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(blob, options, providers=["CPUExecutionProvider"])
-        except Exception as err:  # onnxruntime raises its own exception types
-            raise ValueError(f"{str(path)!r} is not a loadable ONNX graph: {err}") from None
-        meta = self.session.get_modelmeta().custom_metadata_map
-        if CARD_KEY not in meta:
+        graph = open_graph(path, "policy graph", threads)
+        self.path, self.session = graph.path, graph.session
+        self.model_id = hashlib.sha256(graph.blob).hexdigest()[:16]
+        if graph.card is None:
             raise ValueError(f"{str(path)!r} has no sharkswarm model card (metadata key {CARD_KEY!r})")
-        self.card = ModelCard.from_json(meta[CARD_KEY])
+        self.card = ModelCard.from_json(graph.card)
         try:  # cards written before layouts were versioned describe world-v1
             self.layout = check_layout(self.card.observation.get("layout", WORLD_V1))
             check_observation_card(self.card.observation, self.layout)

@@ -25,11 +25,11 @@ for every evader it trains on, evaluates or selects by.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ..graphs import open_graph
 from .motion import ACTION_BOUND, wrap_angle
 from .observation import EVADER_LAYOUT, evader_observations
 from .rng import BatchRng
@@ -414,7 +414,6 @@ class FeintEvader:
         return steer(e_head, heading)
 
 
-CARD_KEY = "sharkswarm.model_card"  # models/model_card.py
 SHIPPED_EVADER = Path(__file__).resolve().parents[1] / "models" / "policies" / "evader_ddpg.onnx"
 
 
@@ -428,26 +427,16 @@ class LearnedEvader:
     name = "learned"
 
     def __init__(self, path: str | Path = SHIPPED_EVADER):
-        import onnxruntime as ort
-
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"learned evader graph {str(path)!r} does not exist")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = options.inter_op_num_threads = 1
+        graph = open_graph(path, "learned evader graph")
+        self.session, card = graph.session, graph.card_dict()
         try:
-            self.session = ort.InferenceSession(path.read_bytes(), options, providers=["CPUExecutionProvider"])
-        except Exception as err:  # onnxruntime raises its own exception types
-            raise ValueError(f"{str(path)!r} is not a loadable ONNX graph: {err}") from None
-        try:
-            card = json.loads(self.session.get_modelmeta().custom_metadata_map[CARD_KEY])
             role, layout = card["role"], card["observation"].get("layout")
-        except (KeyError, TypeError, ValueError, AttributeError):
+        except (KeyError, TypeError, AttributeError):
             raise ValueError(f"{str(path)!r} has no readable sharkswarm model card") from None
         if role != "evader" or layout != EVADER_LAYOUT:
             raise ValueError(f"{str(path)!r} is a {role} policy on observation {layout!r}, not an evader "
                              f"on {EVADER_LAYOUT!r}")
-        self.path, self.card = path, card
+        self.path, self.card = graph.path, card
 
     def reset(self, batch_size: int, seeds, config) -> None:
         pass
