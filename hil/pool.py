@@ -1,6 +1,6 @@
 """The mock pool: the simulated world behind a mock radio (pty + simulated firmware) and a mock camera.
 
-A pool of the run loop (runtime/episodes.py `Pool`), as the real pool (runtime/live.py) is:
+A pool of the run loop (runtime/run/episodes.py `Pool`), as the real pool (runtime/run/live.py) is:
 its camera source renders the simulated world, its radio port is the pty whose far end is every
 robot's simulated firmware. Time is simulated: `step()` advances the world one camera frame
 period through SimulatedPool.step on its ManualClock (servicing the radio first), and the
@@ -45,7 +45,9 @@ class MockPool:
         return self.pool.world
 
     @property
-    def captured_in_simulator(self) -> bool:
+    def ground_truth_captured(self) -> bool:
+        """The simulated world's own capture: the mock's ground truth, for scoring. The episode ends on the
+        supervisor's CAPTURE, as in the pool (the world stops its robots at its own capture: sim/world.py)."""
         return bool(self.pool.world.captured[0])
 
     def clock(self) -> float:

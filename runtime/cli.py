@@ -231,7 +231,7 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
         summary = run.close()
     if config.is_mock:
         print(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
-              f"({100 * summary['success_rate']:.0f} %); in the simulator: {summary['captured_in_simulator']}")
+              f"({100 * summary['success_rate']:.0f} %); ground truth (the simulator): {summary['ground_truth_captures']}")
     print("supervisor interventions: " + (", ".join(f"{k}: {v}" for k, v in
                                                      summary["supervisor"]["interventions"].items()) or "none"))
     if out is not None:

@@ -44,8 +44,8 @@ class ConfigError(ValueError):
 @dataclass(frozen=True)
 class PoolSection:
     name: str = "pool"  # bus pool name (key prefix chunk)
-    half_size: PositiveFloat = 2.0  # m: walls at |x| = |y| = half_size
-    capture_radius: PositiveFloat = 0.3  # m
+    half_size: PositiveFloat = WorldConfig.half_size  # m: walls at |x| = |y| = half_size
+    capture_radius: PositiveFloat = WorldConfig.capture_radius  # m, R_c (the supervisor's, via Team.world)
     horizon_s: PositiveFloat = 30.0  # s: an episode ends here without capture
     dt: PositiveFloat | None = None  # s: control period; None = the model card's
 

@@ -1,18 +1,22 @@
 """The run loop: episodes on a pool — the simulated one (`--mock`) or the real one (`--config`) — and the run folder.
 
-A pool (the `Pool` interface below) is a camera source and a radio port: `MockPool`
-(hil/pool.py: the simulated camera and the mock firmware's pty, over the simulated
+A pool (the `Pool` interface below) is a camera source and a radio port: the mock pool
+(hil/pool.py `MockPool`: the simulated camera and the mock firmware's pty, over the simulated
 world) or `LivePool` (runtime/live.py: a camera, stream or video and the serial device).
-`Run` drives either the same way. Per camera frame: the tracker node publishes the frame's
-Tracks; on a simulated pool, at a control tick the loop waits until every live agent's
-command for that tick has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`),
-so results do not depend on thread scheduling, then the simulated world advances one frame
-period (the firmware applies what arrived over RF), and at an episode's end it waits until
-every node has handled its last frame before the next START; a real pool moves by itself. With
-`run.realtime` the loop holds each frame to the camera clock. An episode ends on a tracked
-capture (team.tracked_capture), a capture in the simulator, `pool.horizon_s` of camera time,
-the end of the camera source, or E-stop; its result says which, and whether the radio port
-failed during it.
+`Run` drives either the same way. Per camera frame the loop hands the frame to the tracker node,
+which publishes its Tracks; everything else the loop learns from the bus, as every other
+consumer does (`EpisodeWatch` on the hub's session): the tracks it scores (closest distance) and
+the supervisor's CAPTURE, which ends the episode — the supervisor is the one capture authority.
+On a simulated pool, at a control tick the loop waits until every live agent's command for that
+tick has passed the radio bridge onto the pty (or `run.lockstep_timeout_s`), and after every frame
+until the supervisor has handled it and its events have reached the loop, so results do not depend
+on thread scheduling; then the simulated world advances one frame period (the firmware applies
+what arrived over RF), and at an episode's end it waits until every node has handled its last
+frame before the next START; a real pool moves by itself. With `run.realtime` the loop holds
+each frame to the camera clock. An episode ends on the supervisor's CAPTURE, `pool.horizon_s` of
+camera time, the end of the camera source, or E-stop; its result says which, and whether the
+radio port failed during it. The simulated world's own capture is the mock's ground truth, kept
+beside the result for scoring (`ground_truth_captured`), never an episode's end.
 """
 
 from __future__ import annotations
@@ -20,21 +24,26 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Protocol
 
+from sharkswarm.comms import schemas
+from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import Frame
 
 from . import progress
 from .agents import ControlTicks, load_checked_policy
 from .config import RuntimeConfig
+from .events import EpisodeStart
+from .radio import CONTROL_SOURCES
 from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .security import rejections
 from .session import Session
-from .team import Team, nearest_pursuer, team_arrays, tracked_capture
+from .team import Team, nearest_pursuer, team_arrays
 from .tracking import Pacer
 
 log = logging.getLogger(__name__)
@@ -45,7 +54,7 @@ RESULTS_CSV, RESULTS_JSON = "episodes.csv", "episodes.json"
 class Pool(Protocol):
     """What a run drives: a camera source and a radio port, simulated or real."""
 
-    simulated: bool  # a simulated world behind both: lockstep, seeded resets, captures in the simulator
+    simulated: bool  # a simulated world behind both: lockstep, seeded resets, a ground truth
     fps: float  # the camera's frame rate (the recording's)
 
     @property
@@ -53,8 +62,8 @@ class Pool(Protocol):
         """Camera time (s): the simulated clock, or the last frame's timestamp."""
 
     @property
-    def captured_in_simulator(self) -> bool:
-        """The simulated world's own capture (False for the real pool)."""
+    def ground_truth_captured(self) -> bool:
+        """The simulated world's own capture, for scoring (False for the real pool, which has no ground truth)."""
 
     def open_link(self) -> SerialLink:
         """The started serial link on the pool's radio port (the mock firmware's pty or the serial device)."""
@@ -97,28 +106,27 @@ def open_pool(config: RuntimeConfig, team: Team, without_radio: bool = False) ->
 class EpisodeResult:
     episode: int
     seed: int
-    captured: bool  # from the tracked poses
+    captured: bool  # the supervisor's CAPTURE (from the tracked poses)
     capture_time_s: float | None
     capturer: int | None
-    captured_in_simulator: bool
-    simulator_capture_time_s: float | None  # from the episode start, to the end of its frame period
+    ground_truth_captured: bool  # the simulated world's own capture (the mock pool's ground truth)
+    ground_truth_capture_time_s: float | None  # from the episode start, to the end of its frame period
     closest_m: float | None  # smallest tracked pursuer–evader distance (None: never both tracked)
     duration_s: float  # camera time
     frames: int
     lockstep_timeouts: int
-    ended: str = ""  # "capture", "captured in the simulator", "horizon", "camera source ended" or "E-stop (…)"
+    ended: str = ""  # "capture", "horizon", "camera source ended" or "E-stop (…)"
     link_lost: bool = False  # the radio port failed during the episode (frames unsent or reconnected)
 
     def line(self) -> str:
         """The outcome of an episode in the simulated pool."""
-        sim = (f"simulator: {self.simulator_capture_time_s:.2f} s" if self.captured_in_simulator
-               else "simulator: no capture")
+        truth = (f"ground truth: {self.ground_truth_capture_time_s:.2f} s" if self.ground_truth_captured
+                 else "ground truth: no capture")
         what = self._decided()
-        if what is None and self.captured_in_simulator:
-            what = f"captured in the simulator only (tracked closest {self._closest(3)})"
-        elif what is None:
-            what = f"escaped until the horizon ({self.duration_s:.1f} s), closest {self._closest(2)}"
-        return f"episode {self.episode} (seed {self.seed}): {what}; {sim}{self._link('episode')}"
+        if what is None:
+            closest = self._closest(3 if self.ground_truth_captured else 2)
+            what = f"escaped until the horizon ({self.duration_s:.1f} s), closest {closest}"
+        return f"episode {self.episode} (seed {self.seed}): {what}; {truth}{self._link('episode')}"
 
     def trial_line(self) -> str:
         """The outcome of a trial in the real pool."""
@@ -138,6 +146,43 @@ class EpisodeResult:
 
     def _link(self, what: str) -> str:
         return f"; RADIO LINK LOST during the {what}" if self.link_lost else ""
+
+
+class EpisodeWatch:
+    """What the run loop learns from the bus (it subscribes on the hub's session): the tracks, scored as
+    the closest pursuer–evader distance, and the supervisor's CAPTURE of the current episode."""
+
+    def __init__(self, bus, team: Team):
+        self.team = team
+        self.start: EpisodeStart | None = None
+        self.capture: tuple[int, float] | None = None  # (capturer, camera stamp) of the supervisor's CAPTURE
+        self.closest: float | None = None
+        self.tracks_stamp: float | None = None  # of the latest Tracks received
+        self.supervisor_events = 0  # events received from the supervisor (the lockstep compares its count)
+        self._lock = threading.Lock()
+        bus.on_tracks(self._tracks)
+        bus.on_events(self._event)
+
+    def reset(self) -> None:
+        with self._lock:
+            self.capture, self.closest = None, None
+
+    def _tracks(self, tracks: schemas.Tracks) -> None:
+        gap = nearest_pursuer(tracks, self.team)
+        with self._lock:
+            if gap is not None:
+                self.closest = gap[1] if self.closest is None else min(self.closest, gap[1])
+            self.tracks_stamp = tracks.stamp
+        progress.notify()
+
+    def _event(self, event: schemas.Event) -> None:
+        if event.source not in CONTROL_SOURCES:
+            return
+        with self._lock:
+            self.supervisor_events += 1
+            if event.kind == EventKind.CAPTURE and self.capture is None:
+                self.capture = (event.robot_id, event.stamp)
+        progress.notify()
 
 
 class Run:
@@ -164,6 +209,7 @@ class Run:
                 if out is not None:
                     write_run_info(out, config, policy.path)
                 self.session = Session(config, policy, self.team, link, out, clock=self.pool.clock)
+                self.watch = EpisodeWatch(self.session.hub, self.team)
             except BaseException:
                 link.close()
                 raise
@@ -183,13 +229,14 @@ class Run:
         return self.results
 
     def episode(self, k: int, seed: int) -> EpisodeResult:
-        cfg, pool, session = self.config, self.pool, self.session
+        cfg, pool, session, watch = self.config, self.pool, self.session, self.watch
         pool.reset(seed)
         link = session.link
         unsent, reconnects = link.unsent, link.reconnects
+        watch.reset()
         session.start_episode(k, seed, cancelled=lambda: self.stop_requested is not None)
         ticks, pacer = ControlTicks(self.dt), Pacer()
-        t0 = closest = capture = sim_time = last = None
+        t0 = truth_time = last = None
         timeouts = frames = 0
         while True:
             if self.stop_requested:
@@ -216,30 +263,25 @@ class Run:
                 if pool.simulated and ticks.due(tracks.stamp) and team_arrays(tracks, self.team) is not None:
                     ticks.advance(tracks.stamp)
                     timeouts += not self._wait_for_commands(tracks.stamp)
-                gap = nearest_pursuer(tracks, self.team)
-                if gap is not None:
-                    closest = gap[1] if closest is None else min(closest, gap[1])
-                if tracked_capture(tracks, self.team, cfg.pool.capture_radius) is not None:
-                    capture = (gap[0], tracks.stamp - t0)
-                    ended = "capture"
-                    break
-            if pool.captured_in_simulator:
-                ended = "captured in the simulator"
+                if pool.simulated:
+                    timeouts += not self._wait_for_supervisor(tracks.stamp)
+            if watch.capture is not None:
+                ended = "capture"
                 break
             if pool.time - t0 >= cfg.pool.horizon_s - 1e-9:
                 ended = "horizon"
                 break
             pool.step()
-            if sim_time is None and pool.captured_in_simulator:
-                sim_time = pool.time - t0  # the end of the frame period it happened in
+            if truth_time is None and pool.ground_truth_captured:
+                truth_time = pool.time - t0  # the end of the frame period it happened in
         if pool.simulated and last is not None:
             timeouts += not self._wait_for_nodes(last)
         session.supervisor.supervisor.finish_episode(ended)
         link_lost = link.unsent > unsent or link.reconnects > reconnects or not link.connected
-        return EpisodeResult(k, seed, capture is not None, None if capture is None else capture[1],
-                             None if capture is None else capture[0], pool.captured_in_simulator,
-                             sim_time, closest, 0.0 if t0 is None else pool.time - t0, frames, timeouts, ended,
-                             link_lost)
+        capturer, capture_time = (None, None) if watch.capture is None else (watch.capture[0], watch.capture[1] - t0)
+        return EpisodeResult(k, seed, watch.capture is not None, capture_time, capturer, pool.ground_truth_captured,
+                             truth_time, watch.closest, 0.0 if t0 is None else pool.time - t0, frames, timeouts,
+                             ended, link_lost)
 
     def _wait_for_commands(self, stamp: float) -> bool:
         """Wait until every live agent's command stamped `stamp` has been handled by the radio bridge."""
@@ -248,11 +290,18 @@ class Run:
         return progress.wait_for(lambda: all(bridge.last_stamp.get(i) == stamp for i in live),
                                  self.config.run.lockstep_timeout_s)
 
+    def _wait_for_supervisor(self, stamp: float) -> bool:
+        """Wait until the supervisor has handled the Tracks stamped `stamp` and every event it has published
+        (a CAPTURE) and those Tracks have reached the loop over the bus."""
+        supervisor, watch = self.session.supervisor.supervisor, self.watch
+        return progress.wait_for(lambda: supervisor.handled == stamp and watch.tracks_stamp == stamp
+                                 and watch.supervisor_events == len(supervisor.log), self.config.run.lockstep_timeout_s)
+
     def _wait_for_nodes(self, stamp: float) -> bool:
         """Wait until the supervisor and every live agent have handled the Tracks stamped `stamp`, the
         episode's last: one still handling it after the next START would take it for that episode's."""
         supervisor, agents = self.session.supervisor.supervisor, self.session.agents
-        return progress.wait_for(lambda: supervisor.stamp == stamp and all(a.tracks_stamp == stamp
+        return progress.wait_for(lambda: supervisor.handled == stamp and all(a.tracks_stamp == stamp
                                                                            for a in agents if not a.closed),
                                  self.config.run.lockstep_timeout_s)
 
@@ -262,7 +311,7 @@ class Run:
         captured = sum(r.captured for r in self.results)
         out = {"episodes": n, "captured": captured, "success_rate": captured / n if n else 0.0}
         if self.pool.simulated:
-            out["captured_in_simulator"] = sum(r.captured_in_simulator for r in self.results)
+            out["ground_truth_captures"] = sum(r.ground_truth_captured for r in self.results)
         else:  # one trial per start
             trial = self.results[0] if self.results else None
             out.update(trial=None if trial is None else asdict(trial),

@@ -7,8 +7,9 @@ Channels (fixed topics, so docs/foxglove-layout.json fits every pool; frame ids 
     /camera/calibration      foxglove.CameraCalibration  its intrinsics (when the calibration has them)
     /tf                      foxglove.FrameTransforms    pool → robot_<id>, pool → camera
     /scene                   foxglove.SceneUpdate        pool walls; each robot an arrow and a label;
-                                                         R_c around each pursuer, red with the evader
-                                                         within R_c, yellow within 0.5 m
+                                                         R_c around each pursuer, red for the capturer
+                                                         of the supervisor's CAPTURE, yellow with the
+                                                         evader within 0.5 m
     /robots/<id>/command     JSON                        ω (Hz), b (rad), seq: the Plot panel's
     /robots/<id>/telemetry   JSON                        applied ω, b, battery, failsafe, last seq
     /log                     foxglove.Log                supervisor events
@@ -40,11 +41,12 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import Frame
 
+from .events import EpisodeStart
 from .team import Team
 
 log = logging.getLogger(__name__)
 
-NEAR_M = 0.5  # capture circle yellow with the evader within this distance (red within R_c)
+NEAR_M = 0.5  # capture circle yellow with the evader within this distance (red: the supervisor's capturer)
 DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
 JPEG_QUALITY = 80
 CIRCLE_POINTS = 48
@@ -137,12 +139,14 @@ def camera_pose(calibration: Calibration) -> tuple[np.ndarray, np.ndarray] | Non
 class FoxgloveView:
     """Converts the pool's messages and frames to Foxglove records (topic, payload bytes)."""
 
-    def __init__(self, team: Team, calibration: Calibration, capture_radius: float, half_size: float):
+    def __init__(self, team: Team, calibration: Calibration):
         self.team, self.calibration = team, calibration
         self.layout_json = layout(team.ids, team.evader_id).to_json()
-        self._circle = [fm.Point3(x=capture_radius * math.cos(a), y=capture_radius * math.sin(a), z=0.0)
+        rc = team.world.capture_radius
+        self._circle = [fm.Point3(x=rc * math.cos(a), y=rc * math.sin(a), z=0.0)
                         for a in np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)]  # about its centre
-        self.capture_radius, self.half_size = capture_radius, half_size
+        self.half_size = team.world.half_size
+        self.capturer: int | None = None  # of the supervisor's CAPTURE in this episode (its circle is red)
         self.topics = [IMAGE, TF, SCENE, LOG, *(t for i in team.ids for t in robot_topics(i))]
         pose = camera_pose(calibration)
         self._camera = None if pose is None else fm.FrameTransform(
@@ -190,6 +194,10 @@ class FoxgloveView:
                 {"stamp": msg.stamp, "omega_hz": msg.omega, "offset_rad": msg.offset, "battery_v": msg.battery,
                  "failsafe": msg.failsafe, "last_seq": msg.last_seq}).encode())]
         if isinstance(msg, schemas.Event):
+            if msg.kind == EventKind.CAPTURE:
+                self.capturer = msg.robot_id
+            elif EpisodeStart.of(msg) is not None:
+                self.capturer = None
             who = "supervisor" if msg.robot_id < 0 else robot_frame(msg.robot_id)
             return [(LOG, fm.Log(timestamp=_stamp(log_time), level=_LOG_LEVEL.get(msg.kind, fm.LogLevel.Info),
                                  message=f"{msg.kind.name}: {msg.text}", name=who).encode())]
@@ -238,7 +246,7 @@ class FoxgloveView:
                                     color=_color(1.0, 1.0, 1.0), text=label)])
 
     def _capture_circle(self, p: schemas.RobotPose, gap: float | None, ts) -> fm.SceneEntity:
-        if gap is not None and gap <= self.capture_radius:
+        if p.robot_id == self.capturer:
             color = _color(1.0, 0.1, 0.1)
         elif gap is not None and gap <= NEAR_M:
             color = _color(1.0, 0.85, 0.1)

@@ -63,7 +63,7 @@ class LivePool:
     camera time is the last frame's timestamp."""
 
     simulated = False
-    captured_in_simulator = False
+    ground_truth_captured = False  # the real pool has none
 
     def __init__(self, config: RuntimeConfig, without_radio: bool = False):
         if config.is_mock:

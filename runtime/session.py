@@ -64,7 +64,7 @@ class Session:
             self.hub = Bus(hub_config, "runtime")
             self.recorder = BusRecorder(Bus(self.node_config, "recorder"), out / BUS_FILE) if out else None
             self.supervisor = SupervisorNode(Bus(self.node_config, "supervisor"),
-                                             Supervisor(config, team, self._publisher("supervisor")))
+                                             Supervisor(config.safety, team, self._publisher("supervisor")))
             self.radio = RadioNode(Bus(self.node_config, "radio"),
                                    RadioBridge(link, config, team, self._publisher("radio"), clock))
             self.tracker = TrackerNode(Bus(self.node_config, "tracker"), tracker)
@@ -79,9 +79,7 @@ class Session:
 
     def _foxglove_view(self) -> FoxglovePublisher:
         if self.foxglove is None:
-            config = self.config
-            self.foxglove = FoxglovePublisher(FoxgloveView(self.team, self.tracker.tracker.calibration,
-                                                           config.pool.capture_radius, config.pool.half_size))
+            self.foxglove = FoxglovePublisher(FoxgloveView(self.team, self.tracker.tracker.calibration))
             if self.recorder is not None:
                 self.recorder.on_message = self.foxglove.put_message
             else:

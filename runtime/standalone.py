@@ -60,7 +60,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
                               "(e.g. listen = [\"tcp/0.0.0.0:7447\"])")
         bus = Bus(hub, name)
         say(f"bus router on {list(hub.listen)}, pool {hub.pool!r}; {config.run.episodes} episode(s)")
-        node = SupervisorNode(bus, Supervisor(config, team, bus.publish))
+        node = SupervisorNode(bus, Supervisor(config.safety, team, bus.publish))
         try:
             _run_episodes(node.supervisor, config, stop, say)
         finally:

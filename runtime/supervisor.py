@@ -27,9 +27,8 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 
 from . import progress
-from .config import RuntimeConfig
 from .events import ALL, EpisodeStart, Ready
-from .team import Team, tracked_capture
+from .team import Team, nearest_pursuer
 
 AGENT_PREFIX = "agent-"
 START_REPEAT_S = 0.2  # s between repeats of an unacknowledged episode START
@@ -44,17 +43,26 @@ def expected_nodes(team: Team) -> tuple[str, ...]:
     return ("tracker", "radio", *(agent_node_name(i) for i in team.ids))
 
 
-class Supervisor:
-    """Watches tracks and node liveliness; publishes STOP/START/CAPTURE/ESTOP events."""
+def tracked_capture(tracks: schemas.Tracks, team: Team) -> tuple[int, float] | None:
+    """The capture decision, from the tracks alone: (pursuer id, distance m) of the nearest pursuer if it is
+    within the team's capture radius of the evader, else None."""
+    gap = nearest_pursuer(tracks, team)
+    return gap if gap is not None and gap[1] <= team.world.capture_radius else None
 
-    def __init__(self, config: RuntimeConfig, team: Team, publish: Callable[[schemas.Message], None],
+
+class Supervisor:
+    """Watches tracks and node liveliness; publishes STOP/START/CAPTURE/ESTOP events. The one capture
+    authority: its CAPTURE event ends an episode (docs/runtime.md, "Safety")."""
+
+    def __init__(self, safety, team: Team, publish: Callable[[schemas.Message], None],
                  wall_clock: Callable[[], float] = time.monotonic):
+        """`safety`: the pool config's [safety] section (config.SafetySection)."""
         self.team, self.publish, self.wall_clock = team, publish, wall_clock
-        self.safety = config.safety
-        self.capture_radius = config.pool.capture_radius
+        self.safety = safety
         self.reasons: dict[int, set[str]] = {i: set() for i in team.ids}
         self.last_seen: dict[int, float] = {}
         self.stamp = 0.0  # latest camera stamp
+        self.handled: float | None = None  # stamp of the latest Tracks fully handled (its events published)
         self.last_tracks_wall: float | None = None
         self.estopped = False
         self.captured = False
@@ -143,7 +151,6 @@ class Supervisor:
     def on_tracks(self, tracks: schemas.Tracks) -> None:
         with self._lock:
             self.stamp = tracks.stamp
-            progress.notify()
             if self.episode_t0 is None and self.start is not None:
                 self.episode_t0 = tracks.stamp
             self.last_tracks_wall = self.wall_clock()
@@ -158,13 +165,15 @@ class Supervisor:
                 self._set(i, "stale track", p is not None and stale)
                 outside = p is not None and max(abs(p.x), abs(p.y)) > self.safety.geofence_m
                 self._set(i, "geofence", outside)
-            gap = tracked_capture(tracks, self.team, self.capture_radius)
+            gap = tracked_capture(tracks, self.team)
             if gap is not None and not self.captured:
                 self.captured = True
                 self.capture = (gap[0], gap[1], tracks.stamp - self.episode_t0)
                 self._emit(EventKind.CAPTURE, gap[0], f"pursuer {gap[0]} within {gap[1]:.3f} m of the evader", "capture")
                 for reasons in self.reasons.values():
                     reasons.add("capture")
+            self.handled = tracks.stamp
+            progress.notify()
 
     def on_node_join(self, name: str) -> None:
         with self._lock:

@@ -69,10 +69,3 @@ def nearest_pursuer(tracks: schemas.Tracks, team: Team) -> tuple[int, float] | N
     gaps = [(i, float(np.hypot(by_id[i].x - e.x, by_id[i].y - e.y))) for i in team.pursuer_ids
             if e is not None and i in by_id]
     return min(gaps, key=lambda g: g[1]) if gaps else None
-
-
-def tracked_capture(tracks: schemas.Tracks, team: Team, capture_radius: float) -> tuple[int, float] | None:
-    """The capture decision, from the tracks alone: (pursuer id, distance m) of the nearest pursuer
-    if it is within `capture_radius` of the evader, else None."""
-    gap = nearest_pursuer(tracks, team)
-    return gap if gap is not None and gap[1] <= capture_radius else None

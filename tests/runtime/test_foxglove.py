@@ -27,8 +27,9 @@ from sharkswarm.runtime.cli import main
 from sharkswarm.runtime.config import mock_config
 from sharkswarm.runtime.episodes import Run
 from sharkswarm.runtime.recording import BUS_FILE, LAYOUT_METADATA, UNFINISHED_SUFFIX, is_complete, read_messages
+from sharkswarm.hil.camera import true_calibration
 from sharkswarm.runtime.team import Team
-from sharkswarm.runtime.tracking import mock_calibration, mock_rig
+from sharkswarm.runtime.tracking import mock_rig
 
 FOXGLOVE_TOPICS = {fx.IMAGE, fx.CALIBRATION, fx.TF, fx.SCENE, fx.LOG,
                    *(t for i in range(3) for t in fx.robot_topics(i))}  # 2 pursuers and the evader
@@ -82,9 +83,13 @@ def check_content(by_topic: dict, pursuers=(0, 1), evader=2):
 def test_capture_circles_and_robots_in_the_pool_frame():
     config = mock_config(2)
     team = Team.from_config(config, 0.1)
-    view = fx.FoxgloveView(team, mock_calibration(mock_rig(config)), capture_radius=0.3, half_size=2.0)
+    view = fx.FoxgloveView(team, true_calibration(mock_rig(config)))
     poses = (schemas.RobotPose(0, 0.2, 0.0, 0.5), schemas.RobotPose(1, -0.45, 0.0, 0.0, measured=False),
              schemas.RobotPose(2, 0.0, 0.0, 0.0))
+    before = dict(view.tracks(schemas.Tracks(1.0, 7, poses), 1_500_000_000))  # within R_c, not yet captured
+    circle = {e.id: e for e in foxglove_class("foxglove.SceneUpdate").FromString(before[fx.SCENE]).entities}
+    assert circle["capture_0"].lines[0].color.g == pytest.approx(0.85)  # yellow: red is the supervisor's word
+    view.message(schemas.Event(1.0, schemas.EventKind.CAPTURE, 0, "pursuer 0 within 0.200 m"), 1_500_000_000)
     records = dict(view.tracks(schemas.Tracks(1.0, 7, poses), 1_500_000_000))
     update = foxglove_class("foxglove.SceneUpdate").FromString(records[fx.SCENE])
     entities = {e.id: e for e in update.entities}
@@ -101,7 +106,7 @@ def test_capture_circles_and_robots_in_the_pool_frame():
         dict(view.tracks(schemas.Tracks(1.1, 8, poses[:2]), 1_600_000_000))[fx.SCENE])
     assert {d.id for d in update.deletions} == {"robot_2", "capture_2"}
     # The mock camera: 3 m above the pool centre, looking down.
-    rotation, position = fx.camera_pose(mock_calibration(mock_rig(config)))
+    rotation, position = fx.camera_pose(true_calibration(mock_rig(config)))
     assert position == pytest.approx([0.0, 0.0, 3.0], abs=1e-6)
     assert rotation @ np.array([0.0, 0.0, 1.0]) == pytest.approx([0.0, 0.0, -1.0], abs=1e-6)
 
@@ -239,7 +244,7 @@ def test_foxglove_addresses_and_topics():
         fx.parse_address(":70000")
     assert main(["run", "--mock", "--foxglove", "127.0.0.1:http"]) == 2  # before any node starts
     config = mock_config(2)
-    view = fx.FoxgloveView(Team.from_config(config, 0.1), mock_calibration(mock_rig(config)), 0.3, 2.0)
+    view = fx.FoxgloveView(Team.from_config(config, 0.1), true_calibration(mock_rig(config)))
     assert view.topics_of(schemas.Command(0.0, 1, 0, 1.0, 0.0)) == ("/robots/1/command",)
     assert view.topics_of(schemas.RobotTelemetry(0.0, 2, 1.0, 0.0, 0, 1, 7.4)) == ("/robots/2/telemetry",)
     for msg in (schemas.Command(0.0, 1, 0, 1.0, 0.0), schemas.RobotTelemetry(0.0, 2, 1.0, 0.0, 0, 1, 7.4),

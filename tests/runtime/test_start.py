@@ -40,7 +40,7 @@ def test_a_lost_start_is_repeated_until_acknowledged(policy_path, monkeypatch):
         assert run.session.agents[1].episode == 0
         starts = [e for e in supervisor.log if EpisodeStart.of(e) is not None]
         assert len(starts) >= 3 and len({e.text for e in starts}) == 1  # the same START, repeated
-    assert run.results[0].frames > 1 and run.results[0].ended in ("capture", "horizon", "captured in the simulator")
+    assert run.results[0].frames > 1 and run.results[0].ended in ("capture", "horizon")
 
 
 def test_a_node_that_never_acknowledges_fails_the_start_and_every_thread_stops(policy_path, monkeypatch):

@@ -16,7 +16,7 @@ from sharkswarm.runtime.team import Team
 def supervisor():
     config = mock_config(2)
     sent = []
-    sup = Supervisor(config, Team.from_config(config, 0.5), sent.append)
+    sup = Supervisor(config.safety, Team.from_config(config, 0.5), sent.append)
     sup.start_episode(0, 0)
     sent.clear()
     return sup, sent
