@@ -1,7 +1,9 @@
-"""Bus message schemas: fixed little-endian struct layouts, versioned, validated on receipt.
+"""Bus message schemas: one dataclass per message, the definition every encoding is derived from.
 
-Every payload starts with the header: magic b"SK", schema version (u8), message kind
-(u8). SI units: s, m, rad, m/s, Hz, V. `decode(payload, Kind)` raises SchemaError for a
+On the bus: fixed little-endian struct layouts, versioned, validated on receipt. Every payload
+starts with the header: magic b"SK", schema version (u8), message kind (u8). SI units: s, m,
+rad, m/s, Hz, V. As JSON (the run folder's bus.mcap, the Foxglove view): `to_dict` / `from_dict`
+and the JSON Schema `json_schema(cls)`, all three read off the dataclass fields. `decode(payload, Kind)` raises SchemaError for a
 payload that is malformed, of another version or of another kind; a `Receiver` turns
 that, and a payload naming another robot than its key, into a counted, logged-once-per-source drop.
 """
@@ -207,6 +209,40 @@ class Event:
 
 Message = Tracks | Command | RobotTelemetry | Event
 MESSAGES = {m.KIND: m for m in (Tracks, Command, RobotTelemetry, Event)}
+
+
+_JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string", "int": "integer", "EventKind": "integer"}
+
+
+def json_schema(cls: type) -> dict:
+    """The JSON Schema of a message class (or RobotPose), from its fields."""
+    props = {}
+    for f in dataclasses.fields(cls):
+        if f.name == "robots":
+            props[f.name] = {"type": "array", "items": json_schema(RobotPose)}
+        else:
+            props[f.name] = {"type": _JSON_TYPES[str(f.type)]}
+    return {"type": "object", "title": f"sharkswarm.{cls.__name__}", "properties": props}
+
+
+def to_dict(msg) -> dict:
+    """A message as plain JSON values, field by field (`json_schema` describes it)."""
+    def plain(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return int(value) if isinstance(value, IntEnum) else value
+    return plain(msg)
+
+
+def from_dict(cls: type, data: dict) -> Message:
+    """The message of class `cls` that `to_dict` gave `data`; KeyError, TypeError or ValueError if it is not one."""
+    if cls is Tracks:
+        return Tracks(data["stamp"], data["frame"], tuple(RobotPose(**p) for p in data["robots"]))
+    if cls is Event:
+        return Event(data["stamp"], EventKind(data["kind"]), data["robot_id"], data["text"])
+    return cls(**data)
 
 
 def _fixed(layout: struct.Struct, body: bytes) -> tuple:

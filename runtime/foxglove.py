@@ -10,8 +10,9 @@ Channels (fixed topics, so docs/foxglove-layout.json fits every pool; frame ids 
                                                          R_c around each pursuer, red for the capturer
                                                          of the supervisor's CAPTURE, yellow with the
                                                          evader within 0.5 m
-    /robots/<id>/command     JSON                        ω (Hz), b (rad), seq: the Plot panel's
-    /robots/<id>/telemetry   JSON                        applied ω, b, battery, failsafe, last seq
+    /robots/<id>/command     JSON                        the bus's Command (comms/schemas.py): omega (Hz),
+                                                         offset (rad), seq: the Plot panel's
+    /robots/<id>/telemetry   JSON                        the bus's RobotTelemetry: applied ω, b, battery…
     /log                     foxglove.Log                supervisor events
 
 `FoxgloveView` turns a message into (topic, payload) records; `FoxglovePublisher` runs it on
@@ -58,14 +59,6 @@ POOL_FRAME, CAMERA_FRAME = "pool", "camera"
 
 _PROTOBUF = {topic: cls for topic, cls in ((IMAGE, fm.CompressedImage), (CALIBRATION, fm.CameraCalibration),
                                            (TF, fm.FrameTransforms), (SCENE, fm.SceneUpdate), (LOG, fm.Log))}
-_NUMBER, _INT = {"type": "number"}, {"type": "integer"}
-_JSON_SCHEMAS = {
-    "command": {"title": "sharkswarm.foxglove.Command", "type": "object",
-                "properties": {"stamp": _NUMBER, "seq": _INT, "omega_hz": _NUMBER, "offset_rad": _NUMBER}},
-    "telemetry": {"title": "sharkswarm.foxglove.Telemetry", "type": "object",
-                  "properties": {"stamp": _NUMBER, "omega_hz": _NUMBER, "offset_rad": _NUMBER,
-                                 "battery_v": _NUMBER, "failsafe": _INT, "last_seq": _INT}},
-}
 _LOG_LEVEL = {EventKind.START: fm.LogLevel.Info, EventKind.CAPTURE: fm.LogLevel.Info,
               EventKind.STOP: fm.LogLevel.Warning, EventKind.SAFETY: fm.LogLevel.Warning,
               EventKind.ESTOP: fm.LogLevel.Error}
@@ -92,8 +85,7 @@ def channel_spec(topic: str) -> ChannelSpec:
     if cls is not None:
         schema = cls.get_schema()
         return ChannelSpec(topic, "protobuf", schema.name, schema.encoding, schema.data)
-    kind = topic.rsplit("/", 1)[-1]
-    schema = _JSON_SCHEMAS[kind]
+    schema = schemas.json_schema(schemas.Command if topic.endswith("/command") else schemas.RobotTelemetry)
     return ChannelSpec(topic, "json", schema["title"], "jsonschema", json.dumps(schema).encode())
 
 
@@ -186,13 +178,8 @@ class FoxgloveView:
     def message(self, msg: schemas.Message, log_time: int) -> list[tuple[str, bytes]]:
         if isinstance(msg, schemas.Tracks):
             return self.tracks(msg, log_time)
-        if isinstance(msg, schemas.Command):
-            return [(robot_topics(msg.robot_id)[0], json.dumps(
-                {"stamp": msg.stamp, "seq": msg.seq, "omega_hz": msg.omega, "offset_rad": msg.offset}).encode())]
-        if isinstance(msg, schemas.RobotTelemetry):
-            return [(robot_topics(msg.robot_id)[1], json.dumps(
-                {"stamp": msg.stamp, "omega_hz": msg.omega, "offset_rad": msg.offset, "battery_v": msg.battery,
-                 "failsafe": msg.failsafe, "last_seq": msg.last_seq}).encode())]
+        if isinstance(msg, (schemas.Command, schemas.RobotTelemetry)):  # the bus message itself, as JSON
+            return [(self.topics_of(msg)[0], json.dumps(schemas.to_dict(msg)).encode())]
         if isinstance(msg, schemas.Event):
             if msg.kind == EventKind.CAPTURE:
                 self.capturer = msg.robot_id
@@ -281,8 +268,8 @@ def layout(robot_ids, evader_id: int):
             fl.SplitItem(proportion=3, content=pool), fl.SplitItem(proportion=1, content=events)])),
         fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
             fl.SplitItem(content=camera),
-            fl.SplitItem(content=plot("omega_hz", "commanded ω (Hz)")),
-            fl.SplitItem(content=plot("offset_rad", "commanded b (rad)"))])),
+            fl.SplitItem(content=plot("omega", "commanded ω (Hz)")),
+            fl.SplitItem(content=plot("offset", "commanded b (rad)"))])),
     ]))
 
 

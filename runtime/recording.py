@@ -1,7 +1,7 @@
 """The run folder's recordings: every bus message in MCAP, camera frames as lossless video.
 
-    bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type (what replay
-                 reads), beside them the Foxglove channels of runtime/foxglove.py and its layout
+    bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type, both derived
+                 from comms/schemas.py's message definitions (what replay reads), beside them the Foxglove channels of runtime/foxglove.py and its layout
                  (metadata `foxglove.layout`); chunks are closed every FLUSH_PERIOD s, so a killed
                  process loses at most that much and leaves a file `read_messages` reads as it is
                  and `recover` rewrites as a complete MCAP for every other reader.
@@ -24,7 +24,6 @@ import json
 import shutil
 import threading
 import time
-from enum import IntEnum
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -51,8 +50,7 @@ BUS_FILE, VIDEO_FILE, FRAMES_FILE = "bus.mcap", "camera.mkv", "frames.csv"
 CONFIG_FILE, VERSION_FILE, SUMMARY_FILE = "config.toml", "version.txt", "summary.json"
 POLICY_FILE, EVADER_FILE, CALIBRATION_STEM = "policy.onnx", "evader.onnx", "calibration"
 POLICY_SHA_FILE = POLICY_FILE + ".sha256"
-TYPES = {cls.__name__: cls for cls in (schemas.Tracks, schemas.Command, schemas.RobotTelemetry, schemas.Event)}
-_JSON_TYPES = {"float": "number", "bool": "boolean", "str": "string"}  # the rest: integers
+TYPES = {cls.__name__: cls for cls in schemas.MESSAGES.values()}
 
 
 class RecordingError(ValueError):
@@ -107,36 +105,6 @@ def check_policy(folder: Path) -> None:
                              f"{want[:12]}… ({POLICY_SHA_FILE}): not the policy of this run")
 
 
-def _json_schema(cls) -> dict:
-    props = {}
-    for f in dataclasses.fields(cls):
-        if f.name == "robots":
-            props[f.name] = {"type": "array", "items": _json_schema(schemas.RobotPose)}
-        else:
-            props[f.name] = {"type": _JSON_TYPES.get(str(f.type), "integer")}
-    return {"type": "object", "title": f"sharkswarm.{cls.__name__}", "properties": props}
-
-
-def _to_json(msg) -> bytes:
-    def plain(value):
-        if dataclasses.is_dataclass(value):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-        if isinstance(value, tuple):
-            return [plain(v) for v in value]
-        return int(value) if isinstance(value, IntEnum) else value
-    return json.dumps(plain(msg)).encode()
-
-
-def _from_json(type_name: str, data: bytes) -> schemas.Message:
-    d = json.loads(data)
-    cls = TYPES[type_name]
-    if cls is schemas.Tracks:
-        return schemas.Tracks(d["stamp"], d["frame"], tuple(schemas.RobotPose(**p) for p in d["robots"]))
-    if cls is schemas.Event:
-        return schemas.Event(d["stamp"], schemas.EventKind(d["kind"]), d["robot_id"], d["text"])
-    return cls(**d)
-
-
 def _start_writer(stream, library: str = "sharkswarm-runtime") -> Writer:
     writer = Writer(stream, compression=CompressionType.NONE, chunk_size=CHUNK_SIZE)
     writer.start(profile="", library=library)
@@ -159,7 +127,7 @@ class BusRecorder:
         self._stream = open(self.path, "wb")
         self._writer = _start_writer(self._stream)
         self._schemas = {name: self._writer.register_schema(f"sharkswarm.{name}", "jsonschema",
-                                                            json.dumps(_json_schema(cls)).encode())
+                                                            json.dumps(schemas.json_schema(cls)).encode())
                          for name, cls in TYPES.items()}
         self._channels: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -185,7 +153,7 @@ class BusRecorder:
             if channel is None:
                 channel = self._channels[topic] = self._writer.register_channel(
                     f"{self.topic_root}/{topic}", "json", self._schemas[name], {"key": topic})
-            self._add(channel, now, _to_json(msg), int(msg.stamp * 1e9))
+            self._add(channel, now, json.dumps(schemas.to_dict(msg)).encode(), int(msg.stamp * 1e9))
             if name == "Tracks":
                 self.tracks_stamp = msg.stamp
             elif name == "Command":
@@ -296,7 +264,7 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, schemas.Message]]:
         if "key" not in channel.metadata:  # the Foxglove channels have none
             continue
         try:
-            yield channel.metadata["key"], _from_json(schema.name.split(".", 1)[1], message.data)
+            yield channel.metadata["key"], schemas.from_dict(TYPES[schema.name.split(".", 1)[1]], json.loads(message.data))
         except (ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
             raise RecordingError(f"{path}: message {n} ({channel.topic}) is damaged: {err}") from None
 

@@ -28,6 +28,17 @@ def test_round_trip(msg):
     assert s.decode(s.encode(msg), type(msg)) == msg
 
 
+@no_deadline
+@given(messages)
+def test_json_round_trip_matches_the_schema_derived_from_the_same_fields(msg):
+    import json
+
+    data = json.loads(json.dumps(s.to_dict(msg)))
+    assert s.from_dict(type(msg), data) == msg
+    schema = s.json_schema(type(msg))
+    assert set(schema["properties"]) == set(data) and schema["title"] == f"sharkswarm.{type(msg).__name__}"
+
+
 def test_tracks_of_six_robots_are_compact():
     tracks = s.Tracks(0.0, 0, tuple(s.RobotPose(i, 0, 0, 0) for i in range(7)))
     assert len(s.encode(tracks)) == 4 + 13 + 7 * 22

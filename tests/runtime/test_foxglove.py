@@ -77,7 +77,7 @@ def check_content(by_topic: dict, pursuers=(0, 1), evader=2):
     assert all(e.frame_id == fx.POOL_FRAME for e in entities.values())
     assert all(m.message.split(":")[0] in schemas.EventKind.__members__ for m in by_topic[fx.LOG])
     command = by_topic[fx.robot_topics(0)[0]][-1]
-    assert command["omega_hz"] >= 0 and command["seq"] >= 0
+    assert command["omega"] >= 0 and command["seq"] >= 0 and command["robot_id"] in (0, 1, 2)
 
 
 def test_capture_circles_and_robots_in_the_pool_frame():
