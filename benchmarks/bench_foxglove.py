@@ -2,7 +2,7 @@
 
     python benchmarks/bench_foxglove.py [--pairs 5] [--frames 300] [--pursuers 6] [--paced] [--interleave N]
 
-Alternates runtime/bench.py's end-to-end benchmark (frame capture → the last robot's serial
+Alternates runtime/run/bench.py's end-to-end benchmark (frame capture → the last robot's serial
 write, every agent stepping on every frame, as fast as the machine allows or `--paced` at the
 camera's 20 fps) without and with
 `Session.serve_foxglove` in one process, the order swapped every pair. "On": the live server on
@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from sharkswarm.runtime.bench import bench
+from sharkswarm.runtime.run.bench import bench
 
 STAGE = "serial write (last robot)"
 

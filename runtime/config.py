@@ -59,6 +59,11 @@ class RobotConfig:
     profile: str | dict = ""  # "" = the role's default, a TOML file, or an inline table
     yaw_offset: float = 0.0  # rad: marker heading → robot heading
 
+    @property
+    def address(self) -> int:
+        """The robot's RF address (radio_address, or its id)."""
+        return self.id if self.radio_address is None else self.radio_address
+
     def motion_profile(self, base: Path | None = None) -> MotionProfile:
         if isinstance(self.profile, dict):
             return MotionProfile.from_dict(self.profile)

@@ -57,11 +57,49 @@ def test_no_package_imports_a_higher_layer():
     assert upward == []
 
 
+# runtime's sub-packages in the order of the flow (runtime/__init__.py): each imports only earlier ones.
+RUNTIME_ORDER = ["config", "nodes", "record", "run", "shell"]
+
+
+def _runtime_part(name: str) -> str | None:
+    """The runtime sub-package (or config) of an absolute module name, None outside runtime."""
+    parts = name.split(".")
+    return parts[2] if parts[:2] == ["sharkswarm", "runtime"] and len(parts) > 2 else None
+
+
+def test_runtime_subpackages_import_only_earlier_ones():
+    import importlib.util
+
+    backward = []
+    for path in (ROOT / "runtime").rglob("*.py"):
+        rel = path.relative_to(ROOT / "runtime").with_suffix("").parts
+        if rel[-1] == "__init__":
+            rel = rel[:-1]
+        module = ".".join(("sharkswarm", "runtime", *rel))
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        here = _runtime_part(module)
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom):
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
+                    if node.level else node.module
+                names = [base] if node.module else [f"{base}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for name in names:
+                used = _runtime_part(name)
+                if here in RUNTIME_ORDER and used in RUNTIME_ORDER and \
+                        RUNTIME_ORDER.index(used) > RUNTIME_ORDER.index(here):
+                    backward.append(f"runtime/{'/'.join(rel)}.py ({here}) imports {name}")
+    assert backward == []
+
+
 def test_the_check_sees_relative_absolute_and_type_only_imports():
     module = ROOT / "calibration" / "pool.py"
     assert "vision" in imported_packages(module, "calibration")
     type_only = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from sharkswarm.calibration import Calibration\n"
     assert imported_packages(ROOT / "vision" / "tracker.py", "vision", type_only) == {"calibration"}
     assert "sim" in imported_packages(ROOT / "models" / "cli.py", "models")  # from ..sim.evaders import …
-    assert "comms" in imported_packages(ROOT / "runtime" / "session.py", "runtime")
+    assert "comms" in imported_packages(ROOT / "runtime" / "run" / "session.py", "runtime")
     assert "sim" in imported_packages(ROOT / "hil" / "firmware.py", "hil")

@@ -48,7 +48,7 @@ def test_too_few_views_is_an_error():
 
 def test_cli_writes_an_intrinsics_file(tmp_path):
     from sharkswarm.calibration import Calibration
-    from sharkswarm.runtime.cli import main
+    from sharkswarm.runtime.shell.cli import main
     for frame in board_views(CharucoBoardSpec(), 8):
         cv2.imwrite(str(tmp_path / f"view{frame.index:02d}.png"), frame.image)
     assert main(["calibrate", "intrinsics", "--images", str(tmp_path), "--out", str(tmp_path / "cam.toml")]) == 0

@@ -14,9 +14,9 @@ import torch
 from sharkswarm.models.export import build_card, export_network
 from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
 from sharkswarm.models.policy import PolicyConfig, TeamPolicy
-from sharkswarm.runtime.agents import PursuerBatch
+from sharkswarm.runtime.nodes.agents import PursuerBatch
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.nodes.team import Team
 from sharkswarm.sim.observation import LAYOUT_FIELDS
 from sharkswarm.sim.world import WorldConfig
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sharkswarm.runtime.agents import default_policy_path
+from sharkswarm.runtime.nodes.agents import default_policy_path
 
 EXPORT = """
 import sys, torch

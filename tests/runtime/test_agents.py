@@ -4,9 +4,9 @@ import numpy as np
 
 from sharkswarm.comms import schemas
 from sharkswarm.models.onnx_policy import OnnxPolicy
-from sharkswarm.runtime.agents import PursuerAgent, PursuerBatch, make_agents
+from sharkswarm.runtime.nodes.agents import PursuerAgent, PursuerBatch, make_agents
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.nodes.team import Team
 
 
 def _tracks(n_frames: int, n_robots: int, t0: float = 0.0, seed: int = 0) -> list[schemas.Tracks]:

@@ -7,7 +7,7 @@ import click
 import pytest
 import tomli_w
 
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import ConfigError, RuntimeConfig, load_config, mock_config
 
 ROBOTS = [{"id": 0, "role": "pursuer"}, {"id": 1, "role": "pursuer"}, {"id": 2, "role": "evader"}]
@@ -81,16 +81,16 @@ def test_check_accepts_a_fitting_config_and_names_card_mismatches(tmp_path, poli
 
 
 def test_missing_default_policy_names_the_path(tmp_path, monkeypatch, capsys):
-    import sharkswarm.runtime.agents as agents
+    import sharkswarm.runtime.nodes.agents as agents
     monkeypatch.setattr(agents, "default_policy_path", lambda: tmp_path / "policies" / "pursuer.onnx")
     assert main(["run", "--mock", "--episodes", "1"]) == 2
     assert str(tmp_path / "policies" / "pursuer.onnx") in capsys.readouterr().err
 
 
 def test_runtime_imports_without_torch():
-    code = ("import sys, sharkswarm.runtime.cli, sharkswarm.runtime.episodes, sharkswarm.runtime.replay, "
-            "sharkswarm.runtime.plots, sharkswarm.runtime.bench, sharkswarm.runtime.standalone, "
-            "sharkswarm.runtime.live, sharkswarm.runtime.status; "
+    code = ("import sys, sharkswarm.runtime.shell.cli, sharkswarm.runtime.run.episodes, sharkswarm.runtime.record.replay, "
+            "sharkswarm.runtime.record.plots, sharkswarm.runtime.run.bench, sharkswarm.runtime.run.standalone, "
+            "sharkswarm.runtime.run.live, sharkswarm.runtime.shell.status; "
             "assert 'torch' not in sys.modules, 'torch was imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -166,7 +166,7 @@ def test_a_listen_endpoint_in_use_is_an_error_naming_it(tmp_path, policy_path, c
 
 def test_every_option_of_every_command_has_help_and_there_is_a_version(capsys):
     from sharkswarm.models.cli import cli as policy_cli
-    from sharkswarm.runtime.cli import cli as runtime_cli
+    from sharkswarm.runtime.shell.cli import cli as runtime_cli
 
     def commands(command, path):
         yield path, command

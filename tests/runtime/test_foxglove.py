@@ -22,14 +22,14 @@ from mcap.reader import NonSeekingReader, make_reader
 from websockets.sync.client import connect
 
 from sharkswarm.comms import schemas
-from sharkswarm.runtime import foxglove as fx
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.record import foxglove as fx
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.recording import BUS_FILE, LAYOUT_METADATA, UNFINISHED_SUFFIX, is_complete, read_messages
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.record.recording import BUS_FILE, LAYOUT_METADATA, UNFINISHED_SUFFIX, is_complete, read_messages
 from sharkswarm.hil.camera import true_calibration
-from sharkswarm.runtime.team import Team
-from sharkswarm.runtime.tracking import mock_rig
+from sharkswarm.runtime.nodes.team import Team
+from sharkswarm.runtime.nodes.tracking import mock_rig
 
 FOXGLOVE_TOPICS = {fx.IMAGE, fx.CALIBRATION, fx.TF, fx.SCENE, fx.LOG,
                    *(t for i in range(3) for t in fx.robot_topics(i))}  # 2 pursuers and the evader
@@ -137,7 +137,7 @@ def test_a_recording_decodes_on_every_channel_with_the_standard_reader(tmp_path,
         metadata = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
     shipped = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
     assert json.loads(metadata[LAYOUT_METADATA][""]) == shipped, \
-        "docs/foxglove-layout.json is stale: python -m sharkswarm.runtime.foxglove > docs/foxglove-layout.json"
+        "docs/foxglove-layout.json is stale: python -m sharkswarm.runtime.record.foxglove > docs/foxglove-layout.json"
     panels = json.dumps(shipped)
     assert all(topic in panels for topic in (fx.SCENE, fx.IMAGE, fx.CALIBRATION, fx.LOG, "/robots/2/command"))
 
@@ -153,7 +153,7 @@ def test_a_websocket_client_receives_every_advertised_channel(tmp_path, policy_p
     config = tmp_path / "pool.toml"
     config.write_text(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0}).to_toml())
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.cli", "run", "--config", str(config),
+    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.shell.cli", "run", "--config", str(config),
                              "--episodes", "50", "--realtime", "--foxglove", f"127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -198,7 +198,7 @@ def test_a_websocket_client_receives_every_advertised_channel(tmp_path, policy_p
 
 def test_a_sigkilled_run_recovers_into_a_file_the_standard_reader_opens(tmp_path, policy_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.cli", "run", "--mock", "--policy",
+    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.shell.cli", "run", "--mock", "--policy",
                              str(policy_path), "--episodes", "5", "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -8,9 +8,9 @@ torch = pytest.importorskip("torch")
 from sharkswarm.models.export import build_card, export_network  # noqa: E402
 from sharkswarm.models.onnx_policy import OnnxPolicy  # noqa: E402
 from sharkswarm.models.policy import PolicyConfig, TeamPolicy  # noqa: E402
-from sharkswarm.runtime.agents import PursuerBatch  # noqa: E402
+from sharkswarm.runtime.nodes.agents import PursuerBatch  # noqa: E402
 from sharkswarm.runtime.config import mock_config  # noqa: E402
-from sharkswarm.runtime.team import Team  # noqa: E402
+from sharkswarm.runtime.nodes.team import Team  # noqa: E402
 from sharkswarm.sim.observation import pursuer_observations  # noqa: E402
 from sharkswarm.sim.world import WorldConfig  # noqa: E402
 

@@ -9,14 +9,14 @@ import tomli_w
 from sharkswarm.hil.firmware import SimulatedPool
 from sharkswarm.comms.signing import Keyring
 from sharkswarm.hil.radio import MockRadio
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.recording import BUS_FILE, read_frame_index, read_messages
-from sharkswarm.runtime.replay import replay
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.record.recording import BUS_FILE, read_frame_index, read_messages
+from sharkswarm.runtime.record.replay import replay
+from sharkswarm.runtime.nodes.team import Team
 from sharkswarm.hil.camera import true_calibration
-from sharkswarm.runtime.tracking import mock_rig
+from sharkswarm.runtime.nodes.tracking import mock_rig
 
 
 @pytest.fixture(scope="module")

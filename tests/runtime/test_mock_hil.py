@@ -10,12 +10,12 @@ import time
 import pytest
 
 from sharkswarm.comms.frame import Failsafe
-from sharkswarm.runtime.agents import default_policy_path
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.nodes.agents import default_policy_path
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.recording import BUS_FILE, read_messages
-from sharkswarm.runtime.replay import replay
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.record.recording import BUS_FILE, read_messages
+from sharkswarm.runtime.record.replay import replay
 
 
 def test_mock_episodes_write_a_run_folder_that_replays_identically(tmp_path, policy_path, capsys):
@@ -56,7 +56,7 @@ def test_replay_check_fails_on_a_changed_recording(tmp_path, policy_path, monkey
     tick = next(m for _, m in recorded if type(m).__name__ == "Tracks" and m.stamp == dropped.stamp)
     skipped = next(m for _, m in recorded if type(m).__name__ == "Tracks" and m.frame == tick.frame + 1)
     lossy = [(t, m) for t, m in recorded if m is not dropped and m is not skipped]
-    monkeypatch.setattr("sharkswarm.runtime.replay.read_messages", lambda path: iter(lossy))
+    monkeypatch.setattr("sharkswarm.runtime.record.replay.read_messages", lambda path: iter(lossy))
     report = replay(tmp_path, check=True)
     assert report.identical and (report.lost, report.undelivered) == (1, 1), report.text()
     monkeypatch.undo()
@@ -119,7 +119,7 @@ def test_cut_radio_trips_the_firmware_failsafe(policy_path):
 
 def test_sigkilled_runtime_leaves_a_readable_recording(tmp_path, policy_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.cli", "run", "--mock", "--policy",
+    proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.shell.cli", "run", "--mock", "--policy",
                              str(policy_path), "--episodes", "5", "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

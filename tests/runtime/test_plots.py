@@ -4,9 +4,9 @@ import numpy as np
 
 from sharkswarm.comms import schemas
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.plots import ALERT_COLOURS, HOLD_S, _annotate, alert_level
+from sharkswarm.runtime.record.plots import ALERT_COLOURS, HOLD_S, _annotate, alert_level
 from sharkswarm.hil.camera import true_calibration
-from sharkswarm.runtime.tracking import mock_rig
+from sharkswarm.runtime.nodes.tracking import mock_rig
 
 
 def _pixels(image, colour) -> int:

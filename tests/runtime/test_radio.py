@@ -16,11 +16,11 @@ from sharkswarm.hil.radio import MockRadio
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.events import EpisodeStart
-from sharkswarm.runtime.nodes import RadioNode
-from sharkswarm.runtime.radio import ALL, RadioBridge
-from sharkswarm.runtime.session import free_endpoint
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.nodes.events import EpisodeStart
+from sharkswarm.runtime.nodes.adapters import RadioNode
+from sharkswarm.runtime.nodes.radio import ALL, RadioBridge
+from sharkswarm.runtime.run.session import free_endpoint
+from sharkswarm.runtime.nodes.team import Team
 
 
 class _Link:
@@ -95,7 +95,7 @@ def test_a_command_written_while_the_port_is_down_is_not_counted_as_forwarded():
 
 
 def test_telemetry_is_published_once_per_reply_and_marks_itself_stale(monkeypatch):
-    import sharkswarm.runtime.radio as radio
+    import sharkswarm.runtime.nodes.radio as radio
     wall = _Clock()
     monkeypatch.setattr(radio.time, "monotonic", wall)
     bridge, link, events, clock = _bridge()

@@ -5,12 +5,12 @@ import shutil
 import cv2
 import pytest
 
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.recording import (BUS_FILE, CONFIG_FILE, FRAMES_FILE, POLICY_FILE, POLICY_SHA_FILE,
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.record.recording import (BUS_FILE, CONFIG_FILE, FRAMES_FILE, POLICY_FILE, POLICY_SHA_FILE,
                                           VIDEO_FILE, RecordingError, read_frame_index, sha256)
-from sharkswarm.runtime.replay import replay
+from sharkswarm.runtime.record.replay import replay
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,11 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.comms.signing import Keyring
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.runtime.config import load_config, mock_config
-from sharkswarm.runtime.radio import ALL, RadioBridge
-from sharkswarm.runtime.security import open_radio_link
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.nodes.radio import ALL, RadioBridge
+from sharkswarm.runtime.run.live import open_radio_link
+from sharkswarm.runtime.nodes.team import Team
 
 
 class _Link:
@@ -81,8 +81,8 @@ def test_secure_init_makes_a_certificate_per_node_and_the_acl(tmp_path, capsys):
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, policy_path):
     """Every node of the run on mutual TLS through the ACL'd hub: the same commands as without security."""
-    from sharkswarm.runtime.episodes import Run
-    from sharkswarm.runtime.security import bus_nodes, secure_init
+    from sharkswarm.runtime.run.episodes import Run
+    from sharkswarm.runtime.shell.security import bus_nodes, secure_init
 
     sections = {"policy": {"pursuer": str(policy_path)}, "pool": {"horizon_s": 2.0}}
     plain = mock_config(2, **sections)
@@ -104,7 +104,7 @@ def test_a_mock_episode_on_the_secured_bus_runs_as_on_the_plain_one(tmp_path, po
 
 def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
     """The forged E-stop of the issue: a node other than the supervisor publishes one mid-episode."""
-    from sharkswarm.runtime.episodes import Run
+    from sharkswarm.runtime.run.episodes import Run
 
     run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 2.0}), None,
                   print_fn=lambda s: None)
@@ -124,7 +124,7 @@ def test_an_estop_from_another_node_is_ignored_and_accounted_for(policy_path):
 
 
 def test_no_rf_key_reaches_the_run_folder_or_the_log(tmp_path, policy_path, caplog):
-    from sharkswarm.runtime.episodes import Run
+    from sharkswarm.runtime.run.episodes import Run
 
     run = Run(mock_config(2, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 1.0}), tmp_path / "run",
                   print_fn=lambda s: None)

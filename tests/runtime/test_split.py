@@ -17,11 +17,11 @@ from sharkswarm.comms.frame import Failsafe
 from sharkswarm.hil.firmware import SimulatedPool
 from sharkswarm.hil.radio import MockRadio
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.session import free_endpoint
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.run.session import free_endpoint
+from sharkswarm.runtime.nodes.team import Team
 from sharkswarm.hil.camera import true_calibration
-from sharkswarm.runtime.tracking import mock_rig
+from sharkswarm.runtime.nodes.tracking import mock_rig
 
 DOCS = Path(__file__).parents[2] / "docs" / "runtime.md"
 
@@ -41,7 +41,7 @@ class Node:
         args = command.split()
         assert args[0] == "shark-runtime", command
         self.name = " ".join(args[2:3] + [a for a in args if a.isdigit()])
-        self.proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.cli", *args[1:]], cwd=cwd,
+        self.proc = subprocess.Popen([sys.executable, "-m", "sharkswarm.runtime.shell.cli", *args[1:]], cwd=cwd,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)

@@ -9,9 +9,9 @@ import time
 import pytest
 
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.events import EpisodeStart, Ready
-from sharkswarm.runtime.nodes import EpisodeFollower
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.nodes.events import EpisodeStart, Ready
+from sharkswarm.runtime.nodes.adapters import EpisodeFollower
 
 
 def _deaf(monkeypatch, node: str, starts_lost: float):
@@ -72,9 +72,9 @@ def test_e_stop_during_start_up_ends_the_episode_as_an_e_stop(policy_path, monke
 
 INJECTED_START_FAILURE = """
 import sys
-from sharkswarm.runtime.events import EpisodeStart
-from sharkswarm.runtime.nodes import EpisodeFollower
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.nodes.events import EpisodeStart
+from sharkswarm.runtime.nodes.adapters import EpisodeFollower
+from sharkswarm.runtime.shell.cli import main
 follow = EpisodeFollower.follow
 def deaf(self, event, reset):
     if self.bus.node == "agent-0" and EpisodeStart.of(event) is not None:

@@ -7,8 +7,8 @@ import termios
 import time
 
 from sharkswarm.comms import schemas
-from sharkswarm.runtime.events import EpisodeStart
-from sharkswarm.runtime.status import (EstopKeys, RobotStatus, StatusBoard, StatusDisplay, StatusSnapshot,
+from sharkswarm.runtime.nodes.events import EpisodeStart
+from sharkswarm.runtime.shell.status import (EstopKeys, RobotStatus, StatusBoard, StatusDisplay, StatusSnapshot,
                                        render_line, render_table)
 
 

@@ -7,9 +7,9 @@ import pytest
 
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.events import Ready
-from sharkswarm.runtime.supervisor import Supervisor
-from sharkswarm.runtime.team import Team
+from sharkswarm.runtime.nodes.events import Ready
+from sharkswarm.runtime.nodes.supervisor import Supervisor
+from sharkswarm.runtime.nodes.team import Team
 
 
 @pytest.fixture

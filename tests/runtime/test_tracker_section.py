@@ -3,7 +3,7 @@
 import pytest
 
 from sharkswarm.runtime.config import ConfigError, RuntimeConfig, load_config, mock_config
-from sharkswarm.runtime.tracking import Tracker
+from sharkswarm.runtime.nodes.tracking import Tracker
 
 ROBOTS = [{"id": 0, "role": "pursuer"}, {"id": 1, "role": "pursuer"}, {"id": 2, "role": "evader"}]
 

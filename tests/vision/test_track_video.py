@@ -5,7 +5,7 @@ import csv
 import cv2
 import pytest
 
-from sharkswarm.runtime.cli import main
+from sharkswarm.runtime.shell.cli import main
 from sharkswarm.hil.camera import MockCamera
 from sharkswarm.vision.track_log import CSV_COLUMNS
 

@@ -1,6 +1,6 @@
 """Robots pressed against the pool walls, at the runtime's mock-camera settings.
 
-The runtime (runtime/tracking.py, hil/pool.py) renders the pool with
+The runtime (runtime/nodes/tracking.py, hil/pool.py) renders the pool with
 MockCamera(CameraRig((960, 540), half_size=2), fps=20, blur 0.5 px) and tracks it with
 the rig's true calibration and TrackerConfig(); sim robots' centres may reach the wall
 and slide along it. Each scenario drives one robot at 0.3 m/s (the evader's top speed)

@@ -10,7 +10,7 @@ from sharkswarm.comms import schemas
 from sharkswarm.sim.motion import MotionProfile
 from sharkswarm.sim.world import WorldConfig
 
-from .config import RuntimeConfig
+from ..config import RuntimeConfig
 
 
 @dataclass(frozen=True)

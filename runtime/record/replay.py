@@ -24,13 +24,13 @@ from pathlib import Path
 
 from sharkswarm.comms import schemas
 
-from .agents import load_pursuer_policy, make_agents
-from .config import load_config
+from ..config import load_config
+from ..nodes.agents import load_pursuer_policy, make_agents
+from ..nodes.events import EpisodeStart
+from ..nodes.team import Team
+from ..nodes.tracking import Tracker, on_the_wire
 from .recording import (BUS_FILE, CONFIG_FILE, RecordingError, check_policy, read_frame_index, read_frames,
                         read_messages, recording_damage)
-from .events import EpisodeStart
-from .team import Team
-from .tracking import Tracker, on_the_wire
 
 
 @dataclass

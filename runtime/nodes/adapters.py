@@ -13,7 +13,7 @@ through a callable); its adapter, here, is `<Logic>Node` and holds it under the 
 
 A node's callbacks run on Zenoh's threads; each node serialises its own with a lock.
 Tracker, agents and radio reset on the first START of an episode and answer every START
-with READY (runtime/events.py): the supervisor repeats a START until all have answered.
+with READY (runtime/nodes/events.py): the supervisor repeats a START until all have answered.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The run folder's recordings: every bus message in MCAP, camera frames as lossless video.
 
     bus.mcap     one channel per bus key, JSON messages with a JSON Schema per type, both derived
-                 from comms/schemas.py's message definitions (what replay reads), beside them the Foxglove channels of runtime/foxglove.py and its layout
+                 from comms/schemas.py's message definitions (what replay reads), beside them the Foxglove channels of runtime/record/foxglove.py and its layout
                  (metadata `foxglove.layout`); chunks are closed every FLUSH_PERIOD s, so a killed
                  process loses at most that much and leaves a file `read_messages` reads as it is
                  and `recover` rewrites as a complete MCAP for every other reader.
@@ -39,8 +39,8 @@ from sharkswarm.vision import Frame, FrameSourceError
 from sharkswarm.version import code_version
 from sharkswarm.vision.frames import to_gray
 
-from . import progress
-from .config import RuntimeConfig
+from ..config import RuntimeConfig
+from ..nodes import progress
 
 FLUSH_PERIOD = 0.5  # s between MCAP chunk flushes
 CHUNK_SIZE = 256 * 1024
@@ -162,7 +162,7 @@ class BusRecorder:
         if self.on_message is not None:
             self.on_message(msg)
 
-    # ---- the Foxglove channels (runtime/foxglove.py's sink) ---------------------------
+    # ---- the Foxglove channels (runtime/record/foxglove.py's sink) ---------------------------
     def wants(self, topic: str) -> bool:
         return True
 

@@ -13,7 +13,7 @@ from sharkswarm.comms import schemas
 from sharkswarm.hil.camera import CameraRig, true_calibration
 from sharkswarm.vision import LOST, TRACKING, Frame, MarkerConfig, TrackerConfig
 
-from .config import RuntimeConfig
+from ..config import RuntimeConfig
 
 
 def marker_config(config: RuntimeConfig) -> MarkerConfig:

@@ -2,7 +2,7 @@
 
 A pool (the `Pool` interface below) is a camera source and a radio port: the mock pool
 (hil/pool.py `MockPool`: the simulated camera and the mock firmware's pty, over the simulated
-world) or `LivePool` (runtime/live.py: a camera, stream or video and the serial device).
+world) or `LivePool` (runtime/run/live.py: a camera, stream or video and the serial device).
 `Run` drives either the same way. Per camera frame the loop hands the frame to the tracker node,
 which publishes its Tracks; everything else the loop learns from the bus, as every other
 consumer does (`EpisodeWatch` on the hub's session): the tracks it scores (closest distance) and
@@ -35,16 +35,15 @@ from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.vision import Frame
 
-from . import progress
-from .agents import ControlTicks, load_checked_policy
-from .config import RuntimeConfig
-from .events import EpisodeStart
-from .radio import CONTROL_SOURCES
-from .recording import SUMMARY_FILE, FrameRecorder, write_run_info
-from .security import rejections
+from ..config import RuntimeConfig
+from ..nodes import progress
+from ..nodes.agents import ControlTicks, load_checked_policy
+from ..nodes.events import EpisodeStart
+from ..nodes.radio import CONTROL_SOURCES
+from ..nodes.team import Team, nearest_pursuer, team_arrays
+from ..nodes.tracking import Pacer
+from ..record.recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
-from .team import Team, nearest_pursuer, team_arrays
-from .tracking import Pacer
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +87,7 @@ def open_pool(config: RuntimeConfig, team: Team, without_radio: bool = False) ->
     if config.is_mock:
         from sharkswarm.hil.pool import MockPool
 
-        from .tracking import marker_config, mock_rig
+        from ..nodes.tracking import marker_config, mock_rig
 
         if list(team.ids) != list(range(len(team.ids))):
             raise ValueError(f"the mock pool needs robot ids 0…{len(team.ids) - 1} in world order "
@@ -322,7 +321,7 @@ class Run:
                 "dt": self.dt, "stopped_early": self.stop_requested,
                 "link_lost_episodes": [r.episode for r in self.results if r.link_lost],
                 "supervisor": self.session.supervisor.supervisor.summary(),
-                "radio": dict(bridge.counts), "radio_estopped": bridge.estopped, "rejected": rejections(self.session)}
+                "radio": dict(bridge.counts), "radio_estopped": bridge.estopped, "rejected": self.session.rejections()}
 
     def _write_results(self) -> None:
         if self.out is None:

@@ -1,6 +1,6 @@
 """The real pool for `shark-runtime run --config pool.toml`: the configured camera and serial radio.
 
-`LivePool` is the run loop's pool (runtime/episodes.py `Run`, the same loop as `--mock`'s):
+`LivePool` is the run loop's pool (runtime/run/episodes.py `Run`, the same loop as `--mock`'s):
 one trial per start, in which the tracker tracks every frame of the camera source in the
 calling thread (paced to the frames' timestamps with `run.realtime`, for a recorded video),
 the agents step on the camera stamps and the radio bridge writes their commands to the
@@ -16,15 +16,38 @@ failed says so in its outcome and in summary.json.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from sharkswarm.calibration import CalibrationError
 from sharkswarm.calibration.pool import check_calibration
 from sharkswarm.comms.serial_link import SerialLink
+from sharkswarm.comms.signing import KeyFileError, Keyring
 from sharkswarm.vision import Frame, open_source
 
-from .config import ConfigError, RuntimeConfig
-from .security import open_radio_link
-from .tracking import load_calibration, marker_config
+from ..config import ConfigError, RuntimeConfig
+from ..nodes.tracking import load_calibration, marker_config
+
+
+HOST_STATE = "host-rf-state.json"  # the host's reserved RF timestamps, next to the keys
+
+
+def radio_keys_dir(config: RuntimeConfig) -> Path:
+    return config.path(config.radio.keys)
+
+
+def open_radio_link(config: RuntimeConfig) -> SerialLink:
+    """The host's signed serial link to the pool's robots, with the keys and state of radio.keys."""
+    folder = radio_keys_dir(config)
+    try:
+        keys = Keyring.load(folder)
+    except KeyFileError as err:
+        raise ConfigError(f"radio.keys: {err}") from None
+    missing = sorted({r.address for r in config.robots} - set(keys.robot_ids))
+    if missing:
+        raise ConfigError(f"radio.keys: {folder} has no key for radio address(es) {missing}; "
+                          "run `shark-runtime keys init --force` and load the new keys into every robot")
+    return SerialLink(config.radio_url(), keys, repeat_period=config.radio.repeat_period,
+                      state_path=folder / HOST_STATE)
 
 
 class RadioLinkError(ConfigError):
@@ -58,7 +81,7 @@ def check_camera_calibration(config: RuntimeConfig) -> dict[int, float]:
 
 
 class LivePool:
-    """The real pool as the run loop's `Pool` (runtime/episodes.py): the configured camera source and
+    """The real pool as the run loop's `Pool` (runtime/run/episodes.py): the configured camera source and
     the serial radio. Nothing is simulated: the robots move by themselves, `step()` does nothing, and
     camera time is the last frame's timestamp."""
 

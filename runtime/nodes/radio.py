@@ -31,8 +31,8 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 
+from ..config import RuntimeConfig
 from . import progress
-from .config import RuntimeConfig
 from .events import ALL, EpisodeStart
 from .team import Team
 

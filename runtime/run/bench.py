@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from .config import mock_config
+from ..config import mock_config
 from .episodes import Run
 
 

@@ -29,7 +29,7 @@ from sharkswarm.sim.motion import action_to_command
 from sharkswarm.sim.observation import pursuer_observations
 from sharkswarm.sim.world import WorldConfig, WorldState
 
-from .config import ConfigError, RuntimeConfig
+from ..config import ConfigError, RuntimeConfig
 from .team import Team, team_arrays
 
 TICK_TOLERANCE = 1e-6  # s: a stamp this close below a tick counts as reaching it

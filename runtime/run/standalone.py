@@ -26,15 +26,15 @@ from sharkswarm.comms.bus import Bus
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import open_source
 
-from .agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_policy
-from .config import ConfigError, RuntimeConfig
-from .events import EpisodeStart
+from ..config import ConfigError, RuntimeConfig
+from ..nodes.adapters import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerNode
+from ..nodes.agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_policy
+from ..nodes.events import EpisodeStart
+from ..nodes.radio import RadioBridge
+from ..nodes.supervisor import Supervisor, agent_node_name
+from ..nodes.team import Team
+from ..nodes.tracking import Tracker
 from .live import open_radio
-from .nodes import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerNode
-from .radio import RadioBridge
-from .supervisor import Supervisor, agent_node_name
-from .team import Team
-from .tracking import Tracker
 
 log = logging.getLogger(__name__)
 

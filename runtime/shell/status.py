@@ -126,7 +126,7 @@ class StatusBoard:
 
     def snapshot(self, bridge, supervisor, bus_rejected: Callable[[], dict] | None = None) -> StatusSnapshot:
         """The current status from the board, the radio bridge and the supervisor; `bus_rejected()`: bus
-        payloads the nodes dropped, by reason (runtime/security.py `rejections`)."""
+        payloads the nodes dropped, by reason (run/session.py `Session.rejections`)."""
         with self._lock:
             tracks = self.tracks
             latency = {i: (float(np.percentile(d, 50)), float(np.percentile(d, 99))) if d else None

@@ -7,7 +7,7 @@ is gone, no tracks at all arrived for `camera_timeout_s` of wall time (frozen ca
 everyone), a capture (everyone, until the next episode), E-stop (everyone, latched) and
 shutdown. The radio bridge applies the STOP/START events; `summary()` counts them.
 
-Episodes start with a handshake (runtime/events.py): `start_episode` announces the START
+Episodes start with a handshake (runtime/nodes/events.py): `start_episode` announces the START
 and the watchdog repeats it every `START_REPEAT_S` until every expected node (tracker,
 radio, one agent per robot; a node that was seen and left is not waited for) has answered
 READY; `wait_ready` blocks until then, for an E-stop, or for a deadline. A READY counts only

@@ -42,8 +42,8 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import Frame
 
-from .events import EpisodeStart
-from .team import Team
+from ..nodes.events import EpisodeStart
+from ..nodes.team import Team
 
 log = logging.getLogger(__name__)
 
@@ -394,8 +394,8 @@ class FoxglovePublisher:
         self._thread.join(timeout=10.0)
 
 
-if __name__ == "__main__":  # python -m sharkswarm.runtime.foxglove > docs/foxglove-layout.json
-    from .config import mock_config
+if __name__ == "__main__":  # python -m sharkswarm.runtime.record.foxglove > docs/foxglove-layout.json
+    from ..config import mock_config
 
     mock = mock_config(2)
     print(json.dumps(json.loads(layout([r.id for r in mock.team], mock.evader.id).to_json()), indent=1))  # noqa: T201

@@ -10,6 +10,7 @@ session that fails while it is built closes what it had opened before the error 
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 import socket
 import time
 from pathlib import Path
@@ -18,16 +19,16 @@ from sharkswarm.comms.bus import Bus, BusConfig
 from sharkswarm.comms.serial_link import SerialLink
 from sharkswarm.models.onnx_policy import OnnxPolicy
 
-from . import progress
-from .agents import make_agents
-from .config import RuntimeConfig
-from .foxglove import FoxglovePublisher, FoxgloveView, LiveServer
-from .nodes import AgentNode, RadioNode, SupervisorNode, TrackerNode
-from .radio import RadioBridge
-from .recording import BUS_FILE, BusRecorder, subscribe_pool
-from .supervisor import Supervisor
-from .team import Team
-from .tracking import Tracker
+from ..config import RuntimeConfig
+from ..nodes import progress
+from ..nodes.adapters import AgentNode, RadioNode, SupervisorNode, TrackerNode
+from ..nodes.agents import make_agents
+from ..nodes.radio import RadioBridge
+from ..nodes.supervisor import Supervisor
+from ..nodes.team import Team
+from ..nodes.tracking import Tracker
+from ..record.foxglove import FoxglovePublisher, FoxgloveView, LiveServer
+from ..record.recording import BUS_FILE, BusRecorder, subscribe_pool
 
 
 def free_endpoint() -> str:
@@ -102,6 +103,18 @@ class Session:
     @property
     def nodes(self) -> list:
         return [self.tracker, *self.agents, self.radio]
+
+    def rejections(self) -> dict:
+        """What the run refused, by reason: RF frames the host dropped, bus payloads every node dropped
+        (malformed, or naming another robot than their key), control events the radio bridge ignored (not
+        from the supervisor) and READYs the supervisor ignored (not from the node they name). For summary.json."""
+        buses = [self.hub, *(n.bus for n in (self.supervisor, self.radio, self.tracker, *self.agents))]
+        if self.recorder is not None:
+            buses.append(self.recorder.bus)
+        bus = sum((r.dropped for b in buses for r in b.receivers), start=Counter())
+        ignored = {k: v for k, v in self.radio.bridge.counts.items() if k.startswith("ignored")}
+        ignored.update(self.supervisor.supervisor.ignored)
+        return {"rf_frames": dict(self.link.rejected), "bus_messages": dict(bus), "control_events_ignored": ignored}
 
     def start_episode(self, episode: int, seed: int, cancelled=lambda: False) -> bool:
         """Announce `episode` and block until tracker, agents and radio have acknowledged it (the

@@ -9,9 +9,9 @@ import numpy as np
 
 from sharkswarm.comms import schemas
 
-from .config import load_config
+from ..config import load_config
+from ..nodes.tracking import load_calibration
 from .recording import BUS_FILE, CONFIG_FILE, read_frame_index, read_frames, read_messages
-from .tracking import load_calibration
 
 NEAR_M = 0.5  # m: yellow circle within this distance (red within the capture radius), as in the paper's Fig. 7
 HOLD_S = 0.5  # s of camera time a circle keeps its alert colour (and an episode's last frame is held)

@@ -16,7 +16,7 @@
 
 Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
 printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
-runtime/episodes.py (the run loop; mock.py and live.py its pools), status.py, replay.py, plots.py and bench.py; docs/runtime.md
+runtime/run/episodes.py (the run loop; mock.py and live.py its pools), status.py, replay.py, plots.py and bench.py; docs/runtime.md
 is the guide.
 """
 
@@ -144,7 +144,7 @@ def track_command(video, calibration_file, tracks_out, robots, max_calibration_e
 
 def _config(config_file, mock, pursuers, policy, evader, seed, overrides):
     """The pool config of `run`: the file, or the embedded mock pool with its flags; --set over either."""
-    from .config import ConfigError, load_config, mock_config
+    from ..config import ConfigError, load_config, mock_config
 
     chosen = {k: v for k, v in (("pursuer", policy), ("evader", evader)) if v}
     if config_file:
@@ -178,8 +178,7 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
     import signal
     from pathlib import Path
 
-    from .episodes import Run
-    from .security import rejections
+    from ..run.episodes import Run
     from .status import EstopKeys, StatusBoard, StatusDisplay
 
     config = _config(config_file, mock, pursuers, policy, evader, seed, overrides)
@@ -192,7 +191,7 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
         (display.print if display is not None else print)(text)
 
     if foxglove is not None:
-        from .foxglove import parse_address
+        from ..record.foxglove import parse_address
 
         foxglove_address = parse_address(foxglove)  # a bad address fails before anything starts
     run = Run(config, out, print_fn=say, without_radio=without_radio)
@@ -215,7 +214,7 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
     session.tracker.on_tracks = board.tracked
     session.radio.bridge.on_written = board.written
     display = StatusDisplay(lambda: board.snapshot(session.radio.bridge, supervisor,
-                                                   lambda: rejections(session)["bus_messages"])).start()
+                                                   lambda: session.rejections()["bus_messages"])).start()
 
     def estop(why: str) -> None:
         supervisor.estop(why)
@@ -252,8 +251,8 @@ def node_command(kind, config_file, robot, without_radio) -> None:
     node has to exit after SIGINT."""
     import os
 
-    from .config import load_config
-    from .standalone import run_node
+    from ..config import load_config
+    from ..run.standalone import run_node
 
     run_node(kind, load_config(config_file), robot, without_radio=without_radio,
              print_fn=lambda text: print(text, flush=True))
@@ -267,10 +266,10 @@ def node_command(kind, config_file, robot, without_radio) -> None:
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE", help=SET_HELP)
 def check_command(config_file, overrides) -> None:
     """Validate a config, its files and devices, and the model card against it."""
-    from .agents import load_checked_policy
-    from .config import ConfigError, check_devices, load_config
-    from .live import check_camera_calibration
-    from .tracking import load_calibration
+    from ..nodes.agents import load_checked_policy
+    from ..config import ConfigError, check_devices, load_config
+    from ..run.live import check_camera_calibration
+    from ..nodes.tracking import load_calibration
 
     config = load_config(config_file, overrides)
     try:
@@ -295,7 +294,7 @@ def check_command(config_file, overrides) -> None:
 @click.option("--check", is_flag=True, help="exit 1 on a damaged recording or the first differing command")
 def replay_command(run_dir, speed, fast, start, check) -> int:
     """Recorded frames of RUN_DIR (written by `run --out`) through tracker and agents; compare the commands."""
-    from .replay import replay
+    from ..record.replay import replay
 
     if fast and speed is not None:
         raise click.UsageError("--speed and --fast exclude each other")
@@ -310,7 +309,7 @@ def recover_command(run_dir) -> None:
     """Rewrite a killed run's RUN_DIR/bus.mcap as a complete MCAP."""
     from pathlib import Path
 
-    from .recording import BUS_FILE, recover
+    from ..record.recording import BUS_FILE, recover
 
     path = Path(run_dir) / BUS_FILE
     if not path.is_file():
@@ -325,7 +324,7 @@ def recover_command(run_dir) -> None:
 @click.option("--out", help="file to write (default RUN_DIR/plot.png)")
 def plot_command(run_dir, out) -> None:
     """Tracked positions, x(t), y(t) and pursuer–evader distances of RUN_DIR (the paper's Figs. 8–9)."""
-    from .plots import plot
+    from ..record.plots import plot
 
     print(f"→ {plot(run_dir, out)}")
 
@@ -335,7 +334,7 @@ def plot_command(run_dir, out) -> None:
 @click.option("--out", help="file to write (default RUN_DIR/render.mp4)")
 def render_command(run_dir, out) -> None:
     """Annotated video of RUN_DIR: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)."""
-    from .plots import render
+    from ..record.plots import render
 
     print(f"→ {render(run_dir, out)}")
 
@@ -346,7 +345,7 @@ def render_command(run_dir, out) -> None:
 @click.option("--policy", help="pursuer ONNX graph (default: the shipped one)")
 def bench_command(pursuers, frames, policy) -> None:
     """End-to-end latency p50/p99."""
-    from .bench import bench, report
+    from ..run.bench import bench, report
 
     print(report(bench(pursuers, frames, policy=policy or "")))
 
@@ -361,7 +360,7 @@ def keys() -> None:
 @click.option("--force", is_flag=True, help="replace existing keys (reload every robot)")
 def keys_init_command(config_file, force) -> None:
     """Fresh per-robot keys into the config's radio.keys folder."""
-    from .config import load_config
+    from ..config import load_config
     from .security import keys_init
 
     paths = keys_init(load_config(config_file), force=force)
@@ -379,7 +378,7 @@ def secure() -> None:
 @click.option("--out", help="folder (default: the config's bus.security_dir)")
 def secure_init_command(config_file, out) -> None:
     """CA, one certificate per node and the ACL from the pool config."""
-    from .config import load_config
+    from ..config import load_config
     from .security import secure_init
 
     folder = secure_init(load_config(config_file), out)
