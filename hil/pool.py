@@ -54,10 +54,10 @@ class MockPool:
         return self.time
 
     def open_link(self) -> SerialLink:
-        """The host's serial link on the mock radio's pty, with the simulated robots' RF keys; its timestamps
-        run on the simulated clock the robots run on."""
+        """The host's serial link on the mock radio's pty, with the simulated robots' RF keys; its timestamps,
+        repeats and telemetry ages run on the simulated clock the robots run on."""
         return SerialLink(self.radio.port, self.pool.keys, repeat_period=self.repeat_period,
-                          wall=self.pool.host_wall).start()
+                          wall=self.pool.host_wall, monotonic=self.pool.clock.now).start()
 
     def reset(self, seed: int) -> None:
         """New seeded initial state (every pursuer ≥ min_start_distance from the evader). A period whose

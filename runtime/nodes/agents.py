@@ -224,17 +224,21 @@ class TrackedWorld:
                                       vel=vel))
 
 
-def make_agents(config: RuntimeConfig, policy: OnnxPolicy, team: Team) -> list[Agent]:
-    """One agent per robot in world order: pursuers on one batch of `policy`, the evader on its configured policy."""
+def make_agents(team: Team, policy: OnnxPolicy, evader: str) -> list[Agent]:
+    """One agent per robot in world order: pursuers on one batch of `policy`, the evader on the evader policy
+    `evader` (config.evader_policy())."""
     batch = PursuerBatch(team, policy)
-    agents: list[Agent] = [PursuerAgent(team, i, batch) for i in team.pursuer_ids]
-    agents.append(evader_agent(config, team, policy.card.dt))
-    return agents
+    return [agent_of(team, i, batch, evader) for i in team.ids]
 
 
-def evader_agent(config: RuntimeConfig, team: Team, dt: float) -> "EvaderAgent":
-    """The evader robot's agent on its configured policy; ConfigError naming policy.evader if it cannot run."""
+def agent_of(team: Team, robot: int, batch: PursuerBatch, evader: str) -> Agent:
+    """Robot `robot`'s agent: its row of the pursuers' batch, or the evader on the policy `evader`."""
+    return evader_agent(team, evader, batch.policy.card.dt) if robot == team.evader_id else PursuerAgent(team, robot, batch)
+
+
+def evader_agent(team: Team, evader: str, dt: float) -> "EvaderAgent":
+    """The evader robot's agent on the policy `evader`; ConfigError naming policy.evader if it cannot run."""
     try:
-        return EvaderAgent(team, config.evader_policy(), dt)
+        return EvaderAgent(team, evader, dt)
     except (ValueError, FileNotFoundError) as err:
         raise ConfigError(f"policy.evader: {err}") from None

@@ -31,7 +31,6 @@ from sharkswarm.comms import schemas
 from sharkswarm.comms.schemas import EventKind
 from sharkswarm.comms.serial_link import SerialLink
 
-from ..config import RuntimeConfig
 from . import progress
 from .events import ALL, EpisodeStart
 from .team import Team
@@ -43,19 +42,20 @@ CONTROL_SOURCES = ("supervisor", "")  # the supervisor's key on the bus; "" hand
 class RadioBridge:
     """Commands to robots through `link`; `publish` sends events and telemetry to the bus."""
 
-    def __init__(self, link: SerialLink, config: RuntimeConfig, team: Team,
-                 publish: Callable[[schemas.Message], None], clock: Callable[[], float] = time.monotonic):
+    def __init__(self, link: SerialLink, team: Team, safety, publish: Callable[[schemas.Message], None],
+                 clock: Callable[[], float] = time.monotonic, telemetry_stale_s: float = 0.5):
+        """`safety`: the pool config's [safety] section (config.SafetySection); `telemetry_stale_s`: radio's."""
         self.link, self.team, self.publish, self.clock = link, team, publish, clock
-        self.address = {r.id: r.id if r.radio_address is None else r.radio_address for r in config.robots}
+        self.address = dict(zip(team.ids, team.addresses))
         self.robot_of_address = {a: r for r, a in self.address.items()}
-        s = config.safety
+        s = safety
         self.max_omega = {i: s.max_omega_hz if s.max_omega_hz is not None else team.profile(i).max_frequency
                           for i in team.ids}
         self.max_offset = {i: s.max_offset_rad if s.max_offset_rad is not None else team.profile(i).max_offset
                            for i in team.ids}
         self.min_interval = 1.0 / s.max_command_rate_hz
-        self.telemetry_stale_s = config.radio.telemetry_stale_s
-        self.started_at = time.monotonic()
+        self.telemetry_stale_s = telemetry_stale_s
+        self.started_at = link.monotonic()  # telemetry ages run on the link's clock, which stamps the replies
         self.stale: set[int] = set()  # robots whose telemetry is stale
         self._published: dict[int, float] = {}  # robot → receive time of its last published telemetry
         self.last_forwarded: dict[int, float] = {}  # robot → bridge clock of its last forwarded command
@@ -158,7 +158,7 @@ class RadioBridge:
             idle = [i for i in self.team.ids if self.estopped or i in self.stopped or i not in self.last_forwarded]
         for robot in idle:
             self.link.heartbeat(self.address[robot])
-        now = time.monotonic()  # the serial link stamps replies with the monotonic clock
+        now = self.link.monotonic()  # the clock the serial link stamps replies with
         heard = dict(self.link.telemetry)
         for address, t in heard.items():
             robot = self.robot_of_address.get(address)

@@ -55,9 +55,12 @@ class Supervisor:
     authority: its CAPTURE event ends an episode (docs/runtime.md, "Safety")."""
 
     def __init__(self, safety, team: Team, publish: Callable[[schemas.Message], None],
-                 wall_clock: Callable[[], float] = time.monotonic):
-        """`safety`: the pool config's [safety] section (config.SafetySection)."""
+                 wall_clock: Callable[[], float] = time.monotonic, camera_clock: Callable[[], float] | None = None):
+        """`safety`: the pool config's [safety] section (config.SafetySection); `wall_clock` times the START
+        repeats, `camera_clock` (default: the wall clock) the camera watchdog: the mock pool's simulated
+        clock there, so that a loaded machine's stall between two simulated frames is no frozen camera."""
         self.team, self.publish, self.wall_clock = team, publish, wall_clock
+        self.camera_clock = camera_clock or wall_clock
         self.safety = safety
         self.reasons: dict[int, set[str]] = {i: set() for i in team.ids}
         self.last_seen: dict[int, float] = {}
@@ -153,7 +156,7 @@ class Supervisor:
             self.stamp = tracks.stamp
             if self.episode_t0 is None and self.start is not None:
                 self.episode_t0 = tracks.stamp
-            self.last_tracks_wall = self.wall_clock()
+            self.last_tracks_wall = self.camera_clock()
             self._clear_everyone("camera")
             by_id = {p.robot_id: p for p in tracks.robots}
             for i in self.team.ids:
@@ -199,7 +202,7 @@ class Supervisor:
                 self._announce()
             if self.last_tracks_wall is None:
                 return
-            silent = self.wall_clock() - self.last_tracks_wall
+            silent = self.camera_clock() - self.last_tracks_wall
             if silent > self.safety.camera_timeout_s and not all("camera" in r for r in self.reasons.values()):
                 for reasons in self.reasons.values():
                     reasons.add("camera")

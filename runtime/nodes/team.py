@@ -1,4 +1,8 @@
-"""The team of a run in world order (pursuers first, the evader last) and poses from tracks."""
+"""The team of a run in world order (pursuers first, the evader last) and poses from tracks.
+
+`Team` is the one description of the robots and their world (`WorldConfig`: pool size, capture
+radius, control period) that every node reads; it is built from the pool config once.
+"""
 
 from __future__ import annotations
 
@@ -19,7 +23,8 @@ class Team:
 
     ids: tuple[int, ...]  # pursuers first, the evader last
     profiles: tuple[MotionProfile, ...]
-    world: WorldConfig  # n_pursuers, pool size, capture radius, dt, profiles
+    world: WorldConfig  # n_pursuers, pool size, capture radius, dt, profiles: what every node reads them from
+    addresses: tuple[int, ...]  # RF addresses, in the order of ids
 
     @property
     def n_pursuers(self) -> int:
@@ -47,7 +52,7 @@ class Team:
         world = WorldConfig(n_pursuers=len(robots) - 1, half_size=config.pool.half_size, dt=dt, horizon=horizon,
                             capture_radius=config.pool.capture_radius, pursuer_profile=profiles[0],
                             evader_profile=profiles[-1])
-        return cls(tuple(r.id for r in robots), profiles, world)
+        return cls(tuple(r.id for r in robots), profiles, world, tuple(r.address for r in robots))
 
 
 def team_arrays(tracks: schemas.Tracks, team: Team):

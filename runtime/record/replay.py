@@ -84,7 +84,7 @@ def replay(run_dir: str | Path, speed: float | None = None, start_s: float = 0.0
     policy = load_pursuer_policy(config)
     team = Team.from_config(config, config.pool.dt or policy.card.dt)
     tracker = Tracker.from_config(config)
-    agents = make_agents(config, policy, team)
+    agents = make_agents(team, policy, config.evader_policy())
     recorded: dict[tuple[int, int], schemas.Command] = {}
     last_seq: dict[int, int] = {}  # robot → its highest recorded sequence number
     seeds: dict[int, int] = {}

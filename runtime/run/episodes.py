@@ -37,13 +37,14 @@ from sharkswarm.vision import Frame
 
 from ..config import RuntimeConfig
 from ..nodes import progress
-from ..nodes.agents import ControlTicks, load_checked_policy
+from ..nodes.agents import ControlTicks
 from ..nodes.events import EpisodeStart
 from ..nodes.radio import CONTROL_SOURCES
 from ..nodes.team import Team, nearest_pursuer, team_arrays
 from ..nodes.tracking import Pacer
 from ..record.recording import SUMMARY_FILE, FrameRecorder, write_run_info
 from .session import Session
+from .wiring import policy_and_team
 
 log = logging.getLogger(__name__)
 
@@ -193,9 +194,8 @@ class Run:
     def __init__(self, config: RuntimeConfig, out: Path | None, print_fn: Callable[[str], None] = log.info,
                  without_radio: bool = False):
         self.config, self.out, self.print = config, out, print_fn
-        policy = load_checked_policy(config)
-        self.dt = config.pool.dt or policy.card.dt
-        self.team = Team.from_config(config, self.dt)
+        policy, self.team = policy_and_team(config)
+        self.dt = self.team.world.dt
         self.results: list[EpisodeResult] = []
         self.stop_requested: str | None = None  # set to a reason to end the run after this frame
         self.frame_hooks: list[Callable[[object], None]] = []  # called with the run each frame (fault tests)

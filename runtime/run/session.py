@@ -21,14 +21,13 @@ from sharkswarm.models.onnx_policy import OnnxPolicy
 
 from ..config import RuntimeConfig
 from ..nodes import progress
-from ..nodes.adapters import AgentNode, RadioNode, SupervisorNode, TrackerNode
+from ..nodes.adapters import AgentNode, TrackerNode
 from ..nodes.agents import make_agents
-from ..nodes.radio import RadioBridge
-from ..nodes.supervisor import Supervisor
 from ..nodes.team import Team
 from ..nodes.tracking import Tracker
 from ..record.foxglove import FoxglovePublisher, FoxgloveView, LiveServer
 from ..record.recording import BUS_FILE, BusRecorder, subscribe_pool
+from .wiring import radio_node, supervisor_node
 
 
 def free_endpoint() -> str:
@@ -52,22 +51,21 @@ class Session:
 
     def __init__(self, config: RuntimeConfig, policy: OnnxPolicy, team: Team, link: SerialLink,
                  out: Path | None = None, clock=time.monotonic):
-        """`clock`: the radio bridge's (its rate limit): the wall clock, or the mock pool's simulated one."""
+        """`clock`: the pool's, which times the radio bridge's rate limit and the supervisor's camera watchdog: the
+        wall clock, or the mock pool's simulated one."""
         self.config, self.team, self.link = config, team, link
         self.hub = self.recorder = self.supervisor = self.radio = self.tracker = None
         self.agents: list[AgentNode] = []
         self.foxglove: FoxglovePublisher | None = None  # the Foxglove view: recorded with `out`, live if served
         self.live: LiveServer | None = None
         self._foxglove_bus: Bus | None = None
-        tracker, agents = Tracker.from_config(config), make_agents(config, policy, team)
+        tracker, agents = Tracker.from_config(config), make_agents(team, policy, config.evader_policy())
         try:
             hub_config, self.node_config = hub_and_node_configs(config)
             self.hub = Bus(hub_config, "runtime")
             self.recorder = BusRecorder(Bus(self.node_config, "recorder"), out / BUS_FILE) if out else None
-            self.supervisor = SupervisorNode(Bus(self.node_config, "supervisor"),
-                                             Supervisor(config.safety, team, self._publisher("supervisor")))
-            self.radio = RadioNode(Bus(self.node_config, "radio"),
-                                   RadioBridge(link, config, team, self._publisher("radio"), clock))
+            self.supervisor = supervisor_node(Bus(self.node_config, "supervisor"), config, team, clock)
+            self.radio = radio_node(Bus(self.node_config, "radio"), config, team, link, clock)
             self.tracker = TrackerNode(Bus(self.node_config, "tracker"), tracker)
             for agent in agents:
                 self.agents.append(AgentNode.open(self.node_config, agent))
@@ -95,10 +93,6 @@ class Session:
         self.live = LiveServer(view.view.topics, host, port)
         view.add_sink(self.live)
         return self.live
-
-    def _publisher(self, name: str):
-        # Late-bound: the node's Bus exists once its constructor returns.
-        return lambda msg: getattr(self, name).bus.publish(msg)
 
     @property
     def nodes(self) -> list:

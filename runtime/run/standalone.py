@@ -27,14 +27,13 @@ from sharkswarm.comms.schemas import EventKind
 from sharkswarm.vision import open_source
 
 from ..config import ConfigError, RuntimeConfig
-from ..nodes.adapters import AgentNode, Periodic, RadioNode, SupervisorNode, TrackerNode
-from ..nodes.agents import PursuerAgent, PursuerBatch, evader_agent, load_checked_policy
+from ..nodes.adapters import AgentNode, Periodic, TrackerNode
+from ..nodes.agents import PursuerBatch, agent_of
 from ..nodes.events import EpisodeStart
-from ..nodes.radio import RadioBridge
 from ..nodes.supervisor import Supervisor, agent_node_name
-from ..nodes.team import Team
 from ..nodes.tracking import Tracker
 from .live import open_radio
+from .wiring import policy_and_team, radio_node, supervisor_node
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +48,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    policy = load_checked_policy(config)
-    team = Team.from_config(config, config.pool.dt or policy.card.dt)
+    policy, team = policy_and_team(config)
     say = lambda text: print_fn(f"{name}: {text}")  # noqa: E731 - the node's voice
     if kind == "supervisor":
         name = "supervisor"
@@ -60,7 +58,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
                               "(e.g. listen = [\"tcp/0.0.0.0:7447\"])")
         bus = Bus(hub, name)
         say(f"bus router on {list(hub.listen)}, pool {hub.pool!r}; {config.run.episodes} episode(s)")
-        node = SupervisorNode(bus, Supervisor(config.safety, team, bus.publish))
+        node = supervisor_node(bus, config, team)
         try:
             _run_episodes(node.supervisor, config, stop, say)
         finally:
@@ -73,8 +71,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
         if robot not in team.ids:
             raise ConfigError(f"--robot: give one of the configured robot ids {list(team.ids)}")
         name = agent_node_name(robot)
-        agent = (evader_agent(config, team, policy.card.dt) if robot == team.evader_id
-                 else PursuerAgent(team, robot, PursuerBatch(team, policy)))
+        agent = agent_of(team, robot, PursuerBatch(team, policy), config.evader_policy())
         node = AgentNode.open(bus_config, agent)
         role = "evader" if robot == team.evader_id else "pursuer"
         say(f"{role} robot {robot} on {config.policy.evader if role == 'evader' else policy.path.name}; "
@@ -90,7 +87,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
         except BaseException:
             link.close()
             raise
-        node = RadioNode(bus, RadioBridge(link, config, team, bus.publish))
+        node = radio_node(bus, config, team, link)
         say(f"serial port {config.radio_url()} {'open' if link.connected else 'NOT OPEN'}; "
             f"client of {list(bus_config.connect)}")
         progress = lambda: ", ".join(f"{k} {v}" for k, v in sorted(node.bridge.counts.items())) or "no commands"  # noqa: E731

@@ -132,7 +132,7 @@ class StatusBoard:
             latency = {i: (float(np.percentile(d, 50)), float(np.percentile(d, 99))) if d else None
                        for i, d in self._latency.items()}
         poses = {p.robot_id: p for p in tracks.robots} if tracks is not None else {}
-        now = time.monotonic()  # the serial link stamps telemetry with the monotonic clock
+        now = bridge.link.monotonic()  # the clock the serial link stamps telemetry with
         robots = []
         for i, role in self.roles.items():
             p = poses.get(i)

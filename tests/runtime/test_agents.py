@@ -30,7 +30,7 @@ def test_agent_alone_gives_the_commands_of_the_team_run(policy_path):
     policy = OnnxPolicy(policy_path)
     team = Team.from_config(config, policy.card.dt)
     stream = _tracks(40, 4)
-    together = _commands(make_agents(config, policy, team), stream)
+    together = _commands(make_agents(team, policy, config.evader_policy()), stream)
     alone = _commands([PursuerAgent(team, 1, PursuerBatch(team, policy))], stream)
     assert len(alone) == 4 and alone == [c for c in together if c[0] == 1]  # ticks every dt = 0.5 s
     assert len({c[2] for c in together if c[0] != 3}) > 3  # the pursuers' commands differ
@@ -40,7 +40,7 @@ def test_batch_restarts_the_recurrent_state_each_episode_and_refuses_old_ticks(p
     config = mock_config(2, policy={"pursuer": str(policy_path)})
     policy = OnnxPolicy(policy_path)
     team = Team.from_config(config, policy.card.dt)
-    agents = make_agents(config, policy, team)
+    agents = make_agents(team, policy, config.evader_policy())
     first = _commands(agents, _tracks(30, 3))
     for a in agents:
         a.reset(1)
@@ -69,7 +69,7 @@ def test_the_evader_agent_acts_as_its_policy_does_in_the_simulated_world(policy_
     s = world.state
     tracks = schemas.Tracks(0.0, 0, tuple(schemas.RobotPose(i, *s.pos[0, i], s.heading[0, i], *s.vel[0, i], True)
                                           for i in team.ids))
-    agent = make_agents(config, OnnxPolicy(policy_path), team)[-1]
+    agent = make_agents(team, OnnxPolicy(policy_path), config.evader_policy())[-1]
     agent.reset(seed=3)
     cmd = agent.on_tracks(tracks)
     policy = make_evader(config.policy.evader)

@@ -26,6 +26,7 @@ from sharkswarm.runtime.nodes.team import Team
 class _Link:
     def __init__(self):
         self.sent, self.heartbeats, self.telemetry, self.connected = [], [], {}, True
+        self.monotonic = _Clock()  # the clock the link stamps telemetry with
 
     def set_command(self, address, omega, offset):
         if omega > 65.535:
@@ -50,7 +51,8 @@ class _Clock:
 def _bridge(**safety):
     config = mock_config(2, safety=safety)
     link, events, clock = _Link(), [], _Clock()
-    return RadioBridge(link, config, Team.from_config(config, 0.5), events.append, clock=clock), link, events, clock
+    return (RadioBridge(link, Team.from_config(config, 0.5), config.safety, events.append, clock=clock), link, events,
+            clock)
 
 
 def test_12_hz_commands_against_a_10_hz_limit_forward_every_other_one():
@@ -94,11 +96,9 @@ def test_a_command_written_while_the_port_is_down_is_not_counted_as_forwarded():
     assert bridge.counts["forwarded"] == 0 and bridge.counts["unsent (port down)"] == 1
 
 
-def test_telemetry_is_published_once_per_reply_and_marks_itself_stale(monkeypatch):
-    import sharkswarm.runtime.nodes.radio as radio
-    wall = _Clock()
-    monkeypatch.setattr(radio.time, "monotonic", wall)
+def test_telemetry_is_published_once_per_reply_and_marks_itself_stale():
     bridge, link, events, clock = _bridge()
+    wall = link.monotonic
     reply = SimpleNamespace(omega=1.0, offset=0.0, last_seq=3, failsafe=1, battery=7.4)
     link.telemetry = {a: SimpleNamespace(received=wall.now, telemetry=reply) for a in (0, 1, 2)}
     bridge.publish_telemetry()
@@ -174,7 +174,7 @@ def test_an_agent_moves_no_other_robot_by_the_key_or_by_the_payload(tmp_path):
     radio_node = None
     try:
         radio_bus = node("radio")
-        radio_node = RadioNode(radio_bus, RadioBridge(link, run_config, team, radio_bus.publish))
+        radio_node = RadioNode(radio_bus, RadioBridge(link, team, run_config.safety, radio_bus.publish))
         bridge, receiver = radio_node.bridge, radio_bus.receivers[-1]
         supervisor, agent0, agent1 = node("supervisor"), node("agent-0"), node("agent-1")
         safety = threading.Event()

@@ -22,6 +22,9 @@ class _Link:
     def __init__(self):
         self.stops = []
 
+    def monotonic(self):
+        return 0.0
+
     def stop(self, address=None):
         self.stops.append(address)
 
@@ -29,7 +32,7 @@ class _Link:
 def test_radio_bridge_obeys_stop_and_estop_only_from_the_supervisor():
     config = mock_config(2)
     link = _Link()
-    bridge = RadioBridge(link, config, Team.from_config(config, 0.5), lambda msg: None)
+    bridge = RadioBridge(link, Team.from_config(config, 0.5), config.safety, lambda msg: None)
     bridge.on_event(schemas.Event(1.0, EventKind.ESTOP, ALL, "forged", source="agent-1"))
     bridge.on_event(schemas.Event(1.0, EventKind.STOP, 0, "forged", source="unknown"))
     assert not bridge.estopped and link.stops == [] and bridge.counts == {

@@ -45,7 +45,8 @@ def test_board_measures_capture_to_serial_write_latency():
         stamp = 0.05 * k
         board.tracked(schemas.Tracks(stamp, k, (schemas.RobotPose(0, 0.1, 0.2, 0.0, 0.0, 0.0, True),)), 100.0 + k)
         board.written(schemas.Command(stamp, 0, k, 1.0, 0.0), 100.0 + k + 0.008)
-    bridge = type("Bridge", (), {"link": type("Link", (), {"telemetry": {}, "rejected": {"mac": 2}})(),
+    bridge = type("Bridge", (), {"link": type("Link", (), {"telemetry": {}, "rejected": {"mac": 2},
+                                                           "monotonic": staticmethod(lambda: 0.0)})(),
                                  "address": {0: 0, 1: 1}, "last_command": {0: (1.0, 0.0)}, "stopped": {},
                                  "estopped": False, "stale": {1},
                                  "counts": {"forwarded": 9, "ignored ESTOP (from agent-1)": 1}})()
