@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from sharkswarm.runtime.config import mock_config
-from sharkswarm.runtime.episodes import Run
-from sharkswarm.runtime.recording import read_messages
+from sharkswarm.runtime.run.episodes import Run
+from sharkswarm.runtime.record.recording import read_messages
 from sharkswarm.comms import schemas
 from sharkswarm.sim.motion import wrap_angle
 

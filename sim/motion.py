@@ -54,7 +54,7 @@ class MotionProfile:
     body_radius: float = 0.0  # m, how far the centre stays from a wall
     # m, the hull's beam: with contact on, a disc of this diameter no other robot enters. 0.2 m: the robot
     # sharks are 0.68 m long (the paper, "Robot Shark") and 0.2 m wide as the mock camera draws them
-    # (vision/mock_camera.py); the beam, not the length, so that contact (0.2 m apart) comes after capture (R_c)
+    # (hil/camera.py); the beam, not the length, so that contact (0.2 m apart) comes after capture (R_c)
     body_width: float = 0.2
     speed_noise: float = 0.0  # m/s per √s, process noise on v
     yaw_noise: float = 0.0  # rad/s per √s, process noise on r
