@@ -208,9 +208,13 @@ class Run:
                 if out is not None:
                     write_run_info(out, config, policy.path)
                 self.session = Session(config, policy, self.team, link, out, clock=self.pool.clock)
-                self.watch = EpisodeWatch(self.session.hub, self.team)
             except BaseException:
                 link.close()
+                raise
+            try:
+                self.watch = EpisodeWatch(self.session.hub, self.team)
+            except BaseException:
+                self.session.close()  # closes the link too
                 raise
         except BaseException:
             self.pool.close()
