@@ -77,7 +77,7 @@ def client(port: int) -> None:
 
 
 class LiveView:
-    """`on_session` of runtime.bench: serve Foxglove and wait for a subscribed client process."""
+    """`on_session` of runtime.run.bench: serve Foxglove and wait for a subscribed client process."""
 
     def __init__(self):
         self.proc: subprocess.Popen | None = None

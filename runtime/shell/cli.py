@@ -16,8 +16,8 @@
 
 Errors (missing or corrupt input, wrong image size, refused calibration, bad config) are
 printed as one line `shark-runtime: error: …` with exit status 2. The run commands live in
-runtime/run/episodes.py (the run loop; mock.py and live.py its pools), status.py, replay.py, plots.py and bench.py; docs/runtime.md
-is the guide.
+runtime/run/ (episodes.py the run loop; its pools hil/pool.py and live.py; standalone.py, bench.py),
+runtime/record/ (replay.py, plots.py) and status.py beside this file; docs/runtime.md is the guide.
 """
 
 from __future__ import annotations
