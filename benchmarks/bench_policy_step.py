@@ -9,7 +9,7 @@ recomputing the last step's output from the episode's whole history (the paralle
 up to the 60-step horizon, attention and head for the last step only), as an ONNX graph and
 in torch, checked to give the step graph's outputs. Prints markdown tables, p50/p99 in µs.
 
-    python benchmarks/bench_policy_step.py --policy models/policies/m2grpo_2p.pt --baseline OLD.onnx [--baseline …]
+    python benchmarks/bench_policy_step.py --policy models/policies/pursuer.pt --baseline OLD.onnx [--baseline …]
 """
 
 from __future__ import annotations

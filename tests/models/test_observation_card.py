@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from sharkswarm.models.export import build_card, export_network
-from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
+from sharkswarm.models.onnx_policy import OnnxPolicy
 from sharkswarm.models.policy import PolicyConfig, TeamPolicy
 from sharkswarm.runtime.nodes.agents import PursuerBatch
 from sharkswarm.runtime.config import mock_config
@@ -58,8 +58,6 @@ def card_observation(layout, robots, me):
 
 
 def _graph(layout, tmp_path):
-    if layout == "world-v1":
-        return OnnxPolicy(SHIPPED_PURSUER)
     torch.manual_seed(1)
     team = TeamPolicy(PolicyConfig(observation=layout)).eval()
     card = build_card(team, WorldConfig(observation=layout), training={}, evaluation={})
