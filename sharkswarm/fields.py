@@ -8,7 +8,8 @@ runtime's ConfigError).
 - `from_table(cls, data, where)` builds the dataclass from a parsed table (TOML, JSON): unknown
   keys are refused naming the field probably meant (`check_keys`), every value is checked
   against its annotation (numbers finite, integers not bools, arrays, nested tables, optional
-  fields, `Literal` choices, `Annotated` ranges such as `PositiveInt`).
+  fields, `Literal` choices, `Annotated` rules: ranges such as `PositiveInt`, and `Rule`s, a value's
+  own condition such as a format).
 - `check(obj, where)` runs the same checks on a constructed dataclass (its `__post_init__` calls
   it, so that direct construction is checked too) and stores the converted values.
 - `overrides(items, cls, where)` reads command-line `key=value` items (dotted keys into nested
@@ -30,7 +31,7 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Iterable
+from typing import Annotated, Callable, Iterable
 
 
 @dataclass(frozen=True)
@@ -41,12 +42,13 @@ class Range:
     gt: float | None = None
     le: float | None = None
     lt: float | None = None
+    why: str = ""  # the reason for the bounds, given with the error
 
     def check(self, value, name: str, error: type[Exception]) -> None:
         inside = ((self.ge is None or value >= self.ge) and (self.gt is None or value > self.gt)
                   and (self.le is None or value <= self.le) and (self.lt is None or value < self.lt))
         if not inside:
-            raise error(f"{name}: must be {self.text()}, got {value!r}")
+            raise error(f"{name}: must be {self.text()}{f' ({self.why})' if self.why else ''}, got {value!r}")
 
     def text(self) -> str:
         if self.ge is not None and self.le is not None:
@@ -61,6 +63,23 @@ NonNegativeInt = Annotated[int, Range(ge=0)]
 PositiveFloat = Annotated[float, Range(gt=0)]
 NonNegativeFloat = Annotated[float, Range(ge=0)]
 Fraction = Annotated[float, Range(ge=0, lt=1)]  # [0, 1)
+Probability = Annotated[float, Range(ge=0, le=1)]  # [0, 1]
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A condition of a value's own beyond its range (a format), written into its annotation:
+    `Annotated[str, Rule(is_endpoint, "proto/host:port")]`; `text` completes "must be …"."""
+
+    test: Callable[[object], bool]
+    text: str
+
+    def check(self, value, name: str, error: type[Exception]) -> None:
+        if not self.test(value):
+            raise error(f"{name}: must be {self.text}, got {value!r}")
+
+
+NonEmpty = Rule(bool, "non-empty")  # a list or text with something in it: `Annotated[list[str], NonEmpty]`
 
 
 def check_keys(data: dict, cls, where: str = "", error: type[Exception] = ValueError,

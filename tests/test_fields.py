@@ -2,10 +2,12 @@
 
 import subprocess
 import sys
+from dataclasses import dataclass, field
+from typing import Annotated
 
 import pytest
 
-from sharkswarm.fields import check_keys, from_table
+from sharkswarm.fields import NonEmpty, Probability, Range, Rule, check, check_keys, from_table
 
 
 def _runtime(data):
@@ -164,6 +166,30 @@ def test_the_callers_error_type_and_hidden_fields():
         check_keys({"rat": 2, "zzz": 3}, Section, "s", Refused, hidden=("origin",))
     with pytest.raises(Refused, match="s: expected a table, got list"):
         from_table(Section, [], "s", Refused)
+
+
+@dataclass(frozen=True)
+class _Rules:
+    rate: Probability = 0.5
+    speed: Annotated[float, Range(gt=0, le=5, why="a robot shark")] = 1.0
+    name: Annotated[str, Rule(str.isidentifier, "a Python name")] = "pool"
+    names: Annotated[list[str], NonEmpty] = field(default_factory=lambda: ["a"])
+
+    def __post_init__(self):
+        check(self, "rules")
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"rate": 1.5}, "rules.rate: must be in 0–1, got 1.5"),
+    ({"speed": 40}, "rules.speed: must be > 0 and <= 5 (a robot shark), got 40.0"),
+    ({"name": "two words"}, "rules.name: must be a Python name, got 'two words'"),
+    ({"names": []}, "rules.names: must be non-empty, got []"),
+])
+def test_a_probability_a_range_with_its_reason_and_a_rule(bad, message):
+    assert _Rules(rate=1, speed=5).rate == 1.0  # the bounds are inside, an integer is a number
+    with pytest.raises(ValueError) as err:
+        _Rules(**bad)
+    assert str(err.value) == message
 
 
 def test_the_validation_is_light_enough_for_the_pool_computer():
