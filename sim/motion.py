@@ -31,10 +31,12 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
-from ..fields import from_table
+from .. import fields
+from ..fields import NonNegativeFloat, PositiveFloat, Range, from_table
 
 ACTION_BOUND = 2.0  # α of the paper's action head
 
@@ -43,37 +45,24 @@ ACTION_BOUND = 2.0  # α of the paper's action head
 class MotionProfile:
     """Motion parameters of one robot shark (SI units; calibration can fit them)."""
 
-    max_speed: float = 0.2  # m/s, v_max
-    speed_gain: float = 0.12  # m/s per Hz of tail beat, k_v
-    speed_tau: float = 0.5  # s, τ_v
-    max_frequency: float = 2.0  # Hz, ω_max
-    max_offset: float = 0.5  # rad, b_max
-    yaw_gain: float = 1.6  # rad/s per rad of offset, k_r
-    max_yaw_rate: float = 0.8  # rad/s, r_max (turn-rate limit)
-    yaw_tau: float = 0.25  # s, τ_r
-    body_radius: float = 0.0  # m, how far the centre stays from a wall
+    max_speed: Annotated[float, Range(gt=0, le=5.0, why="a robot shark")] = 0.2  # m/s, v_max
+    speed_gain: PositiveFloat = 0.12  # m/s per Hz of tail beat, k_v
+    speed_tau: PositiveFloat = 0.5  # s, τ_v
+    max_frequency: PositiveFloat = 2.0  # Hz, ω_max
+    max_offset: PositiveFloat = 0.5  # rad, b_max
+    yaw_gain: PositiveFloat = 1.6  # rad/s per rad of offset, k_r
+    max_yaw_rate: PositiveFloat = 0.8  # rad/s, r_max (turn-rate limit)
+    yaw_tau: PositiveFloat = 0.25  # s, τ_r
+    body_radius: NonNegativeFloat = 0.0  # m, how far the centre stays from a wall
     # m, the hull's beam: with contact on, a disc of this diameter no other robot enters. 0.2 m: the robot
     # sharks are 0.68 m long (the paper, "Robot Shark") and 0.2 m wide as the mock camera draws them
     # (hil/camera.py); the beam, not the length, so that contact (0.2 m apart) comes after capture (R_c)
-    body_width: float = 0.2
-    speed_noise: float = 0.0  # m/s per √s, process noise on v
-    yaw_noise: float = 0.0  # rad/s per √s, process noise on r
+    body_width: NonNegativeFloat = 0.2
+    speed_noise: NonNegativeFloat = 0.0  # m/s per √s, process noise on v
+    yaw_noise: NonNegativeFloat = 0.0  # rad/s per √s, process noise on r
 
     def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"motion profile: {field.name} must be a finite number, got {value!r}")
-        positive = ("max_speed", "speed_gain", "speed_tau", "max_frequency", "max_offset",
-                    "yaw_gain", "max_yaw_rate", "yaw_tau")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"motion profile: {name} must be > 0, got {getattr(self, name)}")
-        for name in ("body_radius", "body_width", "speed_noise", "yaw_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"motion profile: {name} must be >= 0, got {getattr(self, name)}")
-        if self.max_speed > 5.0:
-            raise ValueError(f"motion profile: max_speed {self.max_speed} m/s is not a robot shark")
+        fields.check(self, "motion profile")
 
     @classmethod
     def from_dict(cls, data: dict) -> "MotionProfile":

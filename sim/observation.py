@@ -28,6 +28,8 @@ heading θ, left 90° anticlockwise of it): every relative vector u becomes R(�
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 WORLD_V1, EGO_V2 = "world-v1", "ego-v2"
@@ -43,6 +45,7 @@ LAYOUT_FIELDS = {
              ("teammate_forward", "teammate_left", "teammate_dv_forward", "teammate_dv_left")),
 }
 LAYOUTS = tuple(LAYOUT_FIELDS)
+Layout = Literal[WORLD_V1, EGO_V2]  # a config field naming a layout (sharkswarm/fields.py)
 SELF_FIELDS, EVADER_FIELDS, TEAMMATE_FIELDS = LAYOUT_FIELDS[DEFAULT_LAYOUT]
 
 SELF_DIM = len(SELF_FIELDS)

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import fields
+from ..fields import Fraction, NonNegativeFloat, NonNegativeInt
 from .motion import wrap_angle
 from .rng import BatchRng
 
@@ -27,19 +29,13 @@ class TrackerNoise:
 
     # Defaults: the mock pool's published tracks against the simulator's poses (10 episodes, 2 pursuers,
     # 8880 robot-frames; docs/evaluation.md): 0.42 mm, 0.0103 rad, no frame unmeasured, lag 0 frames.
-    position_std: float = 0.00042  # m per axis
-    heading_std: float = 0.0103  # rad
-    dropout: float = 0.0  # per robot and control step: the robot unseen, its track held
-    latency_steps: int = 0  # control steps between a pose and the observation that shows it
+    position_std: NonNegativeFloat = 0.00042  # m per axis
+    heading_std: NonNegativeFloat = 0.0103  # rad
+    dropout: Fraction = 0.0  # per robot and control step: the robot unseen, its track held
+    latency_steps: NonNegativeInt = 0  # control steps between a pose and the observation that shows it
 
     def __post_init__(self) -> None:
-        for name in ("position_std", "heading_std"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ValueError(f"tracker noise: {name} must be a finite number >= 0, got {getattr(self, name)!r}")
-        if not 0 <= self.dropout < 1:
-            raise ValueError(f"tracker noise: dropout must be in [0, 1), got {self.dropout!r}")
-        if not isinstance(self.latency_steps, int) or self.latency_steps < 0:
-            raise ValueError(f"tracker noise: latency_steps must be an integer >= 0, got {self.latency_steps!r}")
+        fields.check(self, "tracker noise")
 
     def scaled(self, factor: float) -> "TrackerNoise":
         """This profile with its noise and dropout rate times `factor` (the latency unchanged)."""

@@ -31,71 +31,56 @@ one stream per environment (sim/rng.py): a seed gives the same episode in any ba
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
 
-from ..fields import from_table
+from .. import fields
+from ..fields import NonNegativeFloat, PositiveFloat, PositiveInt, Range, from_table
 
 from .motion import (ACTION_BOUND, EVADER_PROFILE, PURSUER_PROFILE, MotionProfile, ProfileArrays,
                      action_to_command, command_targets, integrate_substep, lag_decay, separate_bodies, wrap_angle)
-from .observation import DEFAULT_LAYOUT, check_layout, pursuer_observations
+from .observation import DEFAULT_LAYOUT, Layout, pursuer_observations
 from .reward import pursuer_rewards
 from .rng import BatchRng
 from .tracker_noise import TrackedPoses, TrackerNoise
 
 MIN_PURSUERS, MAX_PURSUERS = 2, 6
-START_LAYOUTS = ("uniform", "lineup", "corners", "centre")
+TeamSize = Annotated[int, Range(ge=MIN_PURSUERS, le=MAX_PURSUERS)]  # pursuers in a team
+StartLayout = Literal["uniform", "lineup", "corners", "centre"]
+START_LAYOUTS = typing.get_args(StartLayout)
 
 
 @dataclass(frozen=True)
 class WorldConfig:
     """Everything that defines the game; SI units."""
 
-    n_pursuers: int = 2
-    half_size: float = 2.0  # m: walls at |x| = |y| = half_size
-    dt: float = 0.5  # s: control period
-    substeps: int = 10
-    horizon: int = 60  # control steps per episode
-    capture_radius: float = 0.3  # m, R_c
-    capture_credit: str = "capturer"  # "capturer": r_cap to the pursuer(s) within R_c; "team": to all
-    boundary_metric: str = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
-    boundary_weight: float = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
-    distance_reward: str = "own"  # r_aux from each pursuer's "own" distance (the paper) or the team's "nearest"
-    encirclement_weight: float = 0.0  # w_enc of r_enc (sim/reward.py; not in the paper, 0 = off)
-    distance_lead: float = 0.0  # s: r_aux measured to the evader's point this far ahead (not in the paper; 0 = off)
+    n_pursuers: TeamSize = 2
+    half_size: PositiveFloat = 2.0  # m: walls at |x| = |y| = half_size
+    dt: PositiveFloat = 0.5  # s: control period
+    substeps: PositiveInt = 10
+    horizon: PositiveInt = 60  # control steps per episode
+    capture_radius: PositiveFloat = 0.3  # m, R_c
+    capture_credit: Literal["capturer", "team"] = "capturer"  # r_cap to the pursuer(s) within R_c, or to all
+    boundary_metric: Literal["chebyshev", "euclidean"] = "chebyshev"  # how |d_i| of r_safe is read (sim/reward.py)
+    boundary_weight: NonNegativeFloat = 1.0  # scale of r_safe (the paper: 1; 0 switches the term off)
+    distance_reward: Literal["own", "nearest"] = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
+    encirclement_weight: NonNegativeFloat = 0.0  # w_enc of r_enc (sim/reward.py; not in the paper, 0 = off)
+    distance_lead: NonNegativeFloat = 0.0  # s: r_aux measured to the evader's point this far ahead (not in the paper; 0 = off)
     min_start_distance: float = 1.0  # m: every pursuer starts at least this far from the evader
     start_margin: float = 0.3  # m: initial positions keep this far from the walls
     pursuer_profile: MotionProfile = field(default_factory=lambda: PURSUER_PROFILE)
     evader_profile: MotionProfile = field(default_factory=lambda: EVADER_PROFILE)
     process_noise: bool = False  # draw the profiles' speed/yaw noise
-    observation: str = DEFAULT_LAYOUT  # the pursuers' observation layout (sim/observation.py)
-    start: str = "uniform"  # the start layout: one of START_LAYOUTS (module docstring)
+    observation: Layout = DEFAULT_LAYOUT  # the pursuers' observation layout (sim/observation.py)
+    start: StartLayout = "uniform"  # the start layout (module docstring)
     tracker: TrackerNoise | None = None  # the pursuers observe through this tracker degradation; None: the true poses
     contact: bool = False  # robots are discs of their profile's body_width that cannot overlap
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_pursuers, int) or not MIN_PURSUERS <= self.n_pursuers <= MAX_PURSUERS:
-            raise ValueError(f"n_pursuers must be an integer in {MIN_PURSUERS}–{MAX_PURSUERS}, got {self.n_pursuers!r}")
-        for name in ("boundary_weight", "encirclement_weight", "distance_lead"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
-        for name in ("half_size", "dt", "capture_radius"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be a positive number, got {getattr(self, name)!r}")
-        if self.substeps < 1 or self.horizon < 1:
-            raise ValueError(f"substeps and horizon must be >= 1, got {self.substeps}, {self.horizon}")
-        if self.capture_credit not in ("capturer", "team"):
-            raise ValueError(f"capture_credit must be 'capturer' or 'team', got {self.capture_credit!r}")
-        if self.distance_reward not in ("own", "nearest"):
-            raise ValueError(f"distance_reward must be 'own' or 'nearest', got {self.distance_reward!r}")
-        check_layout(self.observation)
-        if self.start not in START_LAYOUTS:
-            raise ValueError(f"start must be one of {list(START_LAYOUTS)}, got {self.start!r}")
-        if not isinstance(self.contact, bool):
-            raise ValueError(f"contact must be true or false, got {self.contact!r}")
-        if self.boundary_metric not in ("chebyshev", "euclidean"):
-            raise ValueError(f"boundary_metric must be 'chebyshev' or 'euclidean', got {self.boundary_metric!r}")
+        fields.check(self, "world config")
         room = 2.0 * (self.half_size - self.start_margin)
         if room <= 0 or self.min_start_distance >= room:
             raise ValueError(f"pool of half size {self.half_size} m with margin {self.start_margin} m cannot "

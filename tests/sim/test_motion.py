@@ -85,6 +85,14 @@ def test_impossible_profiles_are_refused(field, value):
         MotionProfile(**{field: value})
 
 
+@pytest.mark.parametrize("field", ["max_speed", "speed_gain", "speed_tau", "max_frequency", "max_offset", "yaw_gain",
+                                   "max_yaw_rate", "yaw_tau", "body_radius", "body_width", "speed_noise", "yaw_noise"])
+@pytest.mark.parametrize("value", [-1.0, "0.1", float("nan")])
+def test_a_bad_value_of_each_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^motion profile.{field}: "):
+        MotionProfile(**{field: value})
+
+
 def test_profile_from_toml(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text("[profile]\nmax_speed = 0.25\nyaw_tau = 0.3\n")

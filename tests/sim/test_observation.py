@@ -63,5 +63,5 @@ def test_world_builds_the_configured_layout_and_rejects_unknown_ones():
     s = world.state
     assert np.array_equal(obs, pursuer_observations(s.pos, s.vel, s.heading, 2, EGO_V2))
     assert np.array_equal(world.observe(WORLD_V1), pursuer_observations(s.pos, s.vel, s.heading, 2, WORLD_V1))
-    with pytest.raises(ValueError, match="unknown observation layout"):
+    with pytest.raises(ValueError, match="world config.observation: must be one of 'world-v1', 'ego-v2', got 'ego-v3'"):
         WorldConfig(observation="ego-v3")

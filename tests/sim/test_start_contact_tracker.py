@@ -73,9 +73,9 @@ def test_corners_and_centre():
 
 
 def test_bad_layout_and_tracker_fields_are_named():
-    with pytest.raises(ValueError, match="start must be one of"):
+    with pytest.raises(ValueError, match="world config.start: must be one of"):
         WorldConfig(start="ring")
-    with pytest.raises(ValueError, match="contact must be true or false"):
+    with pytest.raises(ValueError, match="world config.contact: expected true or false"):
         WorldConfig(contact=1)
     with pytest.raises(ValueError, match="dropout"):
         TrackerNoise(dropout=1.0)
@@ -84,6 +84,13 @@ def test_bad_layout_and_tracker_fields_are_named():
     with pytest.raises(ValueError, match="world config.tracker.heading_std: expected a number"):
         WorldConfig.from_dict({"tracker": {"heading_std": "x"}})
     assert WorldConfig.from_dict(WorldConfig(tracker=MOCK_HIL).to_dict()) == WorldConfig(tracker=MOCK_HIL)
+
+
+@pytest.mark.parametrize("field, value", [("position_std", -0.001), ("heading_std", float("nan")), ("dropout", 1.0),
+                                         ("dropout", -0.1), ("latency_steps", -1), ("latency_steps", 1.0)])
+def test_a_bad_tracker_noise_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^tracker noise.{field}: "):
+        TrackerNoise(**{field: value})
 
 
 # ---- contact --------------------------------------------------------------------------------

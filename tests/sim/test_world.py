@@ -216,6 +216,19 @@ def test_bad_configs_are_refused(kwargs, match):
         WorldConfig(**kwargs)
 
 
+@pytest.mark.parametrize("field, value", [
+    ("n_pursuers", 7), ("n_pursuers", 2.0), ("half_size", 0.0), ("dt", -0.5), ("substeps", 0), ("horizon", 0),
+    ("capture_radius", float("inf")), ("capture_credit", "all"), ("boundary_metric", "manhattan"),
+    ("boundary_weight", -1.0), ("distance_reward", "mean"), ("encirclement_weight", "high"), ("distance_lead", -1.0),
+    ("pursuer_profile", {"max_speed": 0.0}), ("evader_profile", "fast"), ("process_noise", 1),
+    ("observation", "ego-v3"), ("start", "ring"), ("tracker", {"dropout": 1.0}), ("contact", "yes"),
+])
+def test_a_bad_value_of_each_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError) as err:
+        WorldConfig(**{field: value})
+    assert str(err.value).startswith(f"world config.{field}")
+
+
 def test_stepping_before_reset_is_an_error():
     with pytest.raises(RuntimeError, match="reset"):
         PoolWorld(WorldConfig()).step(np.zeros((1, 2, 2)))
