@@ -10,9 +10,13 @@ lie flat at known pool positions with their top edge towards +y.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import cv2
 import numpy as np
+
+from .. import fields
+from ..fields import PositiveFloat
 
 DEFAULT_REFERENCE_POSITIONS = {40: (-1.9, -1.9), 41: (1.9, -1.9), 42: (1.9, 1.9), 43: (-1.9, 1.9)}
 
@@ -22,19 +26,18 @@ class MarkerConfig:
     """Which markers exist, their sizes (m) and what they mean."""
 
     dictionary: int = cv2.aruco.DICT_4X4_50
-    robot_marker_side: float = 0.12
-    reference_marker_side: float = 0.15
+    robot_marker_side: PositiveFloat = 0.12
+    reference_marker_side: PositiveFloat = 0.15
     robot_of_marker: dict[int, int] = field(default_factory=lambda: {i: i for i in range(7)})
     yaw_offset: dict[int, float] = field(default_factory=dict)  # rad, per robot id (default 0)
     reference_positions: dict[int, tuple[float, float]] = field(
         default_factory=lambda: dict(DEFAULT_REFERENCE_POSITIONS))
 
     def __post_init__(self) -> None:
+        fields.check(self, "marker config")
         clash = set(self.robot_of_marker) & set(self.reference_positions)
         if clash:
             raise ValueError(f"marker ids {sorted(clash)} are both robot and reference markers")
-        if self.robot_marker_side <= 0 or self.reference_marker_side <= 0:
-            raise ValueError("marker sides must be > 0 m")
 
     def marker_of_robot(self, robot_id: int) -> int:
         for marker_id, robot in self.robot_of_marker.items():
@@ -86,6 +89,7 @@ class MarkerSighting:
 # wall along it) has no white around it there and ArUco would not find it.
 BORDER_PAD_PX = 8
 
+CornerRefinement = Literal["subpix", "contour"]  # the names of CORNER_REFINEMENT, as a config field
 CORNER_REFINEMENT = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "contour": cv2.aruco.CORNER_REFINE_CONTOUR}
 
 # Deblurring for regions whose marker was not found as they are (dark, noisy, blurred

@@ -34,8 +34,10 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 
+from .. import fields
+from ..fields import PositiveFloat, PositiveInt
 from .frames import Frame, to_gray
-from .markers import CORNER_REFINEMENT, MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
+from .markers import CornerRefinement, MarkerConfig, MarkerDetector, MarkerSighting, marker_pose
 
 
 
@@ -62,54 +64,37 @@ TRACKING, COASTING, LOST = "tracking", "coasting", "lost"
 class TrackerConfig:
     """Noise models (SI units), gating and search settings of the tracker."""
 
-    position_std_m: float = 0.002  # measurement noise of a marker centre
-    heading_std_rad: float = 0.012  # measurement noise of a marker heading
-    accel_std: float = 0.5  # m/s², white-noise acceleration
-    yaw_accel_std: float = 3.0  # rad/s², white-noise body yaw acceleration
-    initial_speed_std: float = 0.3  # m/s, velocity uncertainty of a new track
-    initial_yaw_rate_std: float = 1.0  # rad/s
+    position_std_m: PositiveFloat = 0.002  # measurement noise of a marker centre
+    heading_std_rad: PositiveFloat = 0.012  # measurement noise of a marker heading
+    accel_std: PositiveFloat = 0.5  # m/s², white-noise acceleration
+    yaw_accel_std: PositiveFloat = 3.0  # rad/s², white-noise body yaw acceleration
+    initial_speed_std: PositiveFloat = 0.3  # m/s, velocity uncertainty of a new track
+    initial_yaw_rate_std: PositiveFloat = 1.0  # rad/s
     # Head swing with the tail beat: a harmonic oscillator whose frequency is estimated in
     # [tail_beat_min_hz, tail_beat_hz], starting at tail_beat_hz (the profile's highest CPG
     # frequency, sim/motion.py max_frequency); tail_beat_hz None: no swing (the heading is the body's).
-    tail_beat_hz: float | None = 2.0
-    tail_beat_min_hz: float = 0.3
-    tail_beat_drift_hz: float = 0.5  # Hz/√s, random walk of the tail-beat frequency
-    swing_std_rad: float = 0.35  # prior amplitude of the swing (a new track's uncertainty)
-    swing_accel_std: float = 5.0  # rad/s², white noise driving the swing's amplitude and phase
-    gate_chi2: float = 16.27  # Mahalanobis² gate, 3 degrees of freedom, 99.9 %
-    max_speed_mps: float = 1.0  # jump limit: max_jump_m + max_speed · time since the last sighting
-    max_jump_m: float = 0.05
-    reacquire_after: int = 3  # consecutive agreeing rejected sightings that restart a filter
-    coast_time_s: float = 1.0
-    full_search_period: int = 15  # frames; 1: always search the full frame
-    roi_margin_m: float = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
-    corner_refinement: str = "contour"
+    tail_beat_hz: PositiveFloat | None = 2.0
+    tail_beat_min_hz: PositiveFloat = 0.3
+    tail_beat_drift_hz: PositiveFloat = 0.5  # Hz/√s, random walk of the tail-beat frequency
+    swing_std_rad: PositiveFloat = 0.35  # prior amplitude of the swing (a new track's uncertainty)
+    swing_accel_std: PositiveFloat = 5.0  # rad/s², white noise driving the swing's amplitude and phase
+    gate_chi2: PositiveFloat = 16.27  # Mahalanobis² gate, 3 degrees of freedom, 99.9 %
+    max_speed_mps: PositiveFloat = 1.0  # jump limit: max_jump_m + max_speed · time since the last sighting
+    max_jump_m: PositiveFloat = 0.05
+    reacquire_after: PositiveInt = 3  # consecutive agreeing rejected sightings that restart a filter
+    coast_time_s: PositiveFloat = 1.0
+    full_search_period: PositiveInt = 15  # frames; 1: always search the full frame
+    roi_margin_m: PositiveFloat = 0.12  # region of interest: marker half-diagonal + margin + 3σ of the prediction
+    corner_refinement: CornerRefinement = "contour"
     # Robot centres stay within |x|, |y| <= this (m; the pool's half size): predictions are
     # held inside and their velocity into the wall dropped. None: no walls. Markers riding
     # h above the reference markers' plane appear scaled by d/(d - h): scale it likewise.
-    pool_half_size_m: float | None = 2.0
+    pool_half_size_m: PositiveFloat | None = 2.0
 
     def __post_init__(self) -> None:
-        positive = ("position_std_m", "heading_std_rad", "accel_std", "yaw_accel_std", "initial_speed_std",
-                    "initial_yaw_rate_std", "tail_beat_min_hz", "tail_beat_drift_hz", "swing_std_rad",
-                    "swing_accel_std", "gate_chi2", "max_speed_mps",
-                    "max_jump_m", "coast_time_s", "roi_margin_m")
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
-        for name in ("tail_beat_hz", "pool_half_size_m"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be > 0 or None, got {value!r}")
-        for name in ("full_search_period", "reacquire_after"):
-            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
-                raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
+        fields.check(self, "tracker config")
         if self.tail_beat_hz is not None and self.tail_beat_hz < self.tail_beat_min_hz:
             raise ValueError(f"tail_beat_hz: {self.tail_beat_hz} is below tail_beat_min_hz {self.tail_beat_min_hz}")
-        if self.corner_refinement not in CORNER_REFINEMENT:
-            raise ValueError(f"corner_refinement: must be one of {sorted(CORNER_REFINEMENT)}, "
-                             f"got {self.corner_refinement!r}")
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ def test_tracker_table_sets_the_trackers_settings_and_round_trips(tmp_path):
     ({"gate": 16.0}, "tracker: unknown key(s) ['gate']"),
     ({"gate_chi2": "16"}, "tracker.gate_chi2: expected a number"),
     ({"reacquire_after": 2.5}, "tracker.reacquire_after: expected an integer"),
-    ({"gate_chi2": -1.0}, "tracker.gate_chi2: must be a finite number > 0"),
-    ({"full_search_period": 0}, "tracker.full_search_period: must be an integer >= 1"),
+    ({"gate_chi2": -1.0}, "tracker.gate_chi2: must be > 0, got -1.0"),
+    ({"full_search_period": 0}, "tracker.full_search_period: must be >= 1, got 0"),
     ({"corner_refinement": "best"}, "tracker.corner_refinement: must be one of"),
     ({"tail_beat_hz": 0.1}, "tracker.tail_beat_hz: 0.1 is below tail_beat_min_hz"),
 ])

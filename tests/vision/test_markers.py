@@ -26,6 +26,14 @@ def test_marker_map_rejects_reference_ids_as_robots():
         MarkerConfig(robot_of_marker={40: 0})
 
 
+@pytest.mark.parametrize("field, value", [("robot_marker_side", 0.0), ("reference_marker_side", -0.15),
+                                         ("robot_marker_side", "12 cm"), ("dictionary", 0.5),
+                                         ("robot_of_marker", [0, 1]), ("yaw_offset", 0.0), ("reference_positions", None)])
+def test_a_bad_marker_config_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^marker config.{field}: "):
+        MarkerConfig(**{field: value})
+
+
 @pytest.mark.parametrize("refinement", ["subpix", "contour"])
 def test_detects_every_marker_of_a_mock_frame_at_its_true_place(rig, refinement):
     poses = [RobotPose(i, -1.2 + 0.8 * i, 0.4 * (-1) ** i, 0.9 * i - 2.0) for i in range(4)]

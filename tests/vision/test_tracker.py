@@ -200,3 +200,18 @@ def test_a_dark_noisy_blurred_marker_is_found_by_the_deblurred_retry(rig, calibr
         found["sharpened"] += track.status == TRACKING
     assert found["sharpened"] >= 5 and found["sharpened"] > found[0] and tracker.stats.sharpened_searches >= 1
     assert abs(track.x - 0.4) < 0.005 and abs(track.heading - 0.7) < np.radians(2)
+
+
+POSITIVE = ["position_std_m", "heading_std_rad", "accel_std", "yaw_accel_std", "initial_speed_std",
+            "initial_yaw_rate_std", "tail_beat_hz", "tail_beat_min_hz", "tail_beat_drift_hz", "swing_std_rad",
+            "swing_accel_std", "gate_chi2", "max_speed_mps", "max_jump_m", "coast_time_s", "roi_margin_m",
+            "pool_half_size_m"]
+
+
+@pytest.mark.parametrize("field, value", [*((name, 0.0) for name in POSITIVE), ("gate_chi2", float("inf")),
+                                          ("reacquire_after", 0), ("full_search_period", 1.5),
+                                          ("corner_refinement", "best"), ("max_jump_m", None)])
+def test_a_bad_tracker_config_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^tracker config.{field}: "):
+        TrackerConfig(**{field: value})
+    assert TrackerConfig(tail_beat_hz=None, pool_half_size_m=None).tail_beat_hz is None  # off
