@@ -29,11 +29,12 @@ import logging
 import re
 import threading
 from dataclasses import dataclass
-from typing import Callable
+from typing import Annotated, Callable, Literal
 
 import zenoh
 
-from ..fields import from_table
+from .. import fields
+from ..fields import Rule, from_table
 from . import schemas
 from .bus_security import load_access_control, tls_config
 
@@ -47,23 +48,32 @@ class BusError(ValueError):
     """The bus cannot be joined (bad endpoint, port in use, nothing listening); the message names the endpoints."""
 
 
-def check_endpoint(endpoint: str, where: str = "endpoint") -> None:
-    """ValueError unless `endpoint` is `proto/host:port` (tcp, udp, tls, quic; port 0–65535)."""
-    m = ENDPOINT.match(endpoint) if isinstance(endpoint, str) else None
-    if m is None or int(m.group(3)) > 65535:
-        raise ValueError(f"{where} endpoint {endpoint!r} is not proto/host:port "
-                         "(e.g. 'tcp/127.0.0.1:7447'; proto tcp, udp, tls or quic; port 0–65535)")
+def _is_endpoint(text: str) -> bool:
+    """Whether `text` is `proto/host:port` (tcp, udp, tls, quic; port 0–65535)."""
+    m = ENDPOINT.match(text)
+    return m is not None and int(m.group(3)) <= 65535
+
+
+def _is_key_chunk(text: str) -> bool:
+    """Whether `text` can be one chunk of a key expression (no wildcard, no leading or trailing /)."""
+    return bool(text) and not any(c in text for c in "*$?#") and not text.startswith("/") and not text.endswith("/")
+
+
+Endpoint = Annotated[str, Rule(_is_endpoint, "proto/host:port (e.g. 'tcp/127.0.0.1:7447'; proto tcp, udp, tls "
+                                            "or quic; port 0–65535)")]
+KeyChunk = Annotated[str, Rule(_is_key_chunk, "a plain key expression chunk (not empty, no * $ ? #, no leading or "
+                                             "trailing /)")]
 
 
 @dataclass(frozen=True)
 class BusConfig:
     """Where and how a node joins the bus."""
 
-    pool: str = "pool"
-    prefix: str = "sharkswarm"
-    mode: str = "peer"  # "peer", "client" or "router"
-    listen: tuple[str, ...] = ()  # e.g. ("tcp/127.0.0.1:7447",)
-    connect: tuple[str, ...] = ()
+    pool: KeyChunk = "pool"
+    prefix: KeyChunk = "sharkswarm"
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: tuple[Endpoint, ...] = ()  # e.g. ("tcp/127.0.0.1:7447",)
+    connect: tuple[Endpoint, ...] = ()
     multicast_scouting: bool = False
     lease: float = 0.5  # s: a silent link is declared dead after this
     keep_alive: int = 4  # keep-alive messages per lease
@@ -77,17 +87,7 @@ class BusConfig:
     security_dir: str = ""  # ca.pem, <node>.pem/.key and acl.json from `shark-runtime secure init`
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client", "router"):
-            raise ValueError(f"bus mode must be peer, client or router, got {self.mode!r}")
-        for name in ("pool", "prefix"):
-            value = getattr(self, name)
-            if not value or any(c in value for c in "*$?#") or value.startswith("/") or value.endswith("/"):
-                raise ValueError(f"bus {name} {value!r} is not a plain key expression chunk")
-        object.__setattr__(self, "listen", tuple(self.listen))
-        object.__setattr__(self, "connect", tuple(self.connect))
-        for name in ("listen", "connect"):
-            for endpoint in getattr(self, name):
-                check_endpoint(endpoint, f"bus {name}")
+        fields.check(self, "bus")
         if self.mode == "client" and not self.connect:
             raise ValueError("bus mode client needs a connect endpoint (the router's)")
         if self.is_secure:

@@ -77,6 +77,18 @@ def test_bad_config_is_refused(bad):
         BusConfig.from_dict(bad)
 
 
+@pytest.mark.parametrize("field, value", [
+    ("pool", "a/*"), ("prefix", ""), ("mode", "mesh"), ("listen", ["tcp:127.0.0.1"]),
+    ("connect", ("tcp/127.0.0.1:99999",)), ("connect", "tcp/127.0.0.1:7447"), ("multicast_scouting", "no"),
+    ("lease", "0.5"), ("keep_alive", 4.5), ("connect_timeout", float("nan")), ("low_latency", 1), ("secure", "yes"),
+    ("security_dir", None),
+])
+def test_a_bad_value_of_each_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^bus.{field}(\\[0\\])?: "):
+        BusConfig(**{field: value})
+    assert BusConfig(listen=["tcp/127.0.0.1:7447"]).listen == ("tcp/127.0.0.1:7447",)  # an array is a tuple
+
+
 def test_every_message_crosses_the_bus(pair):
     a, b = pair
     got = []
