@@ -16,10 +16,12 @@ import os
 import tty
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Annotated, Callable
 
 import numpy as np
 
+from .. import fields
+from ..fields import NonNegativeFloat, Probability, Range
 from .firmware import SimulatedPool
 
 MAX_PENDING = 4096  # bytes buffered from the host without a delimiter before they are dropped
@@ -29,18 +31,14 @@ MAX_PENDING = 4096  # bytes buffered from the host without a delimiter before th
 class FaultModel:
     """Per-packet faults of one radio direction; rates are probabilities, latency in s."""
 
-    drop_rate: float = 0.0  # independent packet loss
-    bit_error_rate: float = 0.0  # each bit flipped independently
-    burst_rate: float = 0.0  # probability per packet that a loss burst starts
-    burst_length: float = 5.0  # mean packets lost per burst
-    latency: float = 0.0  # s, one way
+    drop_rate: Probability = 0.0  # independent packet loss
+    bit_error_rate: Probability = 0.0  # each bit flipped independently
+    burst_rate: Probability = 0.0  # probability per packet that a loss burst starts
+    burst_length: Annotated[float, Range(ge=1)] = 5.0  # mean packets lost per burst
+    latency: NonNegativeFloat = 0.0  # s, one way
 
     def __post_init__(self) -> None:
-        for name in ("drop_rate", "bit_error_rate", "burst_rate"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be a probability, got {getattr(self, name)!r}")
-        if self.burst_length < 1.0 or self.latency < 0.0:
-            raise ValueError("burst_length must be >= 1 and latency >= 0")
+        fields.check(self, "fault model")
 
 
 class FaultChannel:

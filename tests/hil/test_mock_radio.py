@@ -171,3 +171,11 @@ def test_pool_and_link_run_in_real_time():
     finally:
         pool.stop()
         radio.close()
+
+
+@pytest.mark.parametrize("field, value", [("drop_rate", 1.5), ("bit_error_rate", -0.1), ("burst_rate", "often"),
+                                         ("burst_length", 0.5), ("latency", -0.01), ("latency", float("inf"))])
+def test_a_bad_fault_model_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^fault model.{field}: "):
+        FaultModel(**{field: value})
+    assert FaultModel(drop_rate=1, burst_length=1).drop_rate == 1.0  # the bounds are inside
