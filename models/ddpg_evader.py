@@ -42,11 +42,11 @@ import torch
 from torch import nn
 
 from .. import fields
-from ..fields import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
+from ..fields import NonEmpty, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
 from ..sim.motion import ACTION_BOUND
 from ..sim.observation import EVADER_LAYOUT, EVADER_OBS_DIM, EVADER_OBS_FIELDS, evader_observations
 from ..sim.reward import CAPTURE_REWARD, DISTANCE_WEIGHT, boundary_distance, safety_penalty
-from ..sim.world import PoolWorld, WorldConfig
+from ..sim.world import PoolWorld, TeamSize, WorldConfig
 from ..version import code_version
 from .evaluate import episode_seeds, make_pursuer, pursuer_actions
 from .model_card import ModelCard
@@ -57,8 +57,8 @@ LOG_FIELDS = ["step", "transitions", "critic_loss", "actor_q", "wall_s", "cpu_s"
 
 @dataclass
 class EvaderTrainConfig:
-    n_pursuers: int = 2
-    pursuers: str = "intercept+pure_pursuit"  # opponents in turn ("+"-joined heuristics or policy files)
+    n_pursuers: TeamSize = 2
+    pursuers: Annotated[str, NonEmpty] = "intercept+pure_pursuit"  # opponents in turn ("+"-joined heuristics or policy files)
     envs: PositiveInt = 32  # B worlds stepped in lockstep
     steps: PositiveInt = 6000  # lockstep steps of the B worlds
     horizon: PositiveInt = 60  # control steps per episode (30 s)
@@ -85,9 +85,6 @@ class EvaderTrainConfig:
 
     def __post_init__(self) -> None:
         fields.check(self, "evader training config")
-        WorldConfig(n_pursuers=self.n_pursuers, horizon=self.horizon)
-        if not self.pursuers:
-            raise ValueError("pursuers must name at least one opponent")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -68,17 +68,18 @@ import numpy as np
 import torch
 
 from .. import fields
-from ..fields import Fraction, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
+from ..fields import Fraction, NonEmpty, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
 from ..sim.evaders import EvaderMix, check_training_evader, learned_evader_graph, make_evader
 from ..sim.planner import LookaheadPlanner
 from ..sim.tracker_noise import MOCK_HIL
-from ..sim.world import PoolWorld, WorldConfig
+from ..sim.world import PoolWorld, StartLayout, TeamSize, WorldConfig
 from ..version import code_version
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions, rollout
 from .policy import Episodes, LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
 ROLLOUT_TEACHER = "rollout"
+BC_TEACHERS = (*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER)  # what bc_teacher may name
 BC_LOG_FIELDS = ["round", "samples", "imitation_mse", "sigma", "eval_heuristic", "eval_random", "wall_s"]
 REWARD_TERMS = ("capture", "distance", "safety", "encirclement")  # sim/reward.py
 LOG_FIELDS = ["update", "evader", "mean_return", "success_rate", "objective", "approx_kl", "clip_fraction",
@@ -93,11 +94,11 @@ def log_fields(cfg: "TrainConfig") -> list[str]:
 
 @dataclass
 class TrainConfig:
-    n_pursuers: int = 2
+    n_pursuers: TeamSize = 2
     # Several team sizes (not in the paper; the shared network serves any): update u trains a team of
     # team_sizes[u % len(team_sizes)], in round(groups · n_pursuers / N) groups (at least one), so every
     # update plays about as many pursuer-steps; empty = n_pursuers only. Evaluations use n_pursuers.
-    team_sizes: list[int] = field(default_factory=list)
+    team_sizes: list[TeamSize] = field(default_factory=list)
     # the evader of the training episodes: one of sim/evaders.py's, or several joined by "+" (taken in
     # turn, see evader_turns; a name given twice gets twice the turns); "mixed" = "heuristic+random"
     evader: str = "mixed"
@@ -113,13 +114,13 @@ class TrainConfig:
     updates: PositiveInt = 100  # E: episodes of Algorithm 1
     horizon: PositiveInt = 40  # T: steps per training episode
     capture_credit: Literal["capturer", "team"] = "capturer"  # r_cap to the capturer(s) or to the whole "team" (WorldConfig)
-    boundary_weight: float = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
+    boundary_weight: NonNegativeFloat = 1.0  # scale of r_safe (WorldConfig; the paper: 1)
     distance_reward: Literal["own", "nearest"] = "own"  # r_aux from each pursuer's own distance (the paper) or the team's nearest
-    encirclement_weight: float = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
-    distance_lead: float = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
+    encirclement_weight: NonNegativeFloat = 0.0  # w_enc of r_enc, the team's one-sidedness (WorldConfig; not in the paper)
+    distance_lead: NonNegativeFloat = 0.0  # s: r_aux to the evader's point this far ahead (WorldConfig; not in the paper)
     # the training episodes' start layout (WorldConfig.start), or several taken in turn: update u plays
     # start[(u // len(team_sizes)) % len(start)], so that every team size meets every layout
-    start: list[Literal["uniform", "lineup", "corners", "centre"]] = field(default_factory=lambda: ["uniform"])
+    start: Annotated[list[StartLayout], NonEmpty] = field(default_factory=lambda: ["uniform"])
     # the pursuers observe through the mock pool's measured tracker degradation (sim/tracker_noise.py), its
     # noise and dropout rate times this; 0 = the true poses
     tracker_noise: NonNegativeFloat = 0.0
@@ -157,13 +158,13 @@ class TrainConfig:
     eval_every: NonNegativeInt = 20  # updates between evaluations (0: only at the end)
     eval_episodes: PositiveInt = 100
     eval_horizon: PositiveInt = 60
-    eval_evaders: list[str] = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
+    eval_evaders: Annotated[list[str], NonEmpty] = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
     checkpoint_every: NonNegativeInt = 50  # updates between checkpoints (0: only at the end)
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: NonNegativeInt = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
     # a heuristic pursuer of sim/pursuers.py, "planner" (sim/planner.py) or "rollout" (the planner
     # continuing with the policy being trained: policy improvement by rollout; start it from init_policy)
-    bc_teacher: str = "intercept"
+    bc_teacher: Literal[BC_TEACHERS] = "intercept"
     bc_envs: PositiveInt = 256  # environments per round (half against each evader)
     bc_noise: NonNegativeFloat = 0.3  # action noise of the rollouts (state coverage)
     bc_updates: PositiveInt = 150  # Adam steps per round on the pooled data
@@ -180,24 +181,15 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         fields.check(self, "training config")
-        world_config(self)  # checks the world's fields
-        if not self.start:
-            raise ValueError("training config.start: name at least one layout")
-        for n in self.team_sizes:
-            world_config(self, n)
+        world_config(self)  # the world these fields make
         if self.team_sizes and not self.shared:
             raise ValueError("team_sizes needs shared = true (one network serves every team size)")
         for name in training_evaders(self):
             check_training_evader(name, "evader")
         for name in self.eval_evaders:
             check_training_evader(name, "eval_evaders")
-        if not self.eval_evaders:
-            raise ValueError("eval_evaders must name at least one evader")
         if self.discount < 1 and self.returns != "reward_to_go":
             raise ValueError("discount < 1 needs returns = 'reward_to_go' (an episode return is not discounted)")
-        teachers = sorted([*HEURISTIC_PURSUERS, LookaheadPlanner.name, ROLLOUT_TEACHER])
-        if self.bc_teacher not in teachers:
-            raise ValueError(f"bc_teacher must be one of {teachers}, got {self.bc_teacher!r}")
         if self.minibatches > self.group_size * self.groups:
             raise ValueError(f"minibatches ({self.minibatches}) must not exceed the environments per update "
                              f"(group_size × groups = {self.group_size * self.groups})")

@@ -47,14 +47,17 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .. import fields
+from ..fields import PositiveInt
 from ..sim.observation import (DEFAULT_LAYOUT, EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM,
-                               TEAMMATES_START, check_layout)
+                               TEAMMATES_START, Layout)
 from .mamba2 import Mamba2, bidirectional, bidirectional_weights
 
 SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
@@ -63,31 +66,29 @@ CHECKPOINT_FORMAT = "sharkswarm-m2grpo-policy"
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    hidden: int = 64  # paper: hidden dimension 64
-    window: int = 16  # L: temporal features the fusion attends to
+    hidden: PositiveInt = 64  # paper: hidden dimension 64
+    window: PositiveInt = 16  # L: temporal features the fusion attends to
     d_state: int = 16
     expand: int = 1
     headdim: int = 16
-    attention_heads: int = 4
+    attention_heads: PositiveInt = 4
     use_history: bool = True
     use_relation: bool = True
-    backbone: str = "mamba"  # "mamba" or "mlp"
+    backbone: Literal["mamba", "mlp"] = "mamba"
     # the temporal branch's x_t holds the mean teammate features (False: zeroed, so that without the
     # relational branch the policy sees no teammate at all — the strict reading of Table I's "no relation")
     temporal_teammates: bool = True
     alpha: float = 2.0  # action amplitude α
     eta: float = 1e-3  # σ floor η
-    observation: str = DEFAULT_LAYOUT  # the observation layout it reads (sim/observation.py)
+    observation: Layout = DEFAULT_LAYOUT  # the observation layout it reads (sim/observation.py)
 
     def __post_init__(self) -> None:
-        check_layout(self.observation)
-        if self.backbone not in ("mamba", "mlp"):
-            raise ValueError(f"policy backbone must be 'mamba' or 'mlp', got {self.backbone!r}")
+        fields.check(self, "policy config")
         if self.backbone == "mamba" and not (self.use_history or self.use_relation):
             raise ValueError("a mamba policy needs use_history or use_relation (or use backbone='mlp')")
-        if self.hidden < 1 or self.window < 1 or self.hidden % self.attention_heads:
-            raise ValueError(f"policy: hidden ({self.hidden}) must be a positive multiple of attention_heads "
-                             f"({self.attention_heads}) and window ({self.window}) >= 1")
+        if self.hidden % self.attention_heads:
+            raise ValueError(f"policy: hidden ({self.hidden}) must be a multiple of attention_heads "
+                             f"({self.attention_heads})")
 
 
 def teammate_weights(obs: Tensor, teammate_mask: Tensor | None) -> Tensor:

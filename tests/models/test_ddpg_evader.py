@@ -162,3 +162,9 @@ def test_critic_warmup_keeps_a_started_actor(tmp_path):
     dd.train_evader(cfg, tmp_path / "run", progress=False)
     trained, _ = dd.load_evader(tmp_path / "run" / "evader.pt")
     assert all(torch.equal(v, trained.state_dict()[k]) for k, v in start.state_dict().items())
+
+
+@pytest.mark.parametrize("field, value", [("n_pursuers", 1), ("n_pursuers", 7), ("pursuers", ""), ("horizon", 0)])
+def test_a_bad_evader_training_config_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^evader training config.{field}: "):
+        dd.EvaderTrainConfig(**{field: value})

@@ -23,6 +23,15 @@ def test_advantage_readings():
     assert np.allclose(adv_agent.sum(axis=2), 0.0) and (adv_agent[0, :, 0] < 0).all() and zero_agent == 0.0
 
 
+@pytest.mark.parametrize("field, value", [
+    ("n_pursuers", 7), ("team_sizes", [2, 1]), ("boundary_weight", -1.0), ("encirclement_weight", float("nan")),
+    ("distance_lead", -2.0), ("start", []), ("start", ["ring"]), ("eval_evaders", []), ("bc_teacher", "oracle"),
+])
+def test_a_bad_training_config_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^training config.{field}(\\[\\d\\])?: "):
+        TrainConfig(**{field: value})
+
+
 def test_discounted_reward_to_go_by_hand():
     from sharkswarm.models.magrpo import reward_to_go
 

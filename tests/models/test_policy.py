@@ -118,11 +118,21 @@ def test_policy_file_round_trip_and_errors(tmp_path):
         load_policy(tmp_path / "other.pt")
 
 
+@pytest.mark.parametrize("field, value", [("hidden", 0), ("window", 2.0), ("attention_heads", 0), ("d_state", "16"),
+                                         ("backbone", "lstm"), ("observation", "ego-v3"), ("use_history", 1),
+                                         ("alpha", float("nan"))])
+def test_a_bad_policy_config_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^policy config.{field}: "):
+        PolicyConfig(**{field: value})
+
+
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="backbone"):
         PolicyConfig(backbone="lstm")
     with pytest.raises(ValueError, match="needs use_history or use_relation"):
         PolicyConfig(use_history=False, use_relation=False)
+    with pytest.raises(ValueError, match="multiple of attention_heads"):
+        PolicyConfig(hidden=66)
 
 
 def test_step_exports_to_onnx(tmp_path):
