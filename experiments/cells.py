@@ -20,6 +20,11 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
+
+from .. import fields
+from ..fields import NonNegativeInt
+from ..sim.world import TeamSize, WorldConfig
 
 log = logging.getLogger(__name__)
 METHODS = ("m2grpo", "happo", "mappo", "mhppo", "masac")
@@ -36,19 +41,16 @@ QUICK = ["updates=2", "groups=1", "group_size=2", "start_screen=0", "minibatches
 
 @dataclass(frozen=True)
 class Cell:
-    method: str
-    n_pursuers: int
-    seed: int
+    method: Literal[METHODS]
+    n_pursuers: TeamSize
+    seed: NonNegativeInt
     variant: str = ""  # M²GRPO's Table I variant ("full" for the recipe); "" for the baselines
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"cell method must be one of {list(METHODS)}, got {self.method!r}")
+        fields.check(self, "cell")
         if (self.method == "m2grpo") != bool(self.variant) or (self.variant and self.variant not in VARIANTS):
             raise ValueError(f"cell variant: m2grpo takes one of {list(VARIANTS)}, the baselines none; "
                              f"got {self.method!r} with {self.variant!r}")
-        if not 2 <= self.n_pursuers <= 6 or self.seed < 0:
-            raise ValueError(f"cell n_pursuers must be in 2–6 and seed >= 0, got {self.n_pursuers}, {self.seed}")
 
     @property
     def id(self) -> str:
@@ -115,7 +117,6 @@ def run_cell(cell: Cell, out: str | Path, quick: bool = False, episodes: int | N
     import torch
 
     from ..models.evaluate import evaluate
-    from ..sim.world import WorldConfig
     from ..version import code_version
 
     folder = Path(out) / cell.id

@@ -41,54 +41,46 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..fields import check_keys
+from .. import fields
+from ..fields import NonNegativeFloat, PositiveFloat, PositiveInt, Range
 from ..version import code_version
 
 log = logging.getLogger(__name__)
 LOG_FIELDS = ["iteration", "env_steps", "episode_return", "success_rate", "approx_kl", "value_loss",
               "wall_s", "cpu_s"]
 CHECKPOINT = "checkpoint.pt"
+UnitInterval = Annotated[float, Range(gt=0, le=1)]  # (0, 1]
 
 
 @dataclass
 class HappoConfig:
-    env_steps: int = 100_000  # the budget: environment steps (E × T per iteration; a partial iteration is not run)
-    n_envs: int = 80  # E
-    epochs: int = 20  # K (paper: 20)
-    lr: float = 1e-3  # actors and critic (paper: 1e-3)
-    gamma: float = 0.99  # paper
-    gae_lambda: float = 0.95  # paper
-    clip: float = 0.2
-    target_kl: float = 0.01  # the paper's δ, as each agent's early stop (module docstring)
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 0.5
-    hidden: int = 64
-    init_std: float = 1.0  # σ at the start (state-independent, learned per action dimension)
+    env_steps: PositiveInt = 100_000  # the budget: environment steps (E × T per iteration; a partial iteration is not run)
+    n_envs: PositiveInt = 80  # E
+    epochs: PositiveInt = 20  # K (paper: 20)
+    lr: PositiveFloat = 1e-3  # actors and critic (paper: 1e-3)
+    gamma: UnitInterval = 0.99  # paper
+    gae_lambda: UnitInterval = 0.95  # paper
+    clip: UnitInterval = 0.2
+    target_kl: PositiveFloat = 0.01  # the paper's δ, as each agent's early stop (module docstring)
+    entropy_coef: NonNegativeFloat = 0.0
+    max_grad_norm: PositiveFloat = 0.5
+    hidden: PositiveInt = 64
+    init_std: PositiveFloat = 1.0  # σ at the start (state-independent, learned per action dimension)
     seed: int = 1
-    checkpoint_every: int = 20  # iterations
+    checkpoint_every: PositiveInt = 20  # iterations
 
     def __post_init__(self) -> None:
-        for name in ("env_steps", "n_envs", "epochs", "hidden", "checkpoint_every"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"happo: {name} must be a positive integer, got {getattr(self, name)!r}")
-        for name in ("lr", "target_kl", "init_std", "max_grad_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"happo: {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("gamma", "gae_lambda", "clip"):
-            if not 0 < getattr(self, name) <= 1:
-                raise ValueError(f"happo: {name} must be in (0, 1], got {getattr(self, name)!r}")
-        if self.entropy_coef < 0:
-            raise ValueError(f"happo: entropy_coef must be >= 0, got {self.entropy_coef!r}")
+        fields.check(self, "happo config")
 
     @classmethod
     def from_dict(cls, data: dict) -> "HappoConfig":
-        check_keys(data, cls, "happo config")
-        return cls(**data)
+        return fields.from_table(cls, data, "happo config")
 
 
 # ---- value normalisation (MAPPO's ValueNorm) ----------------------------------------------------

@@ -57,6 +57,17 @@ def test_value_norm_tracks_the_targets():
     assert torch.allclose(norm.denormalize(norm.normalize(x)), x)
 
 
+@pytest.mark.parametrize("field, value", [
+    ("env_steps", 0), ("n_envs", 8.0), ("epochs", -1), ("lr", 0.0), ("gamma", 1.5), ("gae_lambda", 0.0),
+    ("clip", float("nan")), ("target_kl", -0.01), ("entropy_coef", -0.1), ("max_grad_norm", 0.0), ("hidden", 0),
+    ("init_std", "1"), ("seed", 1.5), ("checkpoint_every", 0),
+])
+def test_a_bad_value_of_each_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^happo config.{field}: "):
+        happo.HappoConfig(**{field: value})
+    assert happo.HappoConfig(gamma=1, lr=1).gamma == 1.0  # the bound is inside, an integer is a number
+
+
 def test_bad_config_names_the_field():
     with pytest.raises(ValueError, match="epochs"):
         happo.HappoConfig(epochs=0)

@@ -31,6 +31,13 @@ def test_experiments_name_their_cells():
         suite.experiment_cells("fig7")
 
 
+@pytest.mark.parametrize("field, value", [("method", "qmix"), ("n_pursuers", 1), ("n_pursuers", 2.0), ("seed", -1),
+                                         ("variant", 3)])
+def test_a_bad_cell_field_is_refused_naming_it(field, value):
+    with pytest.raises(ValueError, match=f"^cell.{field}: "):
+        Cell(**{"method": "m2grpo", "n_pursuers": 2, "seed": 1, "variant": "full", field: value})
+
+
 def test_summary_pools_the_seeds():
     def record(seed, successes, mean, std):
         e = dict(successes=successes, episodes=10, success_rate=successes / 10, mean_steps_to_capture=mean,
