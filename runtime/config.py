@@ -19,7 +19,8 @@ from typing import Annotated, Literal
 import tomli_w
 
 from sharkswarm.comms import frame as rf
-from sharkswarm.fields import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range, from_table, merge, overrides
+from sharkswarm.fields import (NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range, Rule, from_table,
+                               merge, overrides)
 from sharkswarm.comms.bus import BusConfig
 from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
@@ -34,6 +35,10 @@ MIN_START_DISTANCE_M = WorldConfig.min_start_distance  # pursuers start at least
 MAX_WIRE_OMEGA_HZ = 0xFFFF / rf.OMEGA_SCALE  # what a SET_CPG frame can carry
 MAX_WIRE_OFFSET_RAD = 0x7FFF / rf.OFFSET_SCALE
 MarkerId = Annotated[int, Range(ge=0, le=49)]  # DICT_4X4_50 markers
+# at or above the pursuers' start distance every episode would start captured
+CaptureRadius = Annotated[float, Range(gt=0, lt=MIN_START_DISTANCE_M, why="the pursuers start this far from the evader")]
+WireOmega = Annotated[float, Range(gt=0, le=MAX_WIRE_OMEGA_HZ, why="the RF protocol's range")]
+WireOffset = Annotated[float, Range(gt=0, le=MAX_WIRE_OFFSET_RAD, why="the RF protocol's range")]
 NODE_CONNECT_TIMEOUT_S = 30.0  # a standalone node waits this long for the router unless bus.connect_timeout
 
 
@@ -41,11 +46,19 @@ class ConfigError(ValueError):
     """A configuration that cannot be used; the message names the field."""
 
 
+def _is_evader_policy(text: str) -> bool:
+    kind, _, evader_file = text.partition(":")
+    return kind in EVADER_POLICIES and (not evader_file or kind == "learned")
+
+
+EvaderPolicy = Annotated[str, Rule(_is_evader_policy, "heuristic, random, learned or learned:FILE.onnx")]
+
+
 @dataclass(frozen=True)
 class PoolSection:
     name: str = "pool"  # bus pool name (key prefix chunk)
     half_size: PositiveFloat = WorldConfig.half_size  # m: walls at |x| = |y| = half_size
-    capture_radius: PositiveFloat = WorldConfig.capture_radius  # m, R_c (the supervisor's, via Team.world)
+    capture_radius: CaptureRadius = WorldConfig.capture_radius  # m, R_c (the supervisor's, via Team.world)
     horizon_s: PositiveFloat = 30.0  # s: an episode ends here without capture
     dt: PositiveFloat | None = None  # s: control period; None = the model card's
 
@@ -87,7 +100,7 @@ class CameraSection:
 @dataclass(frozen=True)
 class PolicySection:
     pursuer: str = ""  # ONNX step graph; "" = the shipped models/policies/pursuer.onnx
-    evader: str = "heuristic"  # heuristic | random | learned (the shipped graph) | learned:FILE.onnx
+    evader: EvaderPolicy = "heuristic"  # learned: the shipped graph
 
 
 @dataclass(frozen=True)
@@ -106,8 +119,8 @@ class SafetySection:
     camera_timeout_s: PositiveFloat = 0.3  # wall-clock s without any tracks → stop every robot
     geofence_m: float = 2.15  # stop a robot tracked beyond |x| or |y| of this
     max_command_rate_hz: PositiveFloat = 10.0  # per robot; faster commands are dropped
-    max_omega_hz: PositiveFloat | None = None  # None = the robot's profile max_frequency
-    max_offset_rad: PositiveFloat | None = None  # None = the robot's profile max_offset
+    max_omega_hz: WireOmega | None = None  # None = the robot's profile max_frequency
+    max_offset_rad: WireOffset | None = None  # None = the robot's profile max_offset
 
 
 @dataclass(frozen=True)
@@ -154,7 +167,7 @@ class RuntimeConfig:
         bus = dict(self.bus)
         if bus.get("security_dir"):  # resolved next to the config, like every other path
             bus["security_dir"] = str(self.path(bus["security_dir"]))
-        return BusConfig.from_dict({"pool": self.pool.name, **bus})
+        return _build(BusConfig, {"pool": self.pool.name, **bus}, "bus")
 
     def hub_bus_config(self) -> BusConfig:
         """The bus router (the one-process runtime, or `node supervisor`): listens on bus.listen."""
@@ -179,12 +192,7 @@ class RuntimeConfig:
         tail beat the robots' highest profile max_frequency. ConfigError names the field (tracker.key)."""
         defaults = {"pool_half_size_m": self.pool.half_size,
                     "tail_beat_hz": max(r.motion_profile(self.base_dir).max_frequency for r in self.robots)}
-        try:
-            return _build(TrackerConfig, {**defaults, **self.tracker}, "tracker")
-        except ConfigError:
-            raise
-        except ValueError as err:
-            raise ConfigError(f"tracker.{err}") from None
+        return _build(TrackerConfig, {**defaults, **self.tracker}, "tracker")
 
     def radio_url(self) -> str:
         """radio.port for the serial link: a pyserial URL as is, a device path resolved next to the config."""
@@ -211,7 +219,7 @@ class RuntimeConfig:
         return config
 
     def validate(self) -> None:
-        """Cross-field checks and files (each field's type and range is checked on construction)."""
+        """Rules joining several fields, and files (each field's type, range or format is checked on construction)."""
         roles = [r.role for r in self.robots]
         if roles.count("evader") != 1:
             raise ConfigError(f"robots: need exactly one evader, got {roles.count('evader')}")
@@ -228,9 +236,6 @@ class RuntimeConfig:
             except (ValueError, FileNotFoundError, tomllib.TOMLDecodeError) as err:
                 raise ConfigError(f"robots[{i}].profile: {err}") from None
         kind, _, evader_file = self.policy.evader.partition(":")
-        if kind not in EVADER_POLICIES or (evader_file and kind != "learned"):
-            raise ConfigError(f"policy.evader: must be one of {EVADER_POLICIES} or 'learned:FILE.onnx', "
-                              f"got {self.policy.evader!r}")
         if evader_file and not self.path(evader_file).is_file():
             raise ConfigError(f"policy.evader: file not found: {self.path(evader_file)}")
         if kind == "learned" and not evader_file and not SHIPPED_EVADER.is_file():
@@ -249,24 +254,11 @@ class RuntimeConfig:
             raise ConfigError(f"safety.geofence_m: {self.safety.geofence_m} m must lie between the walls "
                               f"(pool.half_size = {h} m) and {GEOFENCE_MARGIN_M} m beyond them "
                               "(the tracker holds robots inside the walls: a fence further out never triggers)")
-        if self.pool.capture_radius >= MIN_START_DISTANCE_M:
-            raise ConfigError(f"pool.capture_radius: {self.pool.capture_radius} m must be below the "
-                              f"{MIN_START_DISTANCE_M} m pursuers start from the evader (every episode would "
-                              "start captured)")
-        if self.safety.max_omega_hz is not None and self.safety.max_omega_hz > MAX_WIRE_OMEGA_HZ:
-            raise ConfigError(f"safety.max_omega_hz: {self.safety.max_omega_hz} Hz is above the RF protocol's "
-                              f"{MAX_WIRE_OMEGA_HZ:g} Hz")
-        if self.safety.max_offset_rad is not None and self.safety.max_offset_rad > MAX_WIRE_OFFSET_RAD:
-            raise ConfigError(f"safety.max_offset_rad: {self.safety.max_offset_rad} rad is above the RF "
-                              f"protocol's {MAX_WIRE_OFFSET_RAD:g} rad")
         if "mode" in self.bus or "pool" in self.bus:
             raise ConfigError("bus: the runtime sets mode (the supervisor or one-process run is the router, every "
                               "other node its client) and pool (pool.name); remove bus."
                               + ("mode" if "mode" in self.bus else "pool"))
-        try:
-            self.bus_config()
-        except (ValueError, TypeError) as err:
-            raise ConfigError(f"bus: {err}") from None
+        self.bus_config()
         self.tracker_config()
 
 

@@ -9,7 +9,8 @@ runtime's ConfigError).
   keys are refused naming the field probably meant (`check_keys`), every value is checked
   against its annotation (numbers finite, integers not bools, arrays, nested tables, optional
   fields, `Literal` choices, `Annotated` rules: ranges such as `PositiveInt`, and `Rule`s, a value's
-  own condition such as a format).
+  own condition such as a format); a ValueError of the class's own rules joining several fields
+  comes back as `error`, prefixed with `where`.
 - `check(obj, where)` runs the same checks on a constructed dataclass (its `__post_init__` calls
   it, so that direct construction is checked too) and stores the converted values.
 - `overrides(items, cls, where)` reads command-line `key=value` items (dotted keys into nested
@@ -113,7 +114,12 @@ def from_table(cls, data, where: str = "", error: type[Exception] = ValueError, 
                 raise error(f"{name}: missing")
             continue
         values[f.name] = _value(hints[f.name], data[f.name], name, error)
-    return cls(**values)
+    try:
+        return cls(**values)
+    except error:
+        raise
+    except ValueError as err:  # a rule of the class's __post_init__ joining several fields
+        raise error(f"{where or 'config'}: {err}") from None
 
 
 def check(obj, where: str = "", error: type[Exception] = ValueError) -> None:

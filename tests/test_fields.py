@@ -167,6 +167,18 @@ def test_the_callers_error_type_and_hidden_fields():
     with pytest.raises(Refused, match="s: expected a table, got list"):
         from_table(Section, [], "s", Refused)
 
+    @dataclass(frozen=True)
+    class Joined:
+        low: float = 0.0
+        high: float = 1.0
+
+        def __post_init__(self):
+            if self.low > self.high:
+                raise ValueError(f"low: {self.low} is above high {self.high}")
+
+    with pytest.raises(Refused, match="^s: low: 2.0 is above high 1.0$"):  # a rule joining fields, as the caller's error
+        from_table(Joined, {"low": 2}, "s", Refused)
+
 
 @dataclass(frozen=True)
 class _Rules:

@@ -29,11 +29,11 @@ def test_mock_config_round_trips_through_toml(tmp_path):
     ({"robots": ROBOTS[:2] + [{"id": 2, "role": "shark"}]}, "robots[2].role: must be one of"),
     ({"robots": ROBOTS[:2]}, "need exactly one evader"),
     ({"robots": ROBOTS, "safety": {"max_omega_hz": -2.0}}, "safety.max_omega_hz: must be > 0"),
-    ({"robots": ROBOTS, "safety": {"max_omega_hz": 100.0}}, "safety.max_omega_hz: 100.0 Hz is above the RF"),
+    ({"robots": ROBOTS, "safety": {"max_omega_hz": 100.0}}, "safety.max_omega_hz: must be > 0 and <= 65.535 (the RF protocol's range), got 100.0"),
     ({"robots": ROBOTS, "safety": {"max_offset_rad": 0.0}}, "safety.max_offset_rad: must be > 0"),
     ({"robots": ROBOTS, "safety": {"geofence_m": 50.0}}, "safety.geofence_m: 50.0 m must lie between"),
     ({"robots": ROBOTS, "safety": {"geofence_m": 1.0}}, "safety.geofence_m: 1.0 m must lie between"),
-    ({"robots": ROBOTS, "pool": {"capture_radius": 5.0}}, "pool.capture_radius: 5.0 m must be below"),
+    ({"robots": ROBOTS, "pool": {"capture_radius": 5.0}}, "pool.capture_radius: must be > 0 and < 1 (the pursuers start this far from the evader), got 5.0"),
     ({"robots": ROBOTS, "pool": {"horizon_s": float("inf")}}, "pool.horizon_s: must be a finite number"),
     ({"robots": ROBOTS, "pool": {"half_size": float("nan")}}, "pool.half_size: must be a finite number"),
     ({"robots": ROBOTS, "run": {"seed": -1}}, "run.seed: must be >= 0"),
@@ -55,6 +55,16 @@ def test_bad_config_names_the_field(data, field):
     with pytest.raises(ConfigError) as err:
         RuntimeConfig.from_dict(data)
     assert field in str(err.value)
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("pool", "capture_radius", 1.0), ("safety", "max_omega_hz", 65.6), ("safety", "max_offset_rad", 33.0),
+    ("policy", "evader", "learnt"), ("policy", "evader", "random:evader.onnx"), ("policy", "evader", 3),
+])
+def test_a_bad_value_is_refused_naming_its_section_and_key(section, key, value):
+    with pytest.raises(ConfigError) as err:
+        RuntimeConfig.from_dict({"robots": ROBOTS, section: {key: value}})
+    assert str(err.value).startswith(f"{section}.{key}: ")
 
 
 def test_camera_and_radio_resolve_next_to_the_config(tmp_path):

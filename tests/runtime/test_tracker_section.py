@@ -28,7 +28,7 @@ def test_tracker_table_sets_the_trackers_settings_and_round_trips(tmp_path):
     ({"gate_chi2": -1.0}, "tracker.gate_chi2: must be > 0, got -1.0"),
     ({"full_search_period": 0}, "tracker.full_search_period: must be >= 1, got 0"),
     ({"corner_refinement": "best"}, "tracker.corner_refinement: must be one of"),
-    ({"tail_beat_hz": 0.1}, "tracker.tail_beat_hz: 0.1 is below tail_beat_min_hz"),
+    ({"tail_beat_hz": 0.1}, "tracker: tail_beat_hz: 0.1 is below tail_beat_min_hz"),
 ])
 def test_bad_tracker_settings_name_the_field(table, message):
     with pytest.raises(ConfigError) as err:
