@@ -21,7 +21,7 @@ import tomli_w
 from sharkswarm.comms import frame as rf
 from sharkswarm.fields import (NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range, Rule, from_table,
                                merge, overrides)
-from sharkswarm.comms.bus import BusConfig
+from sharkswarm.comms.bus import BusConfig, KeyChunk
 from sharkswarm.sim.evaders import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
 from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
@@ -56,7 +56,7 @@ EvaderPolicy = Annotated[str, Rule(_is_evader_policy, "heuristic, random, learne
 
 @dataclass(frozen=True)
 class PoolSection:
-    name: str = "pool"  # bus pool name (key prefix chunk)
+    name: KeyChunk = "pool"  # bus pool name (a chunk of its keys)
     half_size: PositiveFloat = WorldConfig.half_size  # m: walls at |x| = |y| = half_size
     capture_radius: CaptureRadius = WorldConfig.capture_radius  # m, R_c (the supervisor's, via Team.world)
     horizon_s: PositiveFloat = 30.0  # s: an episode ends here without capture

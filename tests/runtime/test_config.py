@@ -58,7 +58,7 @@ def test_bad_config_names_the_field(data, field):
 
 
 @pytest.mark.parametrize("section, key, value", [
-    ("pool", "capture_radius", 1.0), ("safety", "max_omega_hz", 65.6), ("safety", "max_offset_rad", 33.0),
+    ("pool", "name", "pool/*"), ("pool", "capture_radius", 1.0), ("safety", "max_omega_hz", 65.6), ("safety", "max_offset_rad", 33.0),
     ("policy", "evader", "learnt"), ("policy", "evader", "random:evader.onnx"), ("policy", "evader", 3),
 ])
 def test_a_bad_value_is_refused_naming_its_section_and_key(section, key, value):
