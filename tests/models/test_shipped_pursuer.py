@@ -62,7 +62,17 @@ def test_its_graph_matches_the_policy_over_an_episode(pursuers):
 # The 2-pursuer targets (docs/results.md, "The shipped pursuer"): 97 % against every evader it trained
 # against, 93 % against the held-out ones; the cells it falls short in are marked with what it measured.
 TRAINED_TARGET, HELD_OUT_TARGET = 0.97, 0.93
-SHORT = {}  # (evader, start) -> the measured figure, docs/results.md
+SHORT = {  # (evader, start): what it measured on this test's trials
+    ("heuristic", "corners"): "96.9 % (95.6–97.8)",
+    ("learned", "uniform"): "95.3 % (93.8–96.4)",
+    ("learned", "lineup"): "95.2 % (93.7–96.4)",
+    ("learned", "corners"): "86.0 % (83.7–88.0)",
+    ("learned", "centre"): "96.3 % (94.9–97.3)",
+    ("wall", "lineup"): "90.6 % (88.6–92.3)",
+    ("round_0", "uniform"): "93.6 % (91.1–95.4)",
+    ("round_1", "uniform"): "94.2 % (91.8–95.9)",
+    ("round_3", "uniform"): "85.0 % (81.6–87.9)",
+}
 
 
 def _headline_cells():
