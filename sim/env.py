@@ -16,6 +16,7 @@ from pettingzoo import ParallelEnv
 from .evaders import make_evader
 from .motion import ACTION_BOUND
 from .observation import observation_dim
+from .rng import draw_episode_seed
 from .world import PoolWorld, WorldConfig
 
 
@@ -49,8 +50,7 @@ class PoolPursuitEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._seeder = np.random.default_rng(seed)
-        episode_seed = self._seeder.integers(0, 2**63 - 1, dtype=np.int64)
-        obs = self.world.reset(np.array([episode_seed], dtype=np.uint64))
+        obs = self.world.reset([draw_episode_seed(self._seeder)])
         self.agents = list(self.possible_agents)
         return self._obs_dict(obs), {a: {} for a in self.agents}
 

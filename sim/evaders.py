@@ -1,8 +1,10 @@
 """Evader policies behind one interface.
 
-An evader policy has `reset(batch_size, seeds, config)` at the start of episodes and
-`act(world) -> actions (B, 2)` in [−α, α]² each control step, reading the robots'
-poses from `world.state` (what the overhead tracker also provides). The learned
+An evader policy has `reset(batch_size, seeds, config)` at the start of episodes,
+`reset_envs(mask, seeds, config)` when some environments of the batch restart while the
+others go on (PoolWorld.reset_envs), and `act(world) -> actions (B, 2)` in [−α, α]² each
+control step, reading the robots' poses from `world.state` (what the overhead tracker also
+provides). The learned
 (DDPG) evader of the paper (models/ddpg_evader.py trains it) runs as an exported ONNX
 graph behind the same interface: `learned` is the shipped one, `learned:PATH` another.
 
@@ -25,6 +27,7 @@ for every evader it trains on, evaluates or selects by.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +39,33 @@ from .rng import BatchRng
 from .steering import steer
 
 
-class RandomEvader:
+class Restartable:
+    """`reset_envs` for an evader whose per-environment state is the arrays and streams (BatchRng) named in
+    `per_env`, as `reset` sets them: the restarted environments get the state a reset of those alone gives."""
+
+    per_env: tuple[str, ...] = ()
+
+    def reset_envs(self, mask, seeds, config) -> None:
+        if not self.per_env:
+            return
+        rows = np.flatnonzero(mask)
+        fresh = self._copy()
+        fresh.reset(rows.size, seeds, config)
+        self._take_rows(rows, fresh)
+
+    def _copy(self):
+        return copy.copy(self)
+
+    def _take_rows(self, rows: np.ndarray, fresh) -> None:
+        for name in self.per_env:
+            mine, theirs = getattr(self, name), getattr(fresh, name)
+            if isinstance(mine, BatchRng):
+                mine.state[rows] = theirs.state
+            else:
+                mine[rows] = theirs
+
+
+class RandomEvader(Restartable):
     """Smoothly varying random CPG commands: an Ornstein–Uhlenbeck process in action space.
 
     a ← a + θ (μ − a) dt + σ √dt ξ, clipped to [−α, α]²; μ keeps the tail beating
@@ -44,6 +73,7 @@ class RandomEvader:
     """
 
     name = "random"
+    per_env = ("rng", "action")
 
     def __init__(self, reversion: float = 0.5, volatility: float = 1.5):
         self.reversion = reversion
@@ -65,7 +95,7 @@ class RandomEvader:
         return self.action.copy()
 
 
-class FleeEvader:
+class FleeEvader(Restartable):
     """A strong heuristic flee evader: away from the pursuers, away from the walls, at full speed.
 
     Each step it scores K candidate headings by looking ahead: the evader swims each
@@ -167,7 +197,7 @@ def _seeded(seeds, salt: int) -> BatchRng:
     return BatchRng(np.asarray(seeds, dtype=np.uint64) ^ np.uint64(salt))
 
 
-class JukeEvader:
+class JukeEvader(Restartable):
     """Swims away from the pursuers; when the nearest one closes within its trigger distance, jukes.
 
     A juke is a sharp turn across that pursuer's line: `angle` (± `spread`, drawn per juke) off
@@ -177,6 +207,7 @@ class JukeEvader:
     """
 
     name = "juke"
+    per_env = ("rng", "trigger", "left", "resting", "heading")
 
     def __init__(self, trigger=(0.6, 1.0), angle: float = 1.3, spread: float = 0.3, hold: int = 3, rest: int = 2,
                  min_room: float = 0.5):
@@ -211,7 +242,7 @@ class JukeEvader:
         return steer(e_head, np.where(juking, self.heading, _away(e_pos, p_pos, limit)))
 
 
-class MaxMinEvader:
+class MaxMinEvader(Restartable):
     """The turn whose worst moment over a look-ahead keeps farthest from every pursuer's reach.
 
     Candidates: turn by Δ (one of `n_turns` over the circle) at the turn-rate limit, then swim
@@ -263,7 +294,7 @@ class MaxMinEvader:
         return steer(e_head, e_head + self.turns[np.argmax(score, axis=1)])
 
 
-class GapEvader:
+class GapEvader(Restartable):
     """Heads for the widest opening between the pursuers, as seen from the evader: through the gap
     between two pursuers closing from either side, straight away from a team on one side.
 
@@ -290,7 +321,7 @@ class GapEvader:
         return steer(e_head, np.take_along_axis(bisector, np.argmax(score, axis=1)[:, None], 1)[:, 0])
 
 
-class SwitchEvader:
+class SwitchEvader(Restartable):
     """Plays one of `heuristic`, `juke`, `maxmin`, `gap` and changes to another at a random step.
 
     Both strategies and the switching step (uniform in `switch_steps`) are drawn per episode; every
@@ -298,6 +329,7 @@ class SwitchEvader:
     """
 
     name = "switch"
+    per_env = ("first", "second", "switch_at", "steps")
 
     def __init__(self, switch_steps=(10, 40)):
         self.strategies = [FleeEvader(), JukeEvader(), MaxMinEvader(), GapEvader()]
@@ -310,9 +342,19 @@ class SwitchEvader:
         self.second = (self.first + 1 + np.minimum((u[:, 1] * (k - 1)).astype(np.int64), k - 2)) % k
         low, high = self.switch_steps
         self.switch_at = low + np.minimum((u[:, 2] * (high - low + 1)).astype(np.int64), high - low)
-        self.steps = 0
+        self.steps = np.zeros(batch_size, dtype=np.int64)
         for strategy in self.strategies:
             strategy.reset(batch_size, seeds, config)
+
+    def _copy(self):
+        fresh = copy.copy(self)
+        fresh.strategies = [strategy._copy() for strategy in self.strategies]
+        return fresh
+
+    def _take_rows(self, rows: np.ndarray, fresh) -> None:
+        super()._take_rows(rows, fresh)
+        for strategy, theirs in zip(self.strategies, fresh.strategies):
+            strategy._take_rows(rows, theirs)
 
     def act(self, world) -> np.ndarray:
         actions = np.stack([strategy.act(world) for strategy in self.strategies])
@@ -321,7 +363,7 @@ class SwitchEvader:
         return actions[current, np.arange(actions.shape[1])]
 
 
-class WallEvader:
+class WallEvader(Restartable):
     """Runs laps along the walls `margin` m inside them, cutting the corners (held out of training).
 
     Each step it aims at the point `lookahead` m further along the lap in either direction and
@@ -331,6 +373,7 @@ class WallEvader:
     """
 
     name = "wall"
+    per_env = ("direction",)
 
     def __init__(self, margin: float = 0.4, lookahead: float = 0.8, hysteresis: float = 0.2):
         self.margin, self.lookahead, self.hysteresis = margin, lookahead, hysteresis
@@ -370,7 +413,7 @@ class WallEvader:
         return steer(e_head, np.arctan2(target[:, 1] - e_pos[:, 1], target[:, 0] - e_pos[:, 0]))
 
 
-class FeintEvader:
+class FeintEvader(Restartable):
     """Fakes a swerve, then breaks the other way (held out of training).
 
     It flees (away from the pursuers and the walls); when the nearest pursuer comes within its
@@ -381,6 +424,7 @@ class FeintEvader:
     """
 
     name = "feint"
+    per_env = ("rng", "trigger", "phase", "left", "side")
 
     def __init__(self, trigger=(0.9, 1.4), feint_angle: float = 1.0, break_angle: float = 1.4, feint_steps: int = 2,
                  break_steps: int = 3, rest_steps: int = 2, min_room: float = 0.4):
@@ -417,7 +461,7 @@ class FeintEvader:
 SHIPPED_EVADER = Path(__file__).resolve().parents[1] / "models" / "policies" / "evader_ddpg.onnx"
 
 
-class LearnedEvader:
+class LearnedEvader(Restartable):
     """A learned evader: an exported actor graph (obs "evader-v1" → action), deterministic.
 
     The graph's model card must say role = evader and observation layout evader-v1
@@ -473,12 +517,56 @@ class EvaderMix:
             if len(rows):
                 evader.reset(len(rows), seeds[rows], config)
 
+    def reset_envs(self, mask, seeds, config) -> None:
+        restarted = np.zeros(len(self.assignment), dtype=np.uint64)
+        restarted[mask] = seeds
+        for evader, rows in zip(self.evaders, self.rows):
+            if mask[rows].any():
+                evader.reset_envs(mask[rows], restarted[rows][mask[rows]], config)
+
     def act(self, world) -> np.ndarray:
         actions = np.zeros((len(self.assignment), 2))
         for evader, rows in zip(self.evaders, self.rows):
             if len(rows):
                 actions[rows] = evader.act(_WorldRows(world.config, world.state.take(rows)))
         return actions
+
+
+class EvaderTurns:
+    """Each environment's episodes take the evaders `names` in turn: environment b's k-th episode since
+    `reset` is played by names[(b + k) % len(names)], whether the batch restarts together (`reset`, k = 0)
+    or one environment at a time (`reset_envs`). Every policy plays the whole batch (each keeps the
+    state of every environment, so that one can restart alone), and each environment gets its turn's."""
+
+    name = "turns"
+
+    def __init__(self, names: list[str]):
+        if not names:
+            raise ValueError("evader turns: give at least one evader name")
+        kinds = list(dict.fromkeys(names))
+        self.names, self.policies = list(names), [make_evader(k) for k in kinds]
+        self.order = np.array([kinds.index(n) for n in names])
+        self.turn = self.playing = None
+
+    def reset(self, batch_size: int, seeds, config) -> None:
+        self.turn = np.arange(batch_size)
+        self.playing = self.order[self.turn % len(self.order)]
+        for policy in self.policies:
+            policy.reset(batch_size, seeds, config)
+
+    def reset_envs(self, mask, seeds, config) -> None:
+        self.turn = self.turn + mask
+        self.playing = self.order[self.turn % len(self.order)]
+        for policy in self.policies:
+            policy.reset_envs(mask, seeds, config)
+
+    def evaders(self) -> list[str]:
+        """The name of the evader each environment plays now."""
+        return [self.names[t % len(self.names)] for t in self.turn]
+
+    def act(self, world) -> np.ndarray:
+        actions = np.stack([policy.act(world) for policy in self.policies])
+        return actions[self.playing, np.arange(actions.shape[1])]
 
 
 class _WorldRows:

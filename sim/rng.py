@@ -28,6 +28,10 @@ class BatchRng:
         for _ in range(2):
             self._next()
 
+    def reseed(self, rows: np.ndarray, seeds: np.ndarray) -> None:
+        """Restart the streams of environments `rows` from `seeds` (one each), as a new BatchRng would."""
+        self.state[rows] = BatchRng(seeds).state
+
     @property
     def batch_size(self) -> int:
         return self.state.size
@@ -53,3 +57,8 @@ class BatchRng:
         u1 = self.uniform(*shape)
         u2 = self.uniform(*shape)
         return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+
+
+def draw_episode_seed(generator: np.random.Generator) -> np.uint64:
+    """The next episode's seed from an environment's seed stream (sim/env.py, the batched TorchRL env)."""
+    return np.uint64(generator.integers(0, 2**63 - 1, dtype=np.int64))

@@ -69,6 +69,23 @@ class TrackedPoses:
         self.shown.clear()
         self.shown.extend([(self.pos, self.vel, self.heading)] * self.shown.maxlen)
 
+    def reset_envs(self, rows: np.ndarray, seeds: np.ndarray, pos: np.ndarray, heading: np.ndarray) -> None:
+        """The first sighting in environments `rows` (their seeds and poses), as a reset of those alone would
+        give; the other environments' tracks and the poses still to be shown kept."""
+        part = TrackedPoses(self.noise, seeds, self.dt)
+        part.reset(pos, heading)
+        self.rng.state[rows] = part.rng.state
+
+        def spliced(mine: np.ndarray, theirs: np.ndarray) -> np.ndarray:
+            out = mine.copy()
+            out[rows] = theirs
+            return out
+
+        self.pos, self.heading, self.vel, self.age = (spliced(getattr(self, k), getattr(part, k))
+                                                      for k in ("pos", "heading", "vel", "age"))
+        self.shown = deque([tuple(spliced(m, t) for m, t in zip(entry, part.shown[0])) for entry in self.shown],
+                           maxlen=self.shown.maxlen)
+
     def update(self, pos: np.ndarray, heading: np.ndarray) -> None:
         """One control step later: a new sighting of every robot not dropped."""
         seen_pos, seen_heading = self._measure(pos, heading)

@@ -25,7 +25,9 @@ Off by default: `tracker` degrades what the pursuers observe as the overhead tra
 into touch.
 
 Randomness (initial states, process noise, the random evader, the tracker's noise) comes from
-one stream per environment (sim/rng.py): a seed gives the same episode in any batch.
+one stream per environment (sim/rng.py): a seed gives the same episode in any batch. `reset`
+starts every environment's episode; `reset_envs` restarts some while the others go on (an
+environment that finished, in a batched RL env), each as `reset` with its seed would start it.
 """
 
 from __future__ import annotations
@@ -237,6 +239,45 @@ class PoolWorld:
             self.tracks = TrackedPoses(self.config.tracker, seeds, self.config.dt)
             self.tracks.reset(self.state.pos, self.state.heading)
         self.evader.reset(self.batch_size, seeds, self.config)
+        return self.observe()
+
+    def reset_envs(self, mask, seeds) -> np.ndarray:
+        """Restart the environments in `mask` (B,) from `seeds` (one per restarted environment, in order),
+        the others going on; returns every environment's observations (B, N, D).
+
+        A restarted environment plays exactly the episode `reset` with its seed gives it (its initial
+        state, random streams, tracker and evader state); the evader must have `reset_envs` too.
+        """
+        s = self._require_state()
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.batch_size,):
+            raise ValueError(f"reset_envs: mask must have shape ({self.batch_size},), got {mask.shape}")
+        rows = np.flatnonzero(mask)
+        seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint64))
+        if seeds.shape != rows.shape:
+            raise ValueError(f"reset_envs: got {seeds.size} seeds for {rows.size} restarted environments")
+        if not hasattr(self.evader, "reset_envs"):
+            raise ValueError(f"reset_envs: the evader {getattr(self.evader, 'name', self.evader)!r} cannot restart "
+                             f"single environments (it has no reset_envs)")
+        if rows.size == 0:
+            return self.observe()
+        fresh = self.sample_initial_state(seeds)
+        for f in dataclasses.fields(WorldState):
+            restarted = getattr(s, f.name).copy()
+            restarted[rows] = getattr(fresh, f.name)
+            setattr(s, f.name, restarted)
+        self.rng.reseed(rows, seeds ^ np.uint64(0xA5A5A5A5A5A5A5A5))
+        self.t[rows] = 0
+        self.elapsed[rows] = 0.0
+        self.done[rows] = False
+        self.captured[rows] = False
+        self.capture_time[rows] = np.nan
+        self.contacts[rows] = 0
+        if self._touching is not None:
+            self._touching[rows] = False
+        if self.tracks is not None:
+            self.tracks.reset_envs(rows, seeds, fresh.pos, fresh.heading)
+        self.evader.reset_envs(mask, seeds, self.config)
         return self.observe()
 
     def observe(self, layout: str | None = None) -> np.ndarray:
