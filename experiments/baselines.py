@@ -1,4 +1,4 @@
-"""MAPPO, MASAC and MHPPO through BenchMARL over TorchRL's PettingZoo wrapper of the project's env (sim/env.py).
+"""MAPPO, MASAC and MHPPO through BenchMARL on the pool world as a batched TorchRL env (experiments/pool_env.py).
 
 The pool world, its observations, action bounds [−α, α]², horizon, rewards and training evaders are the
 M²GRPO cell's (the world config of the shipped recipe, the evaders taken in turn per episode); the
@@ -10,8 +10,8 @@ project's evaluator (models/evaluate.py) runs like any other pursuer.
 
 from __future__ import annotations
 
+import csv
 import glob
-import itertools
 import time
 from pathlib import Path
 
@@ -19,48 +19,28 @@ import numpy as np
 import torch
 from benchmarl.algorithms import MappoConfig, MasacConfig
 from benchmarl.algorithms.mappo import Mappo
-from benchmarl.environments.pettingzoo.common import PettingZooClass
+from benchmarl.environments.common import TaskClass
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.experiment.callback import Callback
 from benchmarl.models.mlp import MlpConfig
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.envs import PettingZooWrapper
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from ..sim.env import PoolPursuitEnv
 from ..sim.world import WorldConfig
 from .happo import ValueNorm
+from .pool_env import GROUP, PoolEnv
 
-GROUP = "pursuer"  # TorchRL's group of the agents pursuer_0 … pursuer_{N−1}
 POLICY_FORMAT = "sharkswarm-benchmarl"
-_instances = itertools.count()
 
 
-class RotatingEvaderEnv(PoolPursuitEnv):
-    """The project's PettingZoo env whose episodes take the training evaders in turn (each instance
-    starting at its own place in the list, so that a batch of instances mixes them)."""
-
-    def __init__(self, config: WorldConfig, evaders: list[str], offset: int = 0):
-        from ..sim.evaders import make_evader
-
-        super().__init__(config.n_pursuers, evaders[0], config)
-        self._evaders = [make_evader(name) for name in evaders]
-        self._episode = offset
-
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        self.world.evader = self._evaders[self._episode % len(self._evaders)]
-        self._episode += 1
-        return super().reset(seed, options)
-
-
-class PoolTask(PettingZooClass):
-    """The pool pursuit as a BenchMARL task: config = {"world": WorldConfig dict, "evaders": [names]}."""
+class PoolTask(TaskClass):
+    """The pool pursuit as a BenchMARL task: config = {"world": WorldConfig dict, "evaders": [names]}; its
+    env is natively batched (num_envs pool worlds in one PoolEnv), so BenchMARL steps it as it is."""
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device):
         world, evaders = WorldConfig.from_dict(self.config["world"]), list(self.config["evaders"])
-        return lambda: PettingZooWrapper(RotatingEvaderEnv(world, evaders, next(_instances)), categorical_actions=True,
-                                         seed=seed, device=device, use_mask=False)
+        return lambda: PoolEnv(world, evaders, num_envs, seed=seed, device=device)
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -68,16 +48,28 @@ class PoolTask(PettingZooClass):
     def supports_discrete_actions(self) -> bool:
         return False
 
-    def has_state(self) -> bool:
-        return False  # the centralised critics read every pursuer's observation
-
     def has_render(self, env) -> bool:
         return False
 
     def max_steps(self, env) -> int:
         return int(self.config["world"]["horizon"])
 
+    def group_map(self, env) -> dict[str, list[str]]:
+        return env.group_map
+
+    def observation_spec(self, env):
+        return env.full_observation_spec_unbatched.clone()
+
+    def action_spec(self, env):
+        return env.full_action_spec_unbatched.clone()
+
     def info_spec(self, env):
+        return None
+
+    def state_spec(self, env):
+        return None  # the centralised critics read every pursuer's observation
+
+    def action_mask_spec(self, env):
         return None
 
     @staticmethod
@@ -170,6 +162,36 @@ class CostMeter(Callback):
                 norm.load_state_dict(state_dict["sharkswarm_value_norms"][group])
 
 
+class LearningCurve(Callback):
+    """One row per collected batch into `path` (CSV): the env steps so far, the episodes that ended in the
+    batch, their captures and mean return (per pursuer, BenchMARL's collection return); the rows travel
+    in BenchMARL's checkpoint, so that a resumed run's curve continues its own."""
+
+    FIELDS = ("env_steps", "episodes", "captures", "episode_return")
+
+    def __init__(self, path: str | Path):
+        super().__init__()
+        self.path, self.rows = Path(path), []
+
+    def __getstate__(self):
+        return {"path": self.path, "rows": list(self.rows), "experiment": None}
+
+    def on_batch_collected(self, batch):
+        done, terminated = batch.get(("next", "done")), batch.get(("next", "terminated"))
+        self.rows.append(dict(env_steps=int(self.experiment.total_frames), episodes=int(done.sum()),
+                              captures=int((terminated & done).sum()), episode_return=float(self.experiment.mean_return)))
+        with self.path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, self.FIELDS)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+    def on_state_dict(self, state_dict):
+        state_dict["sharkswarm_curve"] = list(self.rows)
+
+    def on_load_state_dict(self, state_dict):
+        self.rows = list(state_dict.get("sharkswarm_curve", []))
+
+
 # ---- the paper's hyperparameters on BenchMARL's fields ------------------------------------------------
 METHODS = ("mappo", "mhppo", "masac")
 
@@ -212,9 +234,11 @@ def _latest_checkpoint(folder: Path) -> str | None:
 
 
 def train(method: str, world: WorldConfig, evaders: list[str], budget: int, seed: int, out: str | Path,
-          quick: bool = False) -> dict:
-    """Train a baseline into `out` (BenchMARL's folder under out/benchmarl, policy.pt) for `budget` env steps;
-    resumes from the newest checkpoint there. Returns the frames trained and the CPU split."""
+          quick: bool = False, task: TaskClass | None = None) -> dict:
+    """Train a baseline into `out` (BenchMARL's folder under out/benchmarl, policy.pt, the learning curve
+    log.csv) for `budget` env steps; resumes from the newest checkpoint there. Returns the frames trained
+    and the CPU split. `task`: another BenchMARL task of the same world and evaders (a benchmark's
+    reference); by default PoolTask's."""
     out = Path(out)
     (out / "benchmarl").mkdir(parents=True, exist_ok=True)
     algo, changes = algorithm_setup(method, budget, world.horizon, quick)
@@ -230,10 +254,10 @@ def train(method: str, world: WorldConfig, evaders: list[str], budget: int, seed
             raise ValueError(f"BenchMARL's ExperimentConfig has no field {key!r}")
         setattr(config, key, value)
     model = MlpConfig(num_cells=[64, 64], activation_class=torch.nn.Tanh, layer_class=torch.nn.Linear)
-    task = PoolTask("POOL", {"world": world.to_dict(), "evaders": list(evaders)})
+    task = task or PoolTask("POOL", {"world": world.to_dict(), "evaders": list(evaders)})
     meter = CostMeter()
     experiment = Experiment(task=task, algorithm_config=algo, model_config=model, critic_model_config=model,
-                            seed=seed, config=config, callbacks=[meter])
+                            seed=seed, config=config, callbacks=[meter, LearningCurve(out / "log.csv")])
     try:
         if experiment.total_frames < config.max_n_frames:
             experiment.run()

@@ -1,5 +1,6 @@
-"""The BenchMARL baselines: the pool task TorchRL sees, resuming from a checkpoint, the exported pursuer."""
+"""The BenchMARL baselines: resuming from a checkpoint, the learning curve, the exported pursuer."""
 
+import csv
 import glob
 
 import numpy as np
@@ -15,24 +16,6 @@ torch.set_num_threads(1)
 WORLD = WorldConfig(n_pursuers=2, horizon=20, observation="ego-v2")
 
 
-def test_the_pool_task_is_the_project_env_through_torchrl():
-    task = baselines.PoolTask("POOL", {"world": WORLD.to_dict(), "evaders": ["heuristic", "random"]})
-    env = task.get_env_fun(1, True, 0, "cpu")()
-    assert task.group_map(env) == {"pursuer": ["pursuer_0", "pursuer_1"]}
-    assert task.observation_spec(env)["pursuer", "observation"].shape == (2, 19)
-    action = task.action_spec(env)["pursuer", "action"]
-    assert action.shape == (2, 2) and float(action.space.low.min()) == -2.0 and float(action.space.high.max()) == 2.0
-    assert task.max_steps(env) == 20 and task.state_spec(env) is None
-    rollout = env.rollout(45, break_when_any_done=False)
-    assert rollout["next", "done"].sum() >= 2  # episodes end at the horizon (or a capture) and restart
-    raw = baselines.RotatingEvaderEnv(WORLD, ["heuristic", "random"])
-    names = []
-    for _ in range(3):
-        raw.reset(seed=1)
-        names.append(raw.world.evader.name)
-    assert names == ["heuristic", "random", "heuristic"]
-
-
 def test_a_baseline_resumes_from_its_checkpoint_with_its_costs_and_value_norm(tmp_path):
     first = baselines.train("mappo", WORLD, ["heuristic", "random"], 40, 1, tmp_path, quick=True)
     assert first["env_steps"] == 40  # one batch: 2 environments × 20 steps
@@ -41,6 +24,9 @@ def test_a_baseline_resumes_from_its_checkpoint_with_its_costs_and_value_norm(tm
     (checkpoint,) = glob.glob(str(tmp_path / "benchmarl" / "*" / "checkpoints" / "checkpoint_80.pt"))
     norm = torch.load(checkpoint, weights_only=False)["sharkswarm_value_norms"]["pursuer"]
     assert float(norm["debias"]) > 0
+    curve = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert [int(r["env_steps"]) for r in curve] == [40, 80]  # the resumed run's curve continues the first's
+    assert all(int(r["episodes"]) == 2 and int(r["captures"]) <= 2 for r in curve)  # 2 environments × 1 episode
     pursuer = baselines.BenchmarlPursuer(tmp_path / "policy.pt")
     actions = pursuer.act(np.zeros((3, 2, 19)))
     assert actions.shape == (3, 2, 2) and np.abs(actions).max() <= 2.0
