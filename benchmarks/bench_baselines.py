@@ -8,9 +8,11 @@ before it: TorchRL's PettingZoo wrapper over sim/env.py's env, num_envs of them 
 
 A measurement is `baselines.train` on a suite cell's world and evaders (models/magrpo.py preset `scratch`,
 seed 1) with the suite's full-size settings (10 environments, 4 800-frame batches, 20 epochs; MASAC 800
-gradient steps per batch) for `--batches` batches in a fresh folder; the figure is the trainer's own count
-(CostMeter: process CPU from set-up on, split into collection and learning). Median of `--repeats`, the two
-envs taking turns so that the machine's load falls on both alike; torch on one thread, as in the cells.
+gradient steps per batch) for `--batches` batches in a fresh folder and a process of its own, as a suite
+cell runs (a second BenchMARL experiment in one process costs several times the CPU of the first); the figure
+is the trainer's own count (CostMeter: process CPU from set-up on, split into collection and learning).
+Median of `--repeats`, the two envs taking turns so that the machine's load falls on both alike; torch on
+one thread, as in the cells.
 `--curve`: one longer run of each method on each env, their learning curves (log.csv per batch) side by side.
 """
 
@@ -19,7 +21,10 @@ from __future__ import annotations
 import argparse
 import csv
 import itertools
+import json
 import statistics
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -62,7 +67,17 @@ ENVS = {"batched": baselines.PoolTask, "one-at-a-time": OneAtATimeTask}
 
 
 def run(method: str, n_pursuers: int, env: str, batches: int, out: Path) -> dict:
-    """One training of `batches` batches into `out`; the trainer's figures."""
+    """One training of `batches` batches into `out`, in a process of its own; the trainer's figures."""
+    done = subprocess.run([sys.executable, __file__, "--one", method, str(n_pursuers), env, str(batches), str(out)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{method} with {n_pursuers} pursuers on the {env} env failed: {done.stderr[-2000:]}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def train_one(method: str, n_pursuers: int, env: str, batches: int, out: Path) -> dict:
+    """The training `run` measures, in this process."""
+    torch.set_num_threads(1)
     cfg = cells.recipe(cells.Cell(method, n_pursuers, 1), quick=False)
     world, evaders = magrpo.world_config(cfg), magrpo.training_evaders(cfg)
     task = ENVS[env]("POOL", {"world": world.to_dict(), "evaders": list(evaders)})
@@ -77,8 +92,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--curve", action="store_true", help="one run per method and env: the learning curves")
     parser.add_argument("--out", default=None, help="where the runs go (default: a temporary folder)")
+    parser.add_argument("--one", nargs=5, metavar=("METHOD", "PURSUERS", "ENV", "BATCHES", "OUT"),
+                        help="one training (a measurement's own process): prints its figures as JSON")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    if args.one:
+        method, n, env, batches, out = args.one
+        print(json.dumps(train_one(method, int(n), env, int(batches), Path(out))))
+        return
     with tempfile.TemporaryDirectory() as scratch:
         root = Path(args.out or scratch)
         if args.curve:
