@@ -112,8 +112,10 @@ MODULE_DISTRIBUTION = {
 EXTRA_USERS = {
     "env": {"sim/env.py"},
     "train": {"models/magrpo.py", "models/mamba2.py", "models/policy.py", "models/export.py", "models/cli.py",
-              "models/ddpg_evader.py", "experiments/happo.py", "experiments/cells.py", "experiments/baselines.py"},
-    "experiments": {"experiments/happo.py", "experiments/baselines.py", "experiments/suite.py"},
+              "models/ddpg_evader.py", "experiments/happo.py", "experiments/cells.py", "experiments/baselines.py",
+              "experiments/pool_env.py"},
+    "experiments": {"experiments/happo.py", "experiments/baselines.py", "experiments/suite.py",
+                    "experiments/pool_env.py"},
 }
 
 
