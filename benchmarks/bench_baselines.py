@@ -12,7 +12,8 @@ gradient steps per batch) for `--batches` batches in a fresh folder and a proces
 cell runs (a second BenchMARL experiment in one process costs several times the CPU of the first); the figure
 is the trainer's own count (CostMeter: process CPU from set-up on, split into collection and learning).
 Median of `--repeats`, the two envs taking turns so that the machine's load falls on both alike; torch on
-one thread, as in the cells.
+one thread, as in the cells, for both envs (closing a SerialEnv sets torch's thread count back up to the
+count TorchRL saw at its import, which would put the former adapter's learning on every core).
 `--curve`: one longer run of each method on each env, their learning curves (log.csv per batch) side by side.
 """
 
@@ -29,6 +30,7 @@ import tempfile
 from pathlib import Path
 
 import torch
+import torchrl
 from torchrl.envs import PettingZooWrapper
 
 from sharkswarm.experiments import baselines, cells
@@ -38,6 +40,7 @@ from sharkswarm.sim.evaders import make_evader
 from sharkswarm.sim.world import WorldConfig
 
 FRAMES = 4800  # one batch of the suite's baselines
+_instances = itertools.count()  # the former adapter's place in the evader list: a process-wide count of env instances
 
 
 class RotatingPoolPursuitEnv(PoolPursuitEnv):
@@ -58,8 +61,7 @@ class OneAtATimeTask(baselines.PoolTask):
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device):
         world, evaders = WorldConfig.from_dict(self.config["world"]), list(self.config["evaders"])
-        offsets = itertools.count()
-        return lambda: PettingZooWrapper(RotatingPoolPursuitEnv(world, evaders, next(offsets)),
+        return lambda: PettingZooWrapper(RotatingPoolPursuitEnv(world, evaders, next(_instances)),
                                          categorical_actions=True, seed=seed, device=device, use_mask=False)
 
 
@@ -78,6 +80,7 @@ def run(method: str, n_pursuers: int, env: str, batches: int, out: Path) -> dict
 def train_one(method: str, n_pursuers: int, env: str, batches: int, out: Path) -> dict:
     """The training `run` measures, in this process."""
     torch.set_num_threads(1)
+    torchrl._THREAD_POOL_INIT = 1  # what a closing SerialEnv restores (module docstring)
     cfg = cells.recipe(cells.Cell(method, n_pursuers, 1), quick=False)
     world, evaders = magrpo.world_config(cfg), magrpo.training_evaders(cfg)
     task = ENVS[env]("POOL", {"world": world.to_dict(), "evaders": list(evaders)})
