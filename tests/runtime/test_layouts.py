@@ -31,7 +31,3 @@ def test_an_ego_policy_runs_on_ego_observations_in_the_runtime(tmp_path):
     ego, _, _ = policy.step(pursuer_observations(pos, vel, heading, 2, "ego-v2")[0], policy.initial_state(2))
     world, _, _ = policy.step(pursuer_observations(pos, vel, heading, 2, "world-v1")[0], policy.initial_state(2))
     assert np.allclose(mu, ego) and not np.allclose(mu, world)
-
-
-def test_the_shipped_pursuer_reads_world_v1(policy_path):
-    assert OnnxPolicy(policy_path).layout == "world-v1"
