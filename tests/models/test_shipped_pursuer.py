@@ -89,7 +89,6 @@ def _headline_cells():
 @pytest.mark.slow
 @pytest.mark.parametrize("evader,start", list(_headline_cells()))
 def test_the_headline_two_pursuer_figures_reach_their_targets(evader, start):
-    torch.set_num_threads(1)
     episodes = 500 if evader.startswith("learned:") else 1000  # a best response: 500, as the exploitability test
     result, _ = evaluate(str(SHIPPED_PURSUER), evader, WorldConfig(n_pursuers=2, start=start), episodes=episodes,
                          seed=90_210)  # fresh: no training, selection or docs table used this seed
