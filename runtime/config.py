@@ -61,6 +61,7 @@ class PoolSection:
     capture_radius: CaptureRadius = WorldConfig.capture_radius  # m, R_c (the supervisor's, via Team.world)
     horizon_s: PositiveFloat = 30.0  # s: an episode ends here without capture
     dt: PositiveFloat | None = None  # s: control period; None = the model card's
+    contact: bool = True  # the mock pool: robots are bodies that cannot overlap (sim/world.py contact)
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,7 @@ class Team:
         horizon = max(1, round(config.pool.horizon_s / dt))
         world = WorldConfig(n_pursuers=len(robots) - 1, half_size=config.pool.half_size, dt=dt, horizon=horizon,
                             capture_radius=config.pool.capture_radius, pursuer_profile=profiles[0],
-                            evader_profile=profiles[-1])
+                            evader_profile=profiles[-1], contact=config.pool.contact)
         return cls(tuple(r.id for r in robots), profiles, world, tuple(r.address for r in robots))
 
 

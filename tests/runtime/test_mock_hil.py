@@ -159,3 +159,16 @@ def test_a_mock_run_is_reproducible(policy_path):
         with Run(config, None, print_fn=lambda s: None) as run:
             outcomes.append([dataclasses.asdict(r) for r in run.run(3)])
     assert outcomes[0] == outcomes[1]
+
+
+@pytest.mark.parametrize("contact", [True, False])
+def test_robots_that_start_overlapping_are_bodies_in_the_mock_pool(tmp_path, policy_path, contact):
+    """Seed 31 starts two of 6 pursuers 0.06 m apart: their markers merge, and without contact one track is
+    lost from the first frame and every agent holds (an agent acts on tracks holding every robot); as bodies
+    (`pool.contact`, the default) they are pushed apart at the first step and every robot is commanded."""
+    config = mock_config(6, policy={"pursuer": str(policy_path)}, pool={"horizon_s": 3.0, "contact": contact},
+                         run={"seed": 31})
+    with Run(config, tmp_path, print_fn=lambda s: None) as run:
+        run.run(1)
+    commanded = {topic for topic, _ in read_messages(tmp_path / BUS_FILE) if topic.endswith("/command")}
+    assert (commanded == {f"robots/{i}/command" for i in range(7)}) == contact, sorted(commanded)
