@@ -19,7 +19,7 @@ def notify() -> None:
         _handled.notify_all()
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
-    """Block until `predicate()` holds (True) or `timeout` seconds have passed (False)."""
+def wait_for(predicate: Callable[[], bool], timeout: float | None) -> bool:
+    """Block until `predicate()` holds (True) or `timeout` seconds have passed (False; None: no limit)."""
     with _handled:
         return _handled.wait_for(predicate, timeout)

@@ -192,6 +192,7 @@ class Supervisor:
             robot = self._robot_of_node(name)
             if robot is not None and not self.shut_down:
                 self._set(robot, "agent gone", True)
+        progress.notify()
 
     def watchdog(self) -> None:
         """Call periodically: repeats an unacknowledged START; no tracks for camera_timeout_s of wall
@@ -212,6 +213,7 @@ class Supervisor:
         with self._lock:
             self.estopped = True
             self._emit(EventKind.ESTOP, ALL, f"E-stop: {why}", "E-stop")
+        progress.notify()
 
     def shutdown(self) -> None:
         with self._lock:

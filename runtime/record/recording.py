@@ -136,6 +136,7 @@ class BusRecorder:
         self.count = 0
         self.tracks_stamp: float | None = None  # of the latest Tracks written
         self.command_stamp: dict[int, float] = {}  # robot → stamp of its latest command written
+        self.last_event: schemas.Event | None = None  # the latest Event written
         self._foxglove_channels: dict[str, int] = {}
         self.on_message: Callable[[schemas.Message], None] | None = None  # after each write: the Foxglove view
         subscribe_pool(bus, self.write)
@@ -158,6 +159,8 @@ class BusRecorder:
                 self.tracks_stamp = msg.stamp
             elif name == "Command":
                 self.command_stamp[msg.robot_id] = msg.stamp
+            elif name == "Event":
+                self.last_event = msg
         progress.notify()
         if self.on_message is not None:
             self.on_message(msg)

@@ -10,8 +10,9 @@ session that fails while it is built closes what it had opened before the error 
 from __future__ import annotations
 
 import dataclasses
-from collections import Counter
+import logging
 import socket
+from collections import Counter
 import time
 from pathlib import Path
 
@@ -28,6 +29,8 @@ from ..nodes.tracking import Tracker
 from ..record.foxglove import FoxglovePublisher, FoxgloveView, LiveServer
 from ..record.recording import BUS_FILE, BusRecorder, subscribe_pool
 from .wiring import radio_node, supervisor_node
+
+log = logging.getLogger(__name__)
 
 
 def free_endpoint() -> str:
@@ -135,12 +138,14 @@ class Session:
             self.drain()
         if self.supervisor is not None:
             self.supervisor.supervisor.shutdown()
+            shutdown = self.supervisor.supervisor.log[-1]
+            if self.recorder is not None and not progress.wait_for(lambda: self.recorder.last_event == shutdown, 1.0):
+                log.warning("the recorder did not get the shutdown STOP within 1 s")
         for agent in self.agents:
             agent.close()
         for node in (self.tracker, self.supervisor):
             if node is not None:
                 node.close()
-        time.sleep(0.05)  # let the shutdown STOP reach the recorder
         if self.radio is not None:
             self.radio.close()
         if self._foxglove_bus is not None:

@@ -26,8 +26,10 @@ def test_mock_episodes_write_a_run_folder_that_replays_identically(tmp_path, pol
     for name in ("config.toml", "version.txt", "episodes.csv", "episodes.json", "summary.json", "bus.mcap",
                  "camera.mkv", "frames.csv"):
         assert (out / name).is_file(), name
-    topics = {topic for topic, _ in read_messages(out / BUS_FILE)}
-    assert {"tracks", "events", "robots/0/command", "robots/2/command", "robots/0/telemetry"} <= topics
+    messages = list(read_messages(out / BUS_FILE))
+    assert {"tracks", "events", "robots/0/command", "robots/2/command", "robots/0/telemetry"} <= {t for t, _ in messages}
+    last_event = [msg for topic, msg in messages if topic == "events"][-1]
+    assert (last_event.kind.name, last_event.robot_id, last_event.text) == ("STOP", -1, "shutdown")  # recorded last
     report = replay(out, check=True)
     assert report.identical and report.commands > 50, report.text()
     assert main(["replay", str(out), "--check"]) == 0

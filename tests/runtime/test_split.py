@@ -125,6 +125,7 @@ def test_split_deployment_on_loopback_runs_an_episode_to_capture(tmp_path, polic
         assert "captured by pursuer" in line, "\n".join(supervisor.lines)
         assert supervisor.proc.wait(timeout=10) == 0, "\n".join(supervisor.lines)
         assert all(fw.state != Failsafe.ACTIVE for fw in firmware.robots)  # every robot stopped at the end
+        assert "supervisor: every robot's telemetry shows it stopped" in supervisor.lines, supervisor.lines
         for node in nodes[1:]:
             if node is not killed:
                 took = node.stop()
