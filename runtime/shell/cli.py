@@ -86,7 +86,7 @@ def calibrate_intrinsics_command(images, out, every) -> None:
         calibration = calibrate_intrinsics(f for f in source if f.index % every == 0)
     calibration.save(out)
     i = calibration.intrinsics
-    print(f"intrinsics from {i.n_views} views: RMS reprojection error {i.rms_error_px:.3f} px → {out}")
+    click.echo(f"intrinsics from {i.n_views} views: RMS reprojection error {i.rms_error_px:.3f} px → {out}")
 
 
 @calibrate.command("pool")
@@ -109,7 +109,7 @@ def calibrate_pool_command(video, intrinsics_file, out, frames, search_frames, m
                                      image_size=intrinsics.image_size if intrinsics else None)
     calibration.save(out)
     p = calibration.pool
-    print(f"pool mapping: RMS error {p.rms_error_px:.3f} px ({1000 * p.rms_error_m:.1f} mm), per marker "
+    click.echo(f"pool mapping: RMS error {p.rms_error_px:.3f} px ({1000 * p.rms_error_m:.1f} mm), per marker "
           + ", ".join(f"{m}: {e:.2f} px" for m, e in p.marker_errors_px.items()) + f" → {out}")
 
 
@@ -138,7 +138,7 @@ def track_command(video, calibration_file, tracks_out, robots, max_calibration_e
                               check=None if max_calibration_error_px <= 0 else (CHECK_FRAMES, check))
     s = tracker.stats
     unknown = ", ".join(f"{m}: {n}" for m, n in sorted(s.unknown_markers.items())) or "none"
-    print(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate "
+    click.echo(f"{s.frames} frames, {s.sightings} robot sightings, {s.rejected} rejected by the gate "
           f"({s.reacquired} tracks re-acquired), unknown marker ids (sightings): {unknown} → {tracks_out}")
 
 
@@ -188,7 +188,7 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
     display: StatusDisplay | None = None
 
     def say(text: str) -> None:
-        (display.print if display is not None else print)(text)
+        (display.print if display is not None else click.echo)(text)
 
     if foxglove is not None:
         from ..record.foxglove import parse_address
@@ -202,13 +202,13 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
         except Exception:
             run.close()
             raise
-        print(f"Foxglove: ws://{live.host}:{live.port} (Open connection → Foxglove WebSocket)")
+        click.echo(f"Foxglove: ws://{live.host}:{live.port} (Open connection → Foxglove WebSocket)")
     if config.is_mock:
-        print(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
+        click.echo(f"mock pool: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader, "
               f"{config.camera.fps:g} fps {config.camera.width}x{config.camera.height}, "
               + ("paced to the wall clock" if realtime else "simulated clock, as fast as this machine allows"))
     else:
-        print(f"pool {config.pool.name!r}: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader; "
+        click.echo(f"pool {config.pool.name!r}: {len(run.team.pursuer_ids)} pursuers, {config.policy.evader} evader; "
               f"camera {config.camera.source}, radio {config.radio.port}; bus {session.node_config.connect[0]}")
     board = StatusBoard({i: "evader" if i == run.team.evader_id else "pursuer" for i in run.team.ids})
     session.tracker.on_tracks = board.tracked
@@ -229,12 +229,12 @@ def run_command(config_file, mock, pursuers, policy, evader, seed, overrides, ep
         display = None
         summary = run.close()
     if config.is_mock:
-        print(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
+        click.echo(f"success: {summary['captured']}/{summary['episodes']} episodes captured "
               f"({100 * summary['success_rate']:.0f} %); ground truth (the simulator): {summary['ground_truth_captures']}")
-    print("supervisor interventions: " + (", ".join(f"{k}: {v}" for k, v in
+    click.echo("supervisor interventions: " + (", ".join(f"{k}: {v}" for k, v in
                                                      summary["supervisor"]["interventions"].items()) or "none"))
     if out is not None:
-        print(f"run folder: {out}")
+        click.echo(f"run folder: {out}")
 
 
 @cli.command("node")
@@ -255,7 +255,7 @@ def node_command(kind, config_file, robot, without_radio) -> None:
     from ..run.standalone import run_node
 
     run_node(kind, load_config(config_file), robot, without_radio=without_radio,
-             print_fn=lambda text: print(text, flush=True))
+             print_fn=click.echo)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
@@ -280,7 +280,7 @@ def check_command(config_file, overrides) -> None:
             check_camera_calibration(config)  # the reference markers where the calibration puts them
     except (ConfigError, CalibrationError) as err:
         raise ConfigError(f"{config_file}: {err}") from None
-    print(f"{config_file}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
+    click.echo(f"{config_file}: OK — {len(config.pursuers)} pursuers, evader {config.evader.id} ({config.policy.evader}), "
           f"model {policy.path.name} (dt {policy.card.dt} s, team sizes {policy.card.team_sizes})")
 
 
@@ -299,7 +299,7 @@ def replay_command(run_dir, speed, fast, start, check) -> int:
     if fast and speed is not None:
         raise click.UsageError("--speed and --fast exclude each other")
     report = replay(run_dir, speed=speed, start_s=start, check=check)
-    print(report.text())
+    click.echo(report.text())
     return 1 if check and not report.identical else 0
 
 
@@ -315,7 +315,7 @@ def recover_command(run_dir) -> None:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no recording in this run folder")
     done = recover(path)
-    print(f"{path}: complete, nothing to recover" if done is None else
+    click.echo(f"{path}: complete, nothing to recover" if done is None else
           f"{path}: rewritten with the {done[0]} messages before the cut; the cut file is kept as {done[1].name}")
 
 
@@ -326,7 +326,7 @@ def plot_command(run_dir, out) -> None:
     """Tracked positions, x(t), y(t) and pursuer–evader distances of RUN_DIR (the paper's Figs. 8–9)."""
     from ..record.plots import plot
 
-    print(f"→ {plot(run_dir, out)}")
+    click.echo(f"→ {plot(run_dir, out)}")
 
 
 @cli.command("render")
@@ -336,7 +336,7 @@ def render_command(run_dir, out) -> None:
     """Annotated video of RUN_DIR: R_c around each pursuer, yellow ≤ 0.5 m, red ≤ R_c (Fig. 7)."""
     from ..record.plots import render
 
-    print(f"→ {render(run_dir, out)}")
+    click.echo(f"→ {render(run_dir, out)}")
 
 
 @cli.command("bench")
@@ -347,7 +347,7 @@ def bench_command(pursuers, frames, policy) -> None:
     """End-to-end latency p50/p99."""
     from ..run.bench import bench, report
 
-    print(report(bench(pursuers, frames, policy=policy or "")))
+    click.echo(report(bench(pursuers, frames, policy=policy or "")))
 
 
 @cli.group("keys")
@@ -364,7 +364,7 @@ def keys_init_command(config_file, force) -> None:
     from .security import keys_init
 
     paths = keys_init(load_config(config_file), force=force)
-    print(f"RF keys for {len(paths)} robots → {paths[0].parent} (load robot-<id>.key into robot <id>'s firmware; "
+    click.echo(f"RF keys for {len(paths)} robots → {paths[0].parent} (load robot-<id>.key into robot <id>'s firmware; "
           "keep the folder on the pool computer only)")
 
 
@@ -382,7 +382,7 @@ def secure_init_command(config_file, out) -> None:
     from .security import secure_init
 
     folder = secure_init(load_config(config_file), out)
-    print(f"bus CA, node certificates and ACL → {folder} (docs/comms.md, \"Securing the bus\")")
+    click.echo(f"bus CA, node certificates and ACL → {folder} (docs/comms.md, \"Securing the bus\")")
 
 
 def main(argv: list[str] | None = None) -> int:
