@@ -75,6 +75,17 @@ def cmd_experiment(name, out, quick, jobs, ray, seeds, scaling_seeds, episodes, 
         click.echo(f"{each}: {len(mine)} cells → {folder}/{each}.json, .csv, .png, .md")
 
 
+@click.command("happo-spread", context_settings=CONTEXT)
+@click.option("--out", required=True, help="folder for log.csv, curve.png and the checkpoint")
+@click.option("--env-steps", type=click.IntRange(min=1), default=1_000_000, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
+def cmd_happo_spread(out, env_steps, seed) -> None:
+    """HAPPO (experiments/happo.py) on MPE simple_spread: the check against its published curve (docs/experiments.md)."""
+    from . import happo
+    happo.spread_demo(Path(out), env_steps, seed)
+
+
 def register(group: click.Group) -> None:
-    """Add the `experiment` command to shark-policy's group."""
+    """Add the `experiment` and `happo-spread` commands to shark-policy's group."""
     group.add_command(cmd_experiment)
+    group.add_command(cmd_happo_spread)

@@ -24,7 +24,7 @@ Environments (duck-typed): `n_envs`, `n_agents`, `obs_dim`, `action_dim`, `actio
 `horizon`, `reset(seed, iteration) -> obs (E, N, D)` and `step(actions (E, N, A)) -> (obs, rewards (E, N),
 terminated (E,))`, plus `success()` → the fraction of this iteration's episodes that succeeded (or None).
 `PoolVecEnv` is the pool world (sharkswarm.sim), `SpreadVecEnv` PettingZoo MPE's simple_spread (the
-standard task of the demonstration: `python -m sharkswarm.experiments.happo spread --out DIR`).
+standard task of the demonstration: `shark-policy happo-spread --out DIR`).
 
 Checkpoints every `checkpoint_every` iterations into OUT/checkpoint.pt and resumes from there;
 logs one CSV row per iteration to OUT/log.csv; writes the actors to OUT/policy.pt at the end.
@@ -32,12 +32,10 @@ logs one CSV row per iteration to OUT/log.csv; writes the actors to OUT/policy.p
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import json
 import logging
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -435,23 +433,11 @@ def plot_log(log_path: str | Path, png_path: str | Path, window: int = 20) -> No
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`python -m sharkswarm.experiments.happo spread --out DIR [--env-steps N] [--seed S]`: the demonstration
-    (OUT/log.csv, OUT/curve.png)."""
-    parser = argparse.ArgumentParser(prog="python -m sharkswarm.experiments.happo", description=main.__doc__)
-    parser.add_argument("task", choices=["spread"])
-    parser.add_argument("--out", required=True)
-    parser.add_argument("--env-steps", type=int, default=1_000_000)
-    parser.add_argument("--seed", type=int, default=1)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO)
+def spread_demo(out: Path, env_steps: int, seed: int) -> dict:
+    """HAPPO on simple_spread with HARL's MPE settings: OUT/log.csv, OUT/curve.png; its final figures."""
     torch.set_num_threads(1)
-    cfg = HappoConfig(**{**SPREAD_DEMO, "env_steps": args.env_steps, "seed": args.seed})
-    figures = train(cfg, SpreadVecEnv(cfg.n_envs), args.out, provenance={"task": "simple_spread_v4 N=3 T=25"})
-    plot_log(Path(args.out) / "log.csv", Path(args.out) / "curve.png")
+    cfg = HappoConfig(**{**SPREAD_DEMO, "env_steps": env_steps, "seed": seed})
+    figures = train(cfg, SpreadVecEnv(cfg.n_envs), out, provenance={"task": "simple_spread_v4 N=3 T=25"})
+    plot_log(out / "log.csv", out / "curve.png")
     log.info("HAPPO on simple_spread: %s", figures)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return figures

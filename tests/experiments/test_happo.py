@@ -73,3 +73,14 @@ def test_bad_config_names_the_field():
         happo.HappoConfig(epochs=0)
     with pytest.raises(ValueError, match="unknown"):
         happo.HappoConfig.from_dict({"epoch": 3})
+
+
+def test_the_simple_spread_demonstration_runs_from_shark_policy(tmp_path):
+    pytest.importorskip("mpe2", reason="needs the experiments extra")
+    from click.testing import CliRunner
+
+    from sharkswarm.models.cli import cli
+    result = CliRunner().invoke(cli, ["happo-spread", "--out", str(tmp_path), "--env-steps", "1000"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+    assert len(list(csv.DictReader(open(tmp_path / "log.csv")))) >= 1
