@@ -77,8 +77,9 @@ def cmd_experiment(name, out, quick, jobs, ray, seeds, scaling_seeds, episodes, 
 
 @click.command("happo-spread", context_settings=CONTEXT)
 @click.option("--out", required=True, help="folder for log.csv, curve.png and the checkpoint")
-@click.option("--env-steps", type=click.IntRange(min=1), default=1_000_000, show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
+@click.option("--env-steps", type=click.IntRange(min=1), default=1_000_000, show_default=True,
+              help="the training budget in environment steps (HARL's MPE runs: 10 million)")
+@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True, help="training seed")
 def cmd_happo_spread(out, env_steps, seed) -> None:
     """HAPPO (experiments/happo.py) on MPE simple_spread: the check against its published curve (docs/experiments.md)."""
     from . import happo
