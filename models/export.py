@@ -29,6 +29,8 @@ observation completely, with a worked example computed here from sim/observation
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import dataclasses
 import math
 import warnings
@@ -78,6 +80,100 @@ def worked_example(layout: str) -> dict:
             "team_size": n, "pursuer": EXAMPLE_PURSUER, "row": row.tolist(),
             "self_obs": row[:6].tolist(), "evader_obs": row[6:TEAMMATES_START].tolist(),
             "teammates": mates.tolist(), "teammate_mask": [k < n - 1 for k in range(TEAMMATE_SLOTS)]}
+
+
+def _batch_first_reshape(g, x, shape: list):
+    """One Reshape of x to `shape` (the traced sizes) with axis 0, the batch, left dynamic (-1)."""
+    from torch.onnx import symbolic_helper
+
+    target = torch.tensor([-1, *shape[1:]], dtype=torch.int64)
+    return symbolic_helper._reshape_helper(g, x, g.op("Constant", value_t=target))
+
+
+def _unflatten(g, x, dim, sizes):
+    """aten::unflatten of an axis after the batch as one Reshape (the default reads the shape at run time)."""
+    from torch.onnx import symbolic_helper, symbolic_opset13
+
+    shape = symbolic_helper._get_tensor_sizes(x)
+    middle = symbolic_helper._maybe_get_const(sizes, "is")
+    if shape is None or None in shape or not isinstance(middle, list):  # sizes unknown at export
+        return symbolic_opset13.unflatten(g, x, dim, sizes)
+    d = symbolic_helper._get_const(dim, "i", "dim") % len(shape)
+    if d == 0:
+        return symbolic_opset13.unflatten(g, x, dim, sizes)
+    if -1 in middle:
+        middle[middle.index(-1)] = shape[d] // -math.prod(middle)
+    return _batch_first_reshape(g, x, shape[:d] + middle + shape[d + 1:])
+
+
+def _flatten(g, x, start, end):
+    """aten::flatten as one Reshape (the default reads the shape at run time)."""
+    from torch.onnx import symbolic_helper, symbolic_opset9
+
+    shape = symbolic_helper._get_tensor_sizes(x)
+    if shape is None or None in shape:
+        return symbolic_opset9.flatten(g, x, start, end)
+    first = symbolic_helper._get_const(start, "i", "start") % len(shape)
+    last = symbolic_helper._get_const(end, "i", "end") % len(shape)
+    return _batch_first_reshape(g, x, shape[:first] + [math.prod(shape[first:last + 1])] + shape[last + 1:])
+
+
+@contextlib.contextmanager
+def _batch_first_reshapes(opset: int):
+    """While tracing a module whose every tensor has the batch on axis 0 (its only dynamic axis): each
+    unflatten and flatten one Reshape to a constant shape, not the shape read, cut and joined at run time."""
+    ops = {"aten::unflatten": _unflatten, "aten::flatten": _flatten}
+    for name, symbolic in ops.items():
+        torch.onnx.register_custom_op_symbolic(name, symbolic, opset)
+    try:
+        yield
+    finally:
+        for name in ops:
+            torch.onnx.unregister_custom_op_symbolic(name, opset)
+
+
+def trace_graph(module: nn.Module, example: tuple, out: Path, inputs: list[str], outputs: list[str],
+                opset: int = OPSET) -> None:
+    """Trace module(*example) into an ONNX graph at `out`, the batch axis (0) of every input and output dynamic."""
+    with torch.no_grad(), warnings.catch_warnings(), _batch_first_reshapes(opset):
+        # The tracer notes the shapes it keeps fixed (the 5 teammate slots) and the legacy exporter; both intended.
+        warnings.simplefilter("ignore", category=torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")
+        torch.onnx.export(module, example, str(out), input_names=inputs, output_names=outputs,
+                          dynamic_axes={name: {0: "batch"} for name in inputs + outputs}, opset_version=opset,
+                          dynamo=False)
+
+
+class PolicyStep(nn.Module):
+    """`MambaPolicy.step` on the graph's inputs and one flat state row per pursuer (module docstring).
+
+    The step runs once here, which forms the weight-only products it reads (`MambaPolicy._folded`) and keeps
+    them: the trace then holds them as constants and records only the per-step arithmetic.
+    """
+
+    def __init__(self, net: MambaPolicy, slots: int = TEAMMATE_SLOTS):
+        super().__init__()
+        self.net, self.slots = net.eval(), slots
+        start = net.init_state(1)
+        # the state row: the parts of MambaPolicy.init_state in order, `valid` as 0/1
+        self.parts = [] if net.temporal is None else [(name, tuple(t.shape[1:])) for name, t in zip(
+            ("conv", "ssm", "window", "valid"), start)]
+        self.width = sum(math.prod(shape) for _, shape in self.parts)
+        with torch.no_grad():
+            net.step(torch.zeros(1, TEAMMATES_START + TEAMMATE_DIM * slots), *start,
+                     torch.ones(1, slots, dtype=torch.bool))
+
+    def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
+        obs = torch.cat([self_obs, evader_obs, teammates.flatten(1)], -1)
+        if not self.parts:  # no temporal branch: the step reads no state
+            mu, sigma, *_ = self.net.step(obs, state, state, state, state, teammate_mask)
+            return mu, sigma, state
+        split = torch.split(state, [math.prod(shape) for _, shape in self.parts], -1)
+        conv, ssm, window, valid = (part.reshape(-1, *shape) for part, (_, shape) in zip(split, self.parts))
+        mu, sigma, *new = self.net.step(obs, conv, ssm, window, valid > 0, teammate_mask)
+        new[-1] = new[-1].to(state.dtype)
+        return mu, sigma, torch.cat([t.flatten(1) for t in new], -1)
 
 
 def _f(t: torch.Tensor) -> torch.Tensor:
@@ -395,27 +491,22 @@ def build_card(team: TeamPolicy, world: WorldConfig, training: dict, evaluation:
         evaluation=evaluation)
 
 
-def interface_card(graph: StepGraph) -> dict:
+def interface_card(step: PolicyStep) -> dict:
     """The card's description of the graph's inputs, outputs and state row."""
-    c = graph.config
+    c, t = step.net.config, step.net.temporal
+    layouts = {} if t is None else {
+        "conv": f"the temporal Mamba2's last {t.d_conv} conv inputs (xBC), (conv_dim {t.conv_dim}, d_conv "
+                f"{t.d_conv}), oldest first",
+        "ssm": f"the temporal Mamba2's SSM state, (nheads {t.nheads}, headdim {t.headdim}, d_state {t.d_state})",
+        "window": f"the attention's last {c.window} keys and values, oldest first, each [key ({c.hidden}) | "
+                  f"value ({c.hidden})]",
+        "valid": f"{c.window} flags, 1 where the window slot holds a step of this episode, else 0"}
     parts, offset = [], 0
-    if graph.has_temporal:
-        t = graph.tm
-        rows = [("window", c.window * graph.kv_width,
-                 f"{c.window} rows, oldest first, each [key ({c.hidden}) | 1 if the slot holds a step of this "
-                 f"episode, else 0 | value ({c.hidden})]"),
-                ("conv", (t["d_conv"] - 1) * t["conv_dim"],
-                 f"the temporal Mamba2's causal conv ({t['d_conv']} taps) as {t['d_conv'] - 1} partial sums of "
-                 f"{t['conv_dim']}: part j (j = 1 … {t['d_conv'] - 1}) is what the inputs so far add to the "
-                 f"output j steps ahead (taps times inputs; the bias not included)"),
-                ("ssm", t["nheads"] * t["headdim"] * t["d_state"],
-                 f"temporal Mamba2 SSM state, d_state-major: (d_state {t['d_state']}, d_inner {t['d_inner']}), "
-                 f"channel = head · {t['headdim']} + p")]
-        for name, size, text in rows:
-            parts.append({"name": name, "offset": offset, "size": size, "layout": text})
-            offset += size
+    for name, shape in step.parts:
+        parts.append({"name": name, "offset": offset, "size": math.prod(shape), "layout": layouts[name]})
+        offset += math.prod(shape)
     return {"inputs": {"self_obs": "(M, 6) float32", "evader_obs": "(M, 9) float32",
-                       "teammates": f"(M, {graph.slots}, 4) float32", "teammate_mask": f"(M, {graph.slots}) bool",
+                       "teammates": f"(M, {step.slots}, 4) float32", "teammate_mask": f"(M, {step.slots}) bool",
                        "state": f"(M, {offset}) float32"},
             "outputs": {"mu": "(M, 2) float32, the deterministic action (clip to [-alpha, alpha])",
                         "sigma": "(M, 2) float32", "next_state": f"(M, {offset}) float32, the next step's state"},
@@ -433,19 +524,11 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
         raise ValueError(f"policy α = {card.alpha} differs from the world's action bound {ACTION_BOUND}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    graph = StepGraph(net.eval()).float().eval()
-    m, k = 2, graph.slots
-    example = (torch.zeros(m, 6), torch.zeros(m, 9), torch.zeros(m, k, TEAMMATE_DIM),
-               torch.ones(m, k, dtype=torch.bool),
-               torch.zeros(m, sum(graph.state_sizes)))
-    dynamic = {name: {0: "batch"} for name in OBS_INPUTS + STATE_NAMES + OUTPUTS}
-    with torch.no_grad(), warnings.catch_warnings():
-        # The tracer notes the fixed token count (5 teammate slots) and the legacy exporter; both intended.
-        warnings.simplefilter("ignore", category=torch.jit.TracerWarning)
-        warnings.simplefilter("ignore", category=DeprecationWarning)
-        warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")
-        torch.onnx.export(graph, example, str(out), input_names=list(OBS_INPUTS + STATE_NAMES),
-                          output_names=list(OUTPUTS), dynamic_axes=dynamic, opset_version=opset, dynamo=False)
+    step = PolicyStep(copy.deepcopy(net).float())
+    m, k = 2, step.slots
+    example = (torch.zeros(m, 6), torch.zeros(m, 9), torch.zeros(m, k, TEAMMATE_DIM), torch.ones(m, k, dtype=torch.bool),
+               torch.zeros(m, step.width))
+    trace_graph(step, example, out, list(OBS_INPUTS + STATE_NAMES), list(OUTPUTS), opset)
     observation = dict(card.observation)
     if "example" in observation:
         ex = dict(observation["example"])
@@ -453,10 +536,10 @@ def export_network(net: MambaPolicy, card: ModelCard, out: str | Path, opset: in
         feed = {"self_obs": np.array([ex["self_obs"]], np.float32),
                 "evader_obs": np.array([ex["evader_obs"]], np.float32),
                 "teammates": np.array([ex["teammates"]], np.float32), "teammate_mask": np.array([ex["teammate_mask"]]),
-                "state": np.zeros((1, sum(graph.state_sizes)), np.float32)}
+                "state": np.zeros((1, step.width), np.float32)}
         ex["mu_first_step"] = session.run(["mu"], feed)[0][0].tolist()
         observation["example"] = ex
-    write_card(out, dataclasses.replace(card, observation=observation, interface=interface_card(graph)))
+    write_card(out, dataclasses.replace(card, observation=observation, interface=interface_card(step)))
     return out
 
 

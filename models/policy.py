@@ -209,13 +209,13 @@ class MambaPolicy(nn.Module):
         """
         lead, d = obs.shape[:-1], obs.shape[-1]
         obs = obs.reshape(-1, d)
-        n_tokens = 2 + (d - TEAMMATES_START) // TEAMMATE_DIM
+        n_tokens = int(2 + (d - TEAMMATES_START) // TEAMMATE_DIM)  # an int under the ONNX tracer too: `_folded`'s key
         folded = self._folded(n_tokens)
         w = folded["bidirectional"]
         centred = F.linear(obs, *folded["centre"]).unflatten(-1, (n_tokens, -1))  # C (W x_t + b) per token
-        present = torch.cat([obs.new_ones(len(obs), 2), teammate_weights(obs, None if teammate_mask is None else
-                                                                          teammate_mask.reshape(len(obs), -1))[..., 0]],
-                            -1)  # (M', N + 1): self, evader, real teammates
+        mask = None if teammate_mask is None else teammate_mask.reshape(-1, teammate_mask.shape[-1])
+        # (M', N + 1): self, evader, real teammates; no len(obs), which the ONNX tracer would fix as a constant
+        present = torch.cat([torch.ones_like(obs[:, :2]), teammate_weights(obs, mask)[..., 0]], -1)
         scale = torch.rsqrt(centred.square().mean(-1) + folded["eps"]) * present  # r_t, 0 for a padded token
         v = torch.cat([obs * (scale @ folded["columns"]), scale, present], -1)
         zdt, conv = F.linear(v, folded["tokens"]).split([n_tokens * 2 * (w.d_inner + w.dt_bias.shape[-1]),
