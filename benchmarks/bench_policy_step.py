@@ -163,7 +163,7 @@ class LastOutput(torch.nn.Module):
         feats, _ = net.temporal(net.temporal_in(summary_features(obs)))  # (M, T, h), chunked SSD
         t = obs.shape[1]
         keep = min(t, window)
-        slots = F.pad(feats[:, t - keep:], (0, 0, window - keep, 0))
+        slots = F.pad(net.fusion.keys_values(feats[:, t - keep:]), (0, 0, window - keep, 0))  # [k | v] per slot
         valid = (torch.arange(window) >= window - keep).expand(obs.shape[0], window)
         query = net._query(obs[:, -1], feats[:, -1])
         return net._head(query + net.fusion(query, slots, valid))

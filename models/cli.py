@@ -282,7 +282,7 @@ def cmd_train_evader(out, fresh, threads, quiet, overrides) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of the model card's trials")
 def cmd_export_evader(evader_file, out, eval_episodes, seed) -> None:
     """Export EVADER_FILE (a .pt from train-evader) as an ONNX graph with its model card (needs the train extra)."""
-    card = _training_module("ddpg_evader").export_evader(evader_file, out, eval_episodes=eval_episodes, seed=seed)
+    card = _training_module("export").export_evader(evader_file, out, eval_episodes=eval_episodes, seed=seed)
     click.echo(f"exported the learned evader to {out}")
     for pursuer, rate in card.evaluation.get("capture_rate", {}).items():
         click.echo(f"  {pursuer} captures it in {100 * rate:.1f} % of {card.evaluation['episodes']} trials")

@@ -44,12 +44,11 @@ from torch import nn
 from .. import fields
 from ..fields import NonEmpty, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range
 from ..sim.motion import ACTION_BOUND
-from ..sim.observation import EVADER_LAYOUT, EVADER_OBS_DIM, EVADER_OBS_FIELDS, evader_observations
+from ..sim.observation import EVADER_OBS_DIM, evader_observations
 from ..sim.reward import CAPTURE_REWARD, DISTANCE_WEIGHT, boundary_distance, safety_penalty
 from ..sim.world import PoolWorld, TeamSize, WorldConfig
 from ..version import code_version
 from .evaluate import episode_seeds, make_pursuer, pursuer_actions
-from .model_card import ModelCard
 
 EVADER_FORMAT = "sharkswarm-ddpg-evader"
 LOG_FIELDS = ["step", "transitions", "critic_loss", "actor_q", "wall_s", "cpu_s", "mean_capture_rate"]
@@ -360,36 +359,4 @@ def train_evader(cfg: EvaderTrainConfig, out: str | Path, resume: bool = True, p
     bar.close()
     save_evader(actor, out / "evader.pt", step=step, **provenance)
     return dict(steps=step, best_capture_rate=best, wall_s=time.perf_counter() - t0)
-
-
-# ---- export: the actor as an ONNX graph with a model card (role = evader) ----------------
-def export_evader(path: str | Path, out: str | Path, eval_episodes: int = 200, seed: int = 0) -> ModelCard:
-    """The actor of an evader file as an ONNX graph (evader_obs (M, 18) → action (M, 2)) with its card;
-    the card's evaluation (capture rates of the heuristics against it) is measured on the graph."""
-    import warnings
-
-    from ..sim.evaders import LearnedEvader
-    from .export import write_card
-
-    actor, metadata = load_evader(path)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", category=DeprecationWarning)
-        torch.onnx.export(actor.float(), (torch.zeros(2, EVADER_OBS_DIM),), str(out), input_names=["evader_obs"],
-                          output_names=["action"], dynamic_axes={"evader_obs": {0: "batch"}, "action": {0: "batch"}},
-                          opset_version=17, dynamo=False)
-    world = WorldConfig()
-    card = ModelCard(role="evader", variant="ddpg_mlp",
-                     observation={"layout": EVADER_LAYOUT, "fields": list(EVADER_OBS_FIELDS),
-                                  "units": "SI (m, m/s); evader body frame (sim/observation.py)"},
-                     team_sizes=list(range(2, 7)), dt=world.dt, alpha=actor.alpha, eta=0.0, history_length=1,
-                     motion_profile=world.evader_profile.to_dict(), world=world.to_dict(), training=metadata)
-    write_card(out, card, doc="sharkswarm learned (DDPG) evader policy: one control step")
-    if eval_episodes:
-        cfg = EvaderTrainConfig(eval_episodes=eval_episodes)
-        rates = capture_rates(LearnedEvader(out), cfg, seed, ["intercept", "pure_pursuit"])
-        card = dataclasses.replace(card, evaluation={"episodes": eval_episodes, "seed": seed, "capture_rate": rates})
-        write_card(out, card, doc="sharkswarm learned (DDPG) evader policy: one control step")
-    return card
 

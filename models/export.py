@@ -1,27 +1,15 @@
-"""Export a trained policy as a lean recurrent ONNX step graph with a model card (`shark-policy export`).
+"""Export trained policies as ONNX graphs with a model card: the pursuer's recurrent step
+(`shark-policy export`) and the learned evader's actor (`shark-policy export-evader`).
 
-The graph is one control step of one pursuer network (models/policy.py `MambaPolicy.step`,
-same numbers) on the observation split into tokens — self (M, 6), evader (M, 9), teammates
-(M, 5, 4) with a teammate mask (M, 5), real teammates first — and one flat recurrent state
-row per pursuer (M, S), zeros at an episode's start. The batch axis M is dynamic; every other
-shape is static, so the graph does no shape arithmetic per step.
-
-`StepGraph` is written for the graph, not for training: onnxruntime spends ~0.4 µs per kernel
-at batch 1 whatever it computes, so it has few (99 after onnxruntime's own optimisation). The
-weights are folded in float64: one product of the raw inputs feeds every branch (temporal_in
-into the Mamba2 in_proj, the conv taps into it, the tokens' LayerNorm spreads); the relational
-tokens' masked projections and the depthwise conv over them are one product whose rows come
-out in the layouts the scan reads; the BiMamba2 over the 7 tokens is one masked quadratic form
-per direction (the backward scan anti-causal, so no token reversal); 1/√d goes into the query
-and the attention and fusion outputs into the trunk. The attention caches each step's key and
-value (one new row per step, not the whole window recomputed). docs/export.md lists it all.
-
-The state row, oldest first in each part:
-
-    window   L rows of [key (h) | 1 (the slot holds a step of this episode, 0 before) | value (h)]
-    conv     the temporal Mamba2's causal conv as d_conv − 1 partial sums (conv_dim each): part j is
-             what the inputs so far add to the conv output j steps ahead, so a step is one Add
-    ssm      the temporal Mamba2's SSM state, (d_state, d_inner): the layout its update broadcasts in
+The pursuer's graph is one control step of one pursuer network, traced from the network's own
+`MambaPolicy.step` (models/policy.py): the same code trains, evaluates and runs in the pool, so
+there is no second implementation to keep equal. Its inputs are the observation split into
+tokens — self (M, 6), evader (M, 9), teammates (M, 5, 4) with a teammate mask (M, 5), real
+teammates first — and one flat recurrent state row per pursuer (M, S), zeros at an episode's
+start: the parts of `MambaPolicy.init_state` flattened in order (`PolicyStep`, the card's
+`interface`). The batch axis M is the only dynamic one; the tracer's flatten and unflatten
+become single Reshapes to constant shapes (`_batch_first_reshapes`). The weight-only products
+the step reads (`MambaPolicy._folded`) are formed once before tracing and stored as constants.
 
 The model card (models/model_card.py) goes into the graph's metadata_props; it specifies the
 observation completely, with a worked example computed here from sim/observation.py.
@@ -38,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from ..sim.motion import ACTION_BOUND
@@ -161,7 +148,7 @@ class PolicyStep(nn.Module):
             ("conv", "ssm", "window", "valid"), start)]
         self.width = sum(math.prod(shape) for _, shape in self.parts)
         with torch.no_grad():
-            net.step(torch.zeros(1, TEAMMATES_START + TEAMMATE_DIM * slots), *start,
+            net.step(torch.zeros(1, TEAMMATES_START + TEAMMATE_DIM * slots, dtype=next(net.parameters()).dtype), *start,
                      torch.ones(1, slots, dtype=torch.bool))
 
     def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
@@ -174,293 +161,6 @@ class PolicyStep(nn.Module):
         mu, sigma, *new = self.net.step(obs, conv, ssm, window, valid > 0, teammate_mask)
         new[-1] = new[-1].to(state.dtype)
         return mu, sigma, torch.cat([t.flatten(1) for t in new], -1)
-
-
-def _f(t: torch.Tensor) -> torch.Tensor:
-    return t.detach().double()
-
-
-class _SumOfSquares(torch.autograd.Function):
-    """Σ x² over `axes` (the last by default), kept: one ReduceSumSquare kernel in the graph, not Mul + ReduceMean."""
-
-    @staticmethod
-    def forward(ctx, x, axes=(-1,), keepdim=True):
-        return (x * x).sum(axes, keepdim=keepdim)
-
-    @staticmethod
-    def symbolic(g, x, axes=(-1,), keepdim=True):
-        return g.op("ReduceSumSquare", x, axes_i=list(axes), keepdims_i=int(keepdim))
-
-
-def _root_sum_square(x: torch.Tensor, eps: float, axes=(-1,), keepdim=True) -> torch.Tensor:
-    """sqrt(Σ x² + eps) over `axes`; an RMSNorm's √n goes into the weights that follow."""
-    squares = _SumOfSquares.apply(x, axes, keepdim)
-    return torch.sqrt(squares + eps if eps else squares)
-
-
-class StepGraph(nn.Module):
-    """One control step of a MambaPolicy, weights folded (float64, then cast), on one flat state row per pursuer."""
-
-    def __init__(self, net: MambaPolicy, slots: int = TEAMMATE_SLOTS):
-        super().__init__()
-        c = net.config
-        self.config, self.slots = c, slots
-        h, lw = c.hidden, c.window
-        self.has_temporal = net.temporal is not None
-        self.has_relational = net.relational is not None
-        self.mlp = c.backbone == "mlp"
-        self.uses_mean = self.has_temporal or self.mlp  # the 19 summary features, not just self and evader
-        # the input product reads [self | evader | teammate mean if used | the teammate slots if relational]
-        n_in = TEAMMATES_START + TEAMMATE_DIM * (self.uses_mean + self.has_relational * slots)
-        trunk_w, trunk_b = _f(net.trunk.weight), _f(net.trunk.bias)
-        self._keep("head_w", torch.cat([_f(net.mu.weight), _f(net.sigma.weight)]))  # (4, h)
-        self._keep("head_b", torch.cat([_f(net.mu.bias), _f(net.sigma.bias)]))
-        self.alpha, self.eta = c.alpha, c.eta
-        self.kv_width = 2 * h + 1
-        # one product of the raw inputs feeds every branch: its blocks, in order
-        in_w, in_b, self.in_sizes = [], [], []
-
-        def project(weight, bias):  # weight over [self | evader | mean] or over all the columns
-            in_w.append(weight if weight.shape[1] == n_in else F.pad(weight, (0, n_in - weight.shape[1])))
-            in_b.append(bias)
-            self.in_sizes.append(weight.shape[0])
-
-        sizes = []
-        if self.mlp:
-            l1, l2 = net.mlp[0], net.mlp[2]
-            project(_f(l1.weight), _f(l1.bias))
-            self._keep("mlp2_w", _f(l2.weight))
-            self._keep("mlp2_b", _f(l2.bias))
-            self._keep("trunk_w", trunk_w)
-            self._keep("trunk_b", trunk_b)
-        if self.has_temporal:
-            m = net.temporal
-            self.tm = dict(d_inner=m.d_inner, conv_dim=m.conv_dim, d_conv=m.d_conv, nheads=m.nheads,
-                           headdim=m.headdim, d_state=m.d_state)
-            di, cd, nh, ds, k = m.d_inner, m.conv_dim, m.nheads, m.d_state, m.d_conv
-            if m.ngroups != 1:
-                raise ValueError(f"the step graph supports ngroups = 1, got {m.ngroups}")
-            if k < 3:
-                raise ValueError(f"the step graph needs d_conv ≥ 3, got {k}")
-            # u = W_tin x + b_tin; [z, xbc, dt] = W_in u. The causal conv (taps w_0 … w_{k−1}, w_{k−1} on the
-            # current input) carries partial sums: P_j, j = 1 … k − 1, is what the inputs so far add to the
-            # output j steps ahead, so a step is out = w_{k−1} xbc + b + P_1 and P_j ← w_{k−1−j} xbc + P_{j+1}.
-            w_tin, b_tin = _f(net.temporal_in.weight), _f(net.temporal_in.bias)
-            wz, wx, wdt = torch.split(_f(m.in_proj.weight), [di, cd, nh])
-            conv_w, conv_b = _f(m.conv1d.weight)[:, 0], _f(m.conv1d.bias)  # (cd, k)
-            taps = [conv_w[:, j:j + 1] * wx for j in range(k - 1, -1, -1)]  # current input's tap first
-            per_channel = torch.arange(di) // m.headdim  # dt of each channel's head: one Δ per channel
-            blocks = [(wz, 0.0), (torch.cat(taps[:-1]), F.pad(conv_b, (0, (k - 2) * cd))), (taps[-1], 0.0),
-                      (wdt[per_channel], _f(m.dt_bias)[per_channel])]  # z | the k − 1 newer taps | tap 0 | Δ
-            for w, b in blocks:
-                project(w @ w_tin, w @ b_tin + b)
-            self._keep("t_A", -torch.exp(_f(m.A_log))[per_channel])
-            self._keep("t_D", _f(m.D)[per_channel])
-            self.t_eps = di * m.norm.eps
-            # current = W_out (norm weight ∘ n) with n = √di · y / sqrt(Σ y² + di·eps); kv row = [k | 1 | v]
-            w_out = _f(m.out_proj.weight) * _f(m.norm.weight) * math.sqrt(di)  # (h, di)
-            att = net.fusion
-            d = h // att.heads
-            cols = [_f(att.k.weight) @ w_out, torch.zeros(1, di, dtype=torch.float64), _f(att.v.weight) @ w_out]
-            bias = [_f(att.k.bias), torch.ones(1, dtype=torch.float64), _f(att.v.bias)]
-            if not self.has_relational:  # the query and the trunk read the current temporal feature
-                cols += [_f(att.q.weight) @ w_out / math.sqrt(d), trunk_w @ w_out]
-                bias += [_f(att.q.bias) / math.sqrt(d), trunk_b + trunk_w @ _f(att.out.bias)]
-            self._keep("kv_w", torch.cat(cols))
-            self._keep("kv_b", torch.cat(bias))
-            head_of = torch.arange(h) // d
-            self._keep("heads", (head_of[:, None] == torch.arange(att.heads)[None, :]).double())  # (h, H)
-            self._keep("att_out_w", trunk_w @ _f(att.out.weight))  # attention output straight into the trunk
-            sizes = [self.kv_width, (lw - 1) * self.kv_width, (k - 1) * cd, ds * di]
-        self.state_sizes = sizes
-        if self.has_relational:
-            project(*self._fold_relational(net, trunk_w, trunk_b, n_in))
-        self._keep("in_w", torch.cat(in_w))
-        self._keep("in_b", torch.cat(in_b))
-
-    def _keep(self, name: str, tensor: torch.Tensor) -> None:
-        self.register_buffer(name, tensor.contiguous(), persistent=False)
-
-    def _fold_relational(self, net: MambaPolicy, trunk_w: torch.Tensor, trunk_b: torch.Tensor, n_in: int):
-        """Keep the relational branch's folded weights; returns the token spreads' block of the input product."""
-        c = self.config
-        h = c.hidden
-        fwd, bwd = net.relational, net.relational_reversed
-        self.rm = dict(d_inner=fwd.d_inner, conv_dim=fwd.conv_dim, nheads=fwd.nheads, headdim=fwd.headdim,
-                       d_state=fwd.d_state, d_conv=fwd.d_conv)
-        di, cd, nh, k = fwd.d_inner, fwd.conv_dim, fwd.nheads, fwd.d_conv
-        n_tok, width = 2 + self.slots, di + cd + nh
-        # Token t = LayerNorm(W x_t + b)·γ + β, then each direction's in_proj W_in (bias-free). With the
-        # centred u = C (W x_t + b), C = I − 11ᵀ/h, LayerNorm(W x_t + b) = u / s_t, s_t = sqrt(mean u² + eps):
-        #     in_proj(token t) = (W_in diag(γ) C W) x_t r_t + (W_in diag(γ) C b) r_t + W_in β · present_t
-        # with r_t = present_t / s_t (0 for a padded slot), so the masked projections of all the tokens, and
-        # the depthwise conv over them, are one linear map of v = [x_t r_t | r_t | present_t]: one product.
-        first = TEAMMATES_START + TEAMMATE_DIM * self.uses_mean  # where the teammate slots start in the input
-        cols = [range(0, 6), range(6, TEAMMATES_START)] + [
-            range(first + TEAMMATE_DIM * j, first + TEAMMATE_DIM * (j + 1)) for j in range(self.slots)]
-        kinds = ["self_", "evader"] + ["teammate"] * self.slots
-        n_v = n_in + 2 * n_tok
-        centre = torch.eye(h, dtype=torch.float64) - 1.0 / h
-        # s_t² = mean u² + eps = ‖A [x_t; 1]‖² / h + eps with A = [C W | C b] (h × (n + 1)): the same as
-        # ‖R [x_t; 1]‖² / h + (√eps)² for R = Λ^½ Vᵀ from AᵀA = V Λ Vᵀ: n + 1 ≤ 10 rows per token instead of
-        # h, and a constant row √eps
-        self.spread_rows = 2 + max(len(where) for where in cols)
-        spread_w = torch.zeros(n_tok * self.spread_rows, n_in, dtype=torch.float64)
-        spread_b = torch.zeros(n_tok * self.spread_rows, dtype=torch.float64)
-        rows = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)  # per direction and token: its in_proj
-        spread_of = torch.zeros(n_tok, n_in, dtype=torch.float64)  # r_t onto token t's input columns
-        for t, (kind, where) in enumerate(zip(kinds, cols)):
-            w, b = centre @ _f(net.token_in[kind].weight), centre @ _f(net.token_in[kind].bias)
-            a = torch.cat([w, b[:, None]], 1)
-            eigenvalues, vectors = torch.linalg.eigh(a.T @ a)
-            root = (eigenvalues.clamp(min=0.0) / h).sqrt()[:, None] * vectors.T  # Σ (root [x; 1])² = mean u²
-            spread_rows = slice(t * self.spread_rows, t * self.spread_rows + len(root))
-            spread_w[spread_rows, list(where)] = root[:, :-1]
-            spread_b[spread_rows] = root[:, -1]
-            spread_b[(t + 1) * self.spread_rows - 1] = math.sqrt(net.token_norm[kind].eps)
-            spread_of[t, list(where)] = 1.0
-            norm = net.token_norm[kind]
-            for d, m in enumerate((fwd, bwd)):
-                w_in = _f(m.in_proj.weight)
-                g = w_in * _f(norm.weight)
-                rows[d, t, :, list(where)] = g @ w
-                rows[d, t, :, n_in + t] = g @ b
-                rows[d, t, :, n_in + n_tok + t] = w_in @ _f(norm.bias) + F.pad(_f(m.dt_bias), (di + cd, 0))
-        self._keep("spread_of", spread_of)
-        # the depthwise conv over tokens: forward causal (tap j reads token i − (k − 1 − j)), backward
-        # anti-causal (token i + (k − 1 − j)); padded slots enter as zeros
-        tokens = torch.zeros(2, n_tok, width, n_v, dtype=torch.float64)
-        tokens[:, :, :di], tokens[:, :, di + cd:] = rows[:, :, :di], rows[:, :, di + cd:]
-        bias = torch.zeros(2, n_tok, width, dtype=torch.float64)
-        for d, m in enumerate((fwd, bwd)):
-            taps = _f(m.conv1d.weight)[:, 0]  # (cd, k)
-            bias[d, :, di:di + cd] = _f(m.conv1d.bias)
-            for i in range(n_tok):
-                for j in range(k):
-                    src = i - (k - 1 - j) if d == 0 else i + (k - 1 - j)
-                    if 0 <= src < n_tok:
-                        tokens[d, i, di:di + cd] += taps[:, j:j + 1] * rows[d, src, di:di + cd]
-        # rows in the layouts the scan reads: [z | x] (direction, head, token, 2·headdim), [B | C]
-        # (direction, token, 2·d_state), Δ (direction, head, token)
-        p, ds = fwd.headdim, fwd.d_state
-        d_, h_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok, 2 * p)), indexing="ij")
-        zx = (d_ * n_tok + t_) * width + torch.where(q_ < p, 0, di - p) + h_ * p + q_
-        d_, t_, q_ = torch.meshgrid(*(torch.arange(n) for n in (2, n_tok, 2 * ds)), indexing="ij")
-        bc = (d_ * n_tok + t_) * width + 2 * di + q_
-        d_, h_, t_ = torch.meshgrid(*(torch.arange(n) for n in (2, nh, n_tok)), indexing="ij")
-        delta = (d_ * n_tok + t_) * width + di + cd + h_
-        order = torch.cat([zx.reshape(-1), bc.reshape(-1), delta.reshape(-1)])
-        self.tok_sizes = [zx.numel(), bc.numel(), delta.numel()]
-        self._keep("tok_w", tokens.reshape(2 * n_tok * width, n_v)[order])
-        self._keep("tok_b", bias.reshape(-1)[order])
-        eye = torch.eye(n_tok, dtype=torch.float64)
-        self._keep("r_D", torch.stack([_f(m.D) for m in (fwd, bwd)])[:, :, None, None] * eye)  # (2,H,T,T): D x skip
-        # segment sums in one product: seg[i, j] = Σ_k a_k over the tokens that carry token j into
-        # token i (j < k ≤ i forward, i ≤ k < j backward); where j does not reach i the segment is
-        # empty (exp 1) and a 0/1 mask after exp zeroes it: onnxruntime's Exp takes ~8× as long on −inf
-        lower = torch.tril(torch.ones(n_tok, n_tok, dtype=torch.float64))
-        reach = torch.stack([lower, lower.T])  # [d, i, j]: token j reaches token i
-        cum = torch.stack([lower.T, lower])  # cum_i = Σ_k a_k cum[d][k, i]
-        seg = (cum[:, :, :, None] - cum[:, :, None, :]) * reach[:, None]  # [d, k, i, j]
-        # with A folded in, per (direction, head): Δ (M, 2·H·T) → segment sums (M, 2·H·T·T) in one 2-D product
-        a = torch.stack([-torch.exp(_f(m.A_log)) for m in (fwd, bwd)])  # (2, H)
-        blocks = [a[d, hd] * seg[d].reshape(n_tok, n_tok * n_tok) for d in range(2) for hd in range(nh)]
-        self._keep("r_seg", torch.block_diag(*blocks))
-        self._keep("r_reach", reach[:, None])  # (2, 1, T, T)
-        self.r_eps = di * fwd.norm.eps
-        # F_rel = W_rel [pool_f; pool_b], each direction's norm weight and RMSNorm's √di folded into its out_proj
-        w_rel = torch.cat([_f(m.out_proj.weight) * _f(m.norm.weight) for m in (fwd, bwd)], 1) * math.sqrt(di)
-        if self.has_temporal:
-            att = net.fusion
-            d = h // att.heads
-            self._keep("q_w", _f(att.q.weight) @ w_rel / math.sqrt(d))
-            self._keep("q_b", _f(att.q.bias) / math.sqrt(d))
-            self._keep("trunk_w", torch.cat([trunk_w @ w_rel, _f(self.att_out_w)], 1))
-            self._keep("trunk_b", trunk_b + trunk_w @ _f(att.out.bias))
-        else:
-            self._keep("trunk_w", trunk_w @ w_rel)
-            self._keep("trunk_b", trunk_b)
-        return spread_w, spread_b
-
-    # ---- the graph ------------------------------------------------------------------
-    @staticmethod
-    def _silu(x):
-        return x * torch.sigmoid(x)
-
-    def forward(self, self_obs, evader_obs, teammates, teammate_mask, state):
-        w = teammate_mask.to(self_obs.dtype)  # (M, K)
-        inputs = [self_obs, evader_obs]
-        if self.uses_mean:
-            inputs.append(((w / w.sum(-1, keepdim=True)).unsqueeze(-1) * teammates).sum(1))
-        if self.has_relational:
-            inputs.append(teammates.reshape(-1, self.slots * TEAMMATE_DIM))
-        inputs = torch.cat(inputs, -1)
-        parts = list(torch.split(F.linear(inputs, self.in_w, self.in_b), self.in_sizes, -1))
-        if self.mlp:
-            hid = self._silu(F.linear(self._silu(parts.pop(0)), self.mlp2_w, self.mlp2_b))
-            trunk = F.linear(hid, self.trunk_w, self.trunk_b)
-        elif self.has_temporal:
-            t = self.tm
-            di, cd, ds = t["d_inner"], t["conv_dim"], t["d_state"]
-            kv_drop, kv_keep, carried, ssm = torch.split(state, self.state_sizes, -1)
-            z, taps, newest, dt = (parts.pop(0) for _ in range(4))
-            summed = taps + carried  # [conv pre-activation | the carried partial sums, moved on by one]
-            conv, carried = torch.split(summed, [cd, (t["d_conv"] - 2) * cd], -1)
-            x, b, cc = torch.split(self._silu(conv.unsqueeze(1)), [di, ds, ds], -1)  # rows (M, 1, ·)
-            dt = F.softplus(dt).unsqueeze(1)  # each channel's head's Δ
-            # the SSM state as (M, d_state, d_inner): h ← exp(Δ A) h + B ⊗ Δ x, y = C h + D x
-            ssm = ssm.reshape(-1, ds, di) * torch.exp(dt * self.t_A) + b.reshape(-1, ds, 1) * (x * dt)
-            y = (torch.matmul(cc, ssm) + x * self.t_D).reshape(-1, di) * self._silu(z)
-            row = F.linear(y / _root_sum_square(y, self.t_eps), self.kv_w, self.kv_b)
-            kvw = self.kv_width
-            kv_row = row if self.has_relational else row[:, :kvw]
-            new_state = [kv_keep, kv_row, carried, newest, ssm.reshape(-1, ds * di)]
-            kv = torch.cat(new_state[:2], -1).reshape(-1, self.config.window, kvw)
-            h = self.config.hidden
-            keys, valid, values = torch.split(kv, [h, 1, h], -1)
-            if self.has_relational:
-                pooled = self._relational(inputs, parts.pop(0), w)
-                query = F.linear(pooled, self.q_w, self.q_b)
-            else:
-                query, trunk_cur = torch.split(row[:, kvw:], [h, h], -1)
-            scores = torch.matmul(keys, query.unsqueeze(-1) * self.heads) + torch.log(valid)  # (M, L, H)
-            weights = torch.matmul(scores.softmax(1), self.heads.T)  # (M, L, h)
-            attended = (weights * values).sum(1)
-            if self.has_relational:
-                trunk = F.linear(torch.cat([pooled, attended], -1), self.trunk_w, self.trunk_b)
-            else:
-                trunk = trunk_cur + F.linear(attended, self.att_out_w)
-        else:
-            trunk = F.linear(self._relational(inputs, parts.pop(0), w), self.trunk_w, self.trunk_b)
-        head = F.linear(self._silu(trunk), self.head_w, self.head_b)
-        mu, sigma = torch.split(head, [2, 2], -1)
-        next_state = torch.cat(new_state, -1) if self.has_temporal else state
-        return torch.tanh(mu) * self.alpha, F.softplus(sigma) + self.eta, next_state
-
-    def _relational(self, inputs, centred, w):
-        """The pooled outputs of both directions' BiMamba2 over the 7 tokens (M, 2·d_inner)."""
-        r = self.rm
-        di, nh, p, ds = r["d_inner"], r["nheads"], r["headdim"], r["d_state"]
-        n_tok = 2 + self.slots
-        present = F.pad(w, (2, 0), value=1.0)  # (M, T): self, evader, real teammates
-        spread = _root_sum_square(centred.reshape(-1, n_tok, self.spread_rows), 0.0, keepdim=False)
-        scale = present / spread
-        v = torch.cat([inputs * torch.matmul(scale, self.spread_of), scale, present], -1)
-        zx, bc, dt = torch.split(F.linear(v, self.tok_w, self.tok_b), self.tok_sizes, -1)
-        z, x = torch.split(self._silu(zx.reshape(-1, 2, nh, n_tok, 2 * p)), [p, p], -1)  # (M, 2, H, T, P)
-        b, cc = torch.split(self._silu(bc.reshape(-1, 2, 1, n_tok, 2 * ds)), [ds, ds], -1)  # (M, 2, 1, T, N)
-        present = present.reshape(-1, 1, 1, n_tok, 1)
-        x = x * present  # a padded token carries nothing into the real ones (nor does Δ·x of one)
-        dt = F.softplus(dt)  # (M, 2·H·T)
-        decay = torch.exp(torch.matmul(dt, self.r_seg)).reshape(-1, 2, nh, n_tok, n_tok)
-        dt = dt.reshape(-1, 2, nh, 1, n_tok)  # (M, 2, H, 1, T_j)
-        cb = torch.matmul(cc, b.transpose(-1, -2)) * self.r_reach  # (M, 2, 1, T_i, T_j), 0 where j misses i
-        gain = decay * cb * dt + self.r_D
-        gated = torch.matmul(gain, x) * z  # (M, 2, H, T, P)
-        # the token average of the RMS-normalised outputs: 1/rms folded into the averaging weights
-        rms = _root_sum_square(gated, self.r_eps, axes=(2, 4))  # (M, 2, 1, T, 1)
-        share = (present / (present.sum(3, keepdim=True) * rms)).transpose(-1, -2)  # 1 / (tokens · rms)
-        return torch.matmul(share, gated).reshape(-1, 2 * di)
 
 
 def policy_variant(net: MambaPolicy) -> str:
@@ -580,4 +280,31 @@ def export_policy(checkpoint: str | Path, out: str | Path, pursuer_index: int = 
                                    "mean_steps_to_capture", "horizon_steps", "pursuers")}
         card = dataclasses.replace(card, evaluation=evaluation)
         write_card(out, card)
+    return card
+
+
+def export_evader(path: str | Path, out: str | Path, eval_episodes: int = 200, seed: int = 0) -> ModelCard:
+    """The actor of an evader file as an ONNX graph (evader_obs (M, 18) → action (M, 2)) with its card;
+    the card's evaluation (capture rates of the heuristics against it) is measured on the graph."""
+    from ..sim.evaders import LearnedEvader
+    from ..sim.observation import EVADER_LAYOUT, EVADER_OBS_DIM, EVADER_OBS_FIELDS
+    from .ddpg_evader import EvaderTrainConfig, capture_rates, load_evader
+
+    actor, metadata = load_evader(path)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    trace_graph(actor.float(), (torch.zeros(2, EVADER_OBS_DIM),), out, ["evader_obs"], ["action"])
+    world = WorldConfig()
+    card = ModelCard(role="evader", variant="ddpg_mlp",
+                     observation={"layout": EVADER_LAYOUT, "fields": list(EVADER_OBS_FIELDS),
+                                  "units": "SI (m, m/s); evader body frame (sim/observation.py)"},
+                     team_sizes=list(range(MIN_PURSUERS, MAX_PURSUERS + 1)), dt=world.dt, alpha=actor.alpha,
+                     eta=0.0, history_length=1, motion_profile=world.evader_profile.to_dict(), world=world.to_dict(),
+                     training=metadata)
+    write_card(out, card, doc="sharkswarm learned (DDPG) evader policy: one control step")
+    if eval_episodes:
+        rates = capture_rates(LearnedEvader(out), EvaderTrainConfig(eval_episodes=eval_episodes), seed,
+                              ["intercept", "pure_pursuit"])
+        card = dataclasses.replace(card, evaluation={"episodes": eval_episodes, "seed": seed, "capture_rate": rates})
+        write_card(out, card, doc="sharkswarm learned (DDPG) evader policy: one control step")
     return card

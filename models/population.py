@@ -37,6 +37,7 @@ from ..sim.world import PoolWorld, WorldConfig
 from ..version import code_version
 from . import ddpg_evader, magrpo
 from .evaluate import episode_seeds, make_pursuer, rollout, wilson_interval
+from .export import export_evader
 
 ROUND_FIELDS = ["round", "pursuer", "response", "response_catch", "response_ci_low", "response_ci_high",
                 "pool_mean_catch", "pool_min_catch", "response_cpu_s", "pursuer_cpu_s"]
@@ -141,7 +142,7 @@ def run_population(cfg: PopulationConfig, out: str | Path, progress: bool = True
         if not (response_dir / "evader.pt").exists():
             ddpg_evader.train_evader(response_config(cfg, k, pursuer), response_dir, progress=progress)
         if not graph.exists():
-            ddpg_evader.export_evader(response_dir / "evader.pt", graph, eval_episodes=0)
+            export_evader(response_dir / "evader.pt", graph, eval_episodes=0)
         response = f"learned:{graph}"
         # 2. exploitability: π_k against it
         exploit = _cached(folder / "exploit.json", lambda: _caught(pursuer, response, cfg, seed=70_000 + k))
@@ -188,7 +189,7 @@ def exploitability(pursuer: str, out: str | Path, seeds=EXPLOITABILITY_SEEDS, st
             ddpg_evader.train_evader(evader_cfg, folder, resume=False, progress=progress)
         graph = folder / "evader.onnx"
         if not graph.exists():
-            ddpg_evader.export_evader(folder / "evader.pt", graph, eval_episodes=0)
+            export_evader(folder / "evader.pt", graph, eval_episodes=0)
         record = _cached(folder / "caught.json", lambda: _caught(pursuer, f"learned:{graph}", cfg, seed=90_000 + seed))
         records.append(dict(record, seed=seed, response_cpu_s=_cpu_s(folder)))
     return records

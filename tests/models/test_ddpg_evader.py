@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from sharkswarm.models import ddpg_evader as dd
+from sharkswarm.models.export import export_evader
 from sharkswarm.models.onnx_policy import SHIPPED_PURSUER
 from sharkswarm.sim.evaders import LearnedEvader, make_evader
 from sharkswarm.sim.observation import EVADER_OBS_DIM
@@ -112,7 +113,7 @@ def test_tiny_training_resumes_exports_and_runs_as_learned(tmp_path):
     last = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["actor"]
     continued = dd.load_evader(tmp_path / "round2" / "evader.pt")[0].state_dict()
     assert all(torch.equal(v, continued[k]) for k, v in last.items())  # warm-up: the actor as the run left it
-    card = dd.export_evader(tmp_path / "run" / "best.pt", tmp_path / "evader.onnx", eval_episodes=4)
+    card = export_evader(tmp_path / "run" / "best.pt", tmp_path / "evader.onnx", eval_episodes=4)
     assert card.role == "evader" and card.observation["layout"] == "evader-v1"
     assert set(card.evaluation["capture_rate"]) == {"intercept", "pure_pursuit"}
     evader = make_evader(f"learned:{tmp_path / 'evader.onnx'}")
@@ -123,7 +124,7 @@ def test_evader_graph_matches_torch_over_200_steps(tmp_path):
     torch.manual_seed(3)
     actor = dd.Actor(hidden=32)
     dd.save_evader(actor, tmp_path / "e.pt")
-    dd.export_evader(tmp_path / "e.pt", tmp_path / "e.onnx", eval_episodes=0)
+    export_evader(tmp_path / "e.pt", tmp_path / "e.onnx", eval_episodes=0)
     graph = LearnedEvader(tmp_path / "e.onnx")
     torch_evader = dd.ActorEvader(actor)
     world = PoolWorld(WorldConfig(horizon=200, capture_radius=0.01), 3, torch_evader)

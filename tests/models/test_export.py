@@ -213,21 +213,23 @@ def test_a_card_that_does_not_match_the_code_layout_is_refused(exported, tmp_pat
 
 @pytest.mark.parametrize("variant", [{}, dict(use_history=False), dict(use_relation=False), dict(backbone="mlp")])
 @pytest.mark.parametrize("n", [2, 6])
-def test_the_folded_step_is_the_policy_step_in_float64(variant, n):
-    from sharkswarm.models.export import StepGraph
+def test_the_exported_step_is_the_policy_step_in_float64(variant, n):
+    """What the graph traces — the policy's step on padded teammates and a flat state row — is the policy's
+    step on the unpadded observation, to float64 rounding."""
+    from sharkswarm.models.export import PolicyStep
 
     torch.manual_seed(2)
     net = TeamPolicy(PolicyConfig(**variant)).nets[0].eval().double()
-    graph = StepGraph(net).double()
+    step = PolicyStep(net)
     g = torch.Generator().manual_seed(n)
     m = 3
-    state, reference = torch.zeros(m, sum(graph.state_sizes), dtype=torch.float64), net.init_state(m)
+    state, reference = torch.zeros(m, step.width, dtype=torch.float64), net.init_state(m)
     for _ in range(20):  # past the L = 16 window
         obs = torch.randn(m, 15 + 4 * (n - 1), generator=g, dtype=torch.float64)
         mates = 5 * torch.randn(m, 5, 4, generator=g, dtype=torch.float64)  # padding: anything
         mates[:, : n - 1] = obs[:, 15:].reshape(m, n - 1, 4)
         mask = torch.arange(5).expand(m, 5) < n - 1
         with torch.no_grad():
-            mu, sigma, state = graph(obs[:, :6], obs[:, 6:15], mates, mask, state)
+            mu, sigma, state = step(obs[:, :6], obs[:, 6:15], mates, mask, state)
             mu_ref, sigma_ref, *reference = net.step(obs, *reference)
         assert (mu - mu_ref).abs().max() < 1e-9 and (sigma - sigma_ref).abs().max() < 1e-9
