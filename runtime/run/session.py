@@ -12,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import socket
-from collections import Counter
 import time
+from collections import Counter
 from pathlib import Path
 
 from sharkswarm.comms.bus import Bus, BusConfig

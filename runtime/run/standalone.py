@@ -51,6 +51,7 @@ def run_node(kind: str, config: RuntimeConfig, robot: int | None = None, without
              print_fn: Callable[[str], None] = log.info) -> None:
     """Run one node until SIGINT/SIGTERM (the supervisor: until its episodes are done)."""
     stop = threading.Event()
+
     def on_signal(*_) -> None:
         stop.set()
         progress.notify()  # wakes the supervisor's episode wait
@@ -205,8 +206,8 @@ def _run_episodes(supervisor: Supervisor, config: RuntimeConfig, stop: threading
         if not ready:
             break
         say(f"episode {k}: every node ready; running")
-        progress.wait_for(lambda: _episode_end(supervisor, config, stop) is not None, timeout=None)
-        ended = _episode_end(supervisor, config, stop)
+        while (ended := _episode_end(supervisor, config, stop)) is None:
+            progress.wait_for(lambda: _episode_end(supervisor, config, stop) is not None, timeout=None)
         supervisor.finish_episode(ended)  # as the one-process run ends its episodes
         if ended == "capture":
             pursuer, distance, at = supervisor.capture
