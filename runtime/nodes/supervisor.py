@@ -215,10 +215,11 @@ class Supervisor:
             self._emit(EventKind.ESTOP, ALL, f"E-stop: {why}", "E-stop")
         progress.notify()
 
-    def shutdown(self) -> None:
+    def shutdown(self) -> schemas.Event:
+        """Stop every robot for good; the STOP event sent."""
         with self._lock:
             self.shut_down = True
-            self._emit(EventKind.STOP, ALL, "shutdown", "shutdown")
+            return self._emit(EventKind.STOP, ALL, "shutdown", "shutdown")
 
     # ---- report -----------------------------------------------------------------------
     def summary(self) -> dict:
@@ -250,10 +251,11 @@ class Supervisor:
             for robot in self.team.ids:
                 self._set(robot, reason, False)
 
-    def _emit(self, kind: EventKind, robot: int, text: str, reason: str | None = None) -> None:
-        """Publish an event; `reason` counts it as an intervention."""
+    def _emit(self, kind: EventKind, robot: int, text: str, reason: str | None = None) -> schemas.Event:
+        """Publish an event (returned); `reason` counts it as an intervention."""
         event = schemas.Event(self.stamp, kind, robot, text)
         if reason is not None:
             self.interventions[reason] += 1
         self.log.append(event)
         self.publish(event)
+        return event

@@ -137,8 +137,7 @@ class Session:
         if self.tracker is not None:
             self.drain()
         if self.supervisor is not None:
-            self.supervisor.supervisor.shutdown()
-            shutdown = self.supervisor.supervisor.log[-1]
+            shutdown = self.supervisor.supervisor.shutdown()
             if self.recorder is not None and not progress.wait_for(lambda: self.recorder.last_event == shutdown, 1.0):
                 log.warning("the recorder did not get the shutdown STOP within 1 s")
         for agent in self.agents:
