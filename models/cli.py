@@ -217,7 +217,7 @@ def cmd_population(out, threads, quiet, overrides) -> None:
     population = _training_module("population", threads)
     rows = population.run_population(population.make_population_config(list(overrides)), out, progress=not quiet)
     for row in rows:
-        click.echo(f"round {row['round']}: its best response caught {100 * row['response_catch']:.1f} % "
+        click.echo(f"round {row['round']}: its strongest best response caught {100 * row['response_catch']:.1f} % "
                    f"(95 % CI {100 * row['response_ci_low']:.1f}–{100 * row['response_ci_high']:.1f} %), "
                    f"the pool {100 * row['pool_mean_catch']:.1f} % on average")
 

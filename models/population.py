@@ -2,10 +2,12 @@
 
 One file, top to bottom. Round k, from the pursuer π_k (π_0 = `init_policy`):
 
-  1. best response: a fresh DDPG evader trained against the frozen π_k (models/ddpg_evader.py, the
-     exploitability test's recipe: `response_steps` lockstep steps), exported to ONNX, added to the pool;
-  2. exploitability: π_k's catch rate against that best response, on fresh seeds — the curve the
-     loop is judged by; it stops once a round's best response is caught at least `target` of the time;
+  1. best responses: `responses` fresh DDPG evaders trained against the frozen π_k (models/ddpg_evader.py,
+     the exploitability test's recipe: `response_steps` lockstep steps, one seed each), exported to ONNX,
+     added to the pool;
+  2. exploitability: π_k's catch rate against each of them, on fresh seeds; the lowest is the curve the
+     loop is judged by (one DDPG run is a noisy test of a pursuer: more than one makes the stop rule
+     harder to meet by luck); it stops once that lowest rate is at least `target`;
   3. meta-strategy: π_k's catch rate c_i against every pool member i (the base evaders, flee, random and
      the scripted ones, and every earlier round's best response); member i's share of the next training
      groups is λ / |pool| + (1 − λ) (1 − c_i) / Σ_j (1 − c_j) with λ = `uniform_share`: half
@@ -14,8 +16,9 @@ One file, top to bottom. Round k, from the pursuer π_k (π_0 = `init_policy`):
   4. π_{k+1}: MAGRPO from π_k (models/magrpo.py preset `robust`, `updates` updates) against the pool at
      those shares.
 
-Every round keeps its evader (round_k/response/, response.onnx), the command that trained it
-(round_k/response/config.json), its figures (round_k/exploit.json, round_k/meta.json) and one row of
+Every round keeps its evaders (round_k/response/, response.onnx; response_j/, response_j.onnx for the
+j-th of several), the command that trained each (its config.json), its figures (round_k/exploit.json,
+exploit_j.json, round_k/meta.json) and one row of
 OUT/rounds.csv; the loop resumes where it stopped (each step is skipped once its output exists, and
 the trainings resume from their checkpoints).
 """
@@ -52,7 +55,8 @@ class PopulationConfig:
     base_evaders: list[str] = field(default_factory=lambda: ["heuristic", "random", "learned", "juke", "maxmin",
                                                               "gap", "switch"])
     response_steps: PositiveInt = 20_000  # DDPG lockstep steps of each best response (the exploitability test's)
-    response_seed: int = 1000  # round k's best response trains with seed response_seed + k
+    responses: PositiveInt = 1  # fresh best responses per round
+    response_seed: int = 1000  # round k's j-th best response trains with seed response_seed + k · responses + j
     updates: PositiveInt = 300  # MAGRPO updates per round
     uniform_share: Fraction = 0.5  # λ of the meta-strategy (module docstring)
     slots: PositiveInt = 24  # turns the training groups take the pool in (the shares' resolution)
@@ -65,7 +69,7 @@ class PopulationConfig:
         fields.check(self, "population config")
         for name in self.base_evaders:
             check_training_evader(name, "population config.base_evaders")
-        if self.response_seed + self.rounds > min(EXPLOITABILITY_SEEDS) and self.response_seed <= max(
+        if self.response_seed + self.rounds * self.responses > min(EXPLOITABILITY_SEEDS) and self.response_seed <= max(
                 EXPLOITABILITY_SEEDS):
             raise ValueError(f"population config.response_seed: rounds' seeds {self.response_seed}… would reach "
                              f"the exploitability test's seeds {EXPLOITABILITY_SEEDS}")
@@ -120,10 +124,10 @@ def pursuer_config(cfg: PopulationConfig, round_: int, init_policy: str, turns: 
     return magrpo.make_config("robust", overrides=overrides)
 
 
-def response_config(cfg: PopulationConfig, round_: int, pursuer: str) -> ddpg_evader.EvaderTrainConfig:
-    """Round k's best response: the exploitability test's recipe against the frozen π_k."""
-    return ddpg_evader.make_evader_config([f"seed={cfg.response_seed + round_}", f"steps={cfg.response_steps}",
-                                           f"pursuers={pursuer}"])
+def response_config(cfg: PopulationConfig, round_: int, pursuer: str, j: int = 0) -> ddpg_evader.EvaderTrainConfig:
+    """Round k's j-th best response: the exploitability test's recipe against the frozen π_k."""
+    seed = cfg.response_seed + round_ * cfg.responses + j
+    return ddpg_evader.make_evader_config([f"seed={seed}", f"steps={cfg.response_steps}", f"pursuers={pursuer}"])
 
 
 def run_population(cfg: PopulationConfig, out: str | Path, progress: bool = True) -> list[dict]:
@@ -137,25 +141,32 @@ def run_population(cfg: PopulationConfig, out: str | Path, progress: bool = True
     for k in range(cfg.rounds):
         folder = out / f"round_{k}"
         folder.mkdir(exist_ok=True)
-        # 1. the best response to π_k
-        response_dir, graph = folder / "response", folder / "response.onnx"
-        if not (response_dir / "evader.pt").exists():
-            ddpg_evader.train_evader(response_config(cfg, k, pursuer), response_dir, progress=progress)
-        if not graph.exists():
-            export_evader(response_dir / "evader.pt", graph, eval_episodes=0)
-        response = f"learned:{graph}"
-        # 2. exploitability: π_k against it
-        exploit = _cached(folder / "exploit.json", lambda: _caught(pursuer, response, cfg, seed=70_000 + k))
-        # 3. the meta-strategy over the pool with the new member
-        pool.append(response)
+        exploits, graphs, response_cpu_s = [], [], 0.0
+        for j in range(cfg.responses):
+            # 1. a best response to π_k
+            name = "response" if j == 0 else f"response_{j}"
+            response_dir, graph = folder / name, folder / f"{name}.onnx"
+            if not (response_dir / "evader.pt").exists():
+                ddpg_evader.train_evader(response_config(cfg, k, pursuer, j), response_dir, progress=progress)
+            if not graph.exists():
+                export_evader(response_dir / "evader.pt", graph, eval_episodes=0)
+            response = f"learned:{graph}"
+            # 2. exploitability: π_k against it
+            exploits.append(_cached(folder / f"exploit{name.removeprefix('response')}.json",
+                                    lambda: _caught(pursuer, response, cfg, seed=70_000 + k * cfg.responses + j)))
+            graphs.append(str(graph))
+            response_cpu_s += _cpu_s(response_dir)
+            pool.append(response)
+        exploit = min(exploits, key=lambda e: e["rate"])  # the round's strongest best response
+        # 3. the meta-strategy over the pool with the new members
         meta = _cached(folder / "meta.json", lambda: {"rates": catch_rates(
             pursuer, pool, 2, cfg.eval_episodes, seed=80_000 + k)})
         meta["turns"] = meta_strategy(meta["rates"], cfg.uniform_share, cfg.slots)
         (folder / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-        row = dict(round=k, pursuer=pursuer, response=str(graph), response_catch=exploit["rate"],
+        row = dict(round=k, pursuer=pursuer, response=";".join(graphs), response_catch=exploit["rate"],
                    response_ci_low=exploit["ci_low"], response_ci_high=exploit["ci_high"],
                    pool_mean_catch=float(np.mean(list(meta["rates"].values()))),
-                   pool_min_catch=min(meta["rates"].values()), response_cpu_s=_cpu_s(response_dir),
+                   pool_min_catch=min(meta["rates"].values()), response_cpu_s=response_cpu_s,
                    pursuer_cpu_s="")
         if exploit["rate"] >= cfg.target:
             rows.append(row)

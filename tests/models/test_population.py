@@ -1,6 +1,7 @@
 """The population loop: the meta-strategy, the round's configs, a tiny run that resumes."""
 
 import csv
+import json
 
 import pytest
 
@@ -27,6 +28,9 @@ def test_config_checks_seeds_and_training_overrides():
     assert cfg.rounds == 2 and cfg.train == {"lr": "1e-4"}
     with pytest.raises(ValueError, match="exploitability test"):
         make_population_config(["response_seed=70", "rounds=10"])
+    with pytest.raises(ValueError, match="exploitability test"):
+        make_population_config(["response_seed=70", "rounds=3", "responses=3"])  # seeds 70 … 78
+    assert population.response_config(make_population_config(["responses=2"]), 3, "intercept", 1).seed == 1007
     with pytest.raises(ValueError, match="lr"):
         make_population_config(["train.lr=abc"])
     with pytest.raises(ValueError, match="held out|training"):
@@ -35,7 +39,7 @@ def test_config_checks_seeds_and_training_overrides():
 
 @pytest.mark.slow
 def test_a_tiny_population_run_resumes_and_records_every_round(tmp_path):
-    overrides = ["rounds=2", "response_steps=40", "updates=2", "eval_episodes=4", "test_episodes=4", "slots=6",
+    overrides = ["rounds=2", "responses=2", "response_steps=40", "updates=2", "eval_episodes=4", "test_episodes=4", "slots=6",
                  "base_evaders=heuristic,random", "target=1.0",
                  "train.group_size=4", "train.groups=2", "train.horizon=8", "train.eval_episodes=4",
                  "train.eval_horizon=8", "train.team_sizes=2,3", "train.start_screen=2", "train.policy.window=4"]
@@ -46,6 +50,10 @@ def test_a_tiny_population_run_resumes_and_records_every_round(tmp_path):
     rows = population.run_population(cfg, tmp_path / "pop", progress=False)
     assert [r["round"] for r in rows] == [0, 1]
     assert (tmp_path / "pop" / "round_1" / "response.onnx").exists()
+    assert (tmp_path / "pop" / "round_1" / "response_1.onnx").exists()
+    caught = [json.loads((tmp_path / "pop" / "round_0" / f).read_text())["rate"] for f in ("exploit.json", "exploit_1.json")]
+    assert rows[0]["response_catch"] == min(caught)  # the round's strongest best response
+    assert len(rows[0]["response"].split(";")) == 2
     assert len(list(csv.DictReader((tmp_path / "pop" / "rounds.csv").open()))) == 2
     again = population.run_population(cfg, tmp_path / "pop", progress=False)  # everything there: skipped
     assert again == rows
