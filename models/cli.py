@@ -15,7 +15,7 @@ from ..sim.evaders import EVADERS, HELD_OUT_EVADERS, check_evader
 from ..sim.tracker_noise import MOCK_HIL
 from ..sim.world import START_LAYOUTS, WorldConfig
 from . import evaluate as ev
-from .onnx_policy import SHIPPED_PURSUER
+from .shipped import SHIPPED_PURSUER
 
 EVADER_HELP = (f"evader policy: {', '.join(sorted(EVADERS))} (the shipped learned evader) or learned:FILE.onnx; "
                f"held out of training: {', '.join(HELD_OUT_EVADERS)}")

@@ -31,7 +31,6 @@ from ..sim.observation import (EVADER_SLICE, LAYOUT_FIELDS, SELF_SLICE, TEAMMATE
 from ..graphs import CARD_KEY, open_graph
 from .model_card import ModelCard
 
-SHIPPED_PURSUER = Path(__file__).parent / "policies" / "pursuer.onnx"  # the shipped policy, exported
 OBS_INPUTS = ("self_obs", "evader_obs", "teammates", "teammate_mask")
 STATE_NAMES = ("state",)
 OUTPUTS = ("mu", "sigma", "next_state")

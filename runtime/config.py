@@ -22,7 +22,7 @@ from sharkswarm.comms import frame as rf
 from sharkswarm.fields import (NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Range, Rule, from_table,
                                merge, overrides)
 from sharkswarm.comms.bus import BusConfig, KeyChunk
-from sharkswarm.sim.evaders import SHIPPED_EVADER
+from sharkswarm.models.shipped import SHIPPED_EVADER
 from sharkswarm.sim.motion import EVADER_PROFILE, PURSUER_PROFILE, MotionProfile
 from sharkswarm.sim.world import MAX_PURSUERS, MIN_PURSUERS, WorldConfig
 from sharkswarm.vision.tracker import TrackerConfig

@@ -6,7 +6,8 @@ others go on (PoolWorld.reset_envs), and `act(world) -> actions (B, 2)` in [−�
 control step, reading the robots' poses from `world.state` (what the overhead tracker also
 provides). The learned
 (DDPG) evader of the paper (models/ddpg_evader.py trains it) runs as an exported ONNX
-graph behind the same interface: `learned` is the shipped one, `learned:PATH` another.
+graph behind the same interface: `learned` is the shipped one (the package that ships it declares
+its file under the entry-point group EVADER_GRAPHS: models/shipped.py), `learned:PATH` another.
 
 Scripted evaders, all on the evader's own motion profile at full throttle through the
 shared steering law (the evader is the faster robot: 0.3 against 0.2 m/s, sim/motion.py),
@@ -28,6 +29,8 @@ for every evader it trains on, evaluates or selects by.
 from __future__ import annotations
 
 import copy
+import functools
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import numpy as np
@@ -458,7 +461,19 @@ class FeintEvader(Restartable):
         return steer(e_head, heading)
 
 
-SHIPPED_EVADER = Path(__file__).resolve().parents[1] / "models" / "policies" / "evader_ddpg.onnx"
+EVADER_GRAPHS = "sharkswarm.evader_graphs"  # entry-point group: a learned evader's name → its shipped graph
+
+
+@functools.cache
+def shipped_learned_graph() -> Path:
+    """The graph file the bare name "learned" stands for, as the package that ships it declares it
+    (entry point `learned` of EVADER_GRAPHS; pyproject.toml points it at models/shipped.py)."""
+    found = entry_points(group=EVADER_GRAPHS, name=LearnedEvader.name)
+    if not found:
+        raise ValueError(f"evader 'learned': no installed package declares the shipped learned evader's graph "
+                         f"(entry-point group {EVADER_GRAPHS!r}; is sharkswarm installed?); name a graph as "
+                         f"'learned:PATH'")
+    return Path(next(iter(found)).load())
 
 
 class LearnedEvader(Restartable):
@@ -470,7 +485,7 @@ class LearnedEvader(Restartable):
 
     name = "learned"
 
-    def __init__(self, path: str | Path = SHIPPED_EVADER):
+    def __init__(self, path: str | Path):
         graph = open_graph(path, "learned evader graph")
         self.session, card = graph.session, graph.card_dict()
         try:
@@ -600,10 +615,12 @@ def check_training_evader(name: str, field: str = "evader") -> str:
 def learned_evader_graph(name: str) -> Path | None:
     """The graph file a learned evader's name stands for ("learned": the shipped one); None for the others."""
     kind, _, path = check_evader(name).partition(":")
-    return Path(path) if path else SHIPPED_EVADER if kind == LearnedEvader.name else None
+    if kind != LearnedEvader.name:
+        return None
+    return Path(path) if path else shipped_learned_graph()
 
 
 def make_evader(name: str):
     """An evader policy by name: one of EVADERS ("learned": the shipped graph) or "learned:PATH"."""
-    kind, _, path = check_evader(name).partition(":")
-    return LearnedEvader(path) if path else EVADERS[kind]()
+    graph = learned_evader_graph(name)
+    return LearnedEvader(graph) if graph else EVADERS[name]()

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from sharkswarm.comms import schemas
-from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
+from sharkswarm.models.onnx_policy import OnnxPolicy
+from sharkswarm.models.shipped import SHIPPED_PURSUER
 from sharkswarm.sim.evaders import make_evader
 from sharkswarm.sim.motion import action_to_command
 from sharkswarm.sim.observation import pursuer_observations

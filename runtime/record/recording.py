@@ -34,7 +34,7 @@ from mcap.writer import CompressionType, Writer
 
 from sharkswarm.comms import schemas
 from sharkswarm.comms.bus import Bus
-from sharkswarm.sim.evaders import SHIPPED_EVADER
+from sharkswarm.models.shipped import SHIPPED_EVADER
 from sharkswarm.vision import Frame, FrameSourceError
 from sharkswarm.version import code_version
 from sharkswarm.vision.frames import to_gray

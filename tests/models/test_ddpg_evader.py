@@ -9,7 +9,7 @@ import torch
 
 from sharkswarm.models import ddpg_evader as dd
 from sharkswarm.models.export import export_evader
-from sharkswarm.models.onnx_policy import SHIPPED_PURSUER
+from sharkswarm.models.shipped import SHIPPED_PURSUER
 from sharkswarm.sim.evaders import LearnedEvader, make_evader
 from sharkswarm.sim.observation import EVADER_OBS_DIM
 from sharkswarm.sim.world import PoolWorld, WorldConfig

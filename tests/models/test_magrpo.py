@@ -334,7 +334,7 @@ def test_evaluation_builds_each_pursuers_layout(tmp_path):
 def test_training_against_the_learned_evader_records_its_graph(tmp_path):
     import hashlib
 
-    from sharkswarm.sim.evaders import SHIPPED_EVADER
+    from sharkswarm.models.shipped import SHIPPED_EVADER
 
     cfg = make_config("tiny", overrides=["evader=heuristic+learned", 'eval_evaders=["learned","random"]'])
     train(cfg, tmp_path, progress=False)

@@ -10,9 +10,10 @@ import torch
 
 from sharkswarm.models.evaluate import evaluate
 from sharkswarm.models.export import read_metadata
-from sharkswarm.models.onnx_policy import SHIPPED_PURSUER, OnnxPolicy
+from sharkswarm.models.onnx_policy import OnnxPolicy
 from sharkswarm.models.policy import load_policy
-from sharkswarm.sim.evaders import HELD_OUT_EVADERS, SHIPPED_EVADER, RandomEvader, check_training_evader
+from sharkswarm.models.shipped import SHIPPED_EVADER, SHIPPED_PURSUER
+from sharkswarm.sim.evaders import HELD_OUT_EVADERS, RandomEvader, check_training_evader
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 
 POLICIES = Path(__file__).parents[2] / "models" / "policies"

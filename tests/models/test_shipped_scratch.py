@@ -10,7 +10,8 @@ import torch
 from sharkswarm.models.magrpo import TrainConfig, make_config
 from sharkswarm.models.onnx_policy import OnnxPolicy
 from sharkswarm.models.policy import load_policy
-from sharkswarm.sim.evaders import SHIPPED_EVADER, RandomEvader
+from sharkswarm.models.shipped import SHIPPED_EVADER
+from sharkswarm.sim.evaders import RandomEvader
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 
 POLICIES = Path(__file__).parents[2] / "models" / "policies"

@@ -1,12 +1,17 @@
 """Evader policies: a mix of them in one batch plays each environment as its own evader would; the scripted
 evaders, each doing what it is named for; the held-out ones refused for training."""
 
+import functools
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from sharkswarm.sim import evaders
+
 from sharkswarm.sim.evaders import (EVADERS, HELD_OUT_EVADERS, EvaderMix, FleeEvader, GapEvader, JukeEvader,
-                                    LearnedEvader, MaxMinEvader, RandomEvader, SwitchEvader, WallEvader,
-                                    check_training_evader, make_evader)
+                                    MaxMinEvader, RandomEvader, SwitchEvader, WallEvader,
+                                    check_training_evader, learned_evader_graph, make_evader)
 from sharkswarm.sim.motion import ACTION_BOUND
 from sharkswarm.sim.pursuers import Intercept
 from sharkswarm.sim.world import PoolWorld, WorldConfig, WorldState
@@ -20,11 +25,33 @@ def _positions(evader, seeds, steps=20):
     return world.state.pos
 
 
+def test_the_shipped_learned_evader_is_the_file_its_package_declares_and_sim_names_no_such_file():
+    from sharkswarm.models.shipped import SHIPPED_EVADER
+
+    assert learned_evader_graph("learned") == SHIPPED_EVADER and SHIPPED_EVADER.is_file()
+    assert make_evader("learned").path == SHIPPED_EVADER
+    assert learned_evader_graph("learned:other.onnx") == Path("other.onnx") and learned_evader_graph("flee") is None
+    sim = Path(evaders.__file__).parent
+    assert not [f.name for f in sim.glob("*.py") if "evader_ddpg" in f.read_text() or "\"models\"" in f.read_text()]
+
+
+def test_without_a_declared_shipped_evader_learned_names_the_way_out(monkeypatch):
+    monkeypatch.setattr(evaders, "entry_points", lambda **_: [])
+    evaders.shipped_learned_graph.cache_clear()
+    try:
+        with pytest.raises(ValueError, match="sharkswarm.evader_graphs.*learned:PATH"):
+            make_evader("learned")
+    finally:
+        evaders.shipped_learned_graph.cache_clear()
+    make_evader("flee")  # the others need no graph
+
+
 def test_a_mix_plays_every_environment_as_its_own_evader_alone_would():
     seeds = np.arange(6)
     assignment = np.array([2, 0, 1, 1, 0, 2])
-    mixed = _positions(EvaderMix([FleeEvader(), RandomEvader(), LearnedEvader()], assignment), seeds)
-    for k, make in enumerate((FleeEvader, RandomEvader, LearnedEvader)):
+    learned = functools.partial(make_evader, "learned")
+    mixed = _positions(EvaderMix([FleeEvader(), RandomEvader(), learned()], assignment), seeds)
+    for k, make in enumerate((FleeEvader, RandomEvader, learned)):
         rows = np.flatnonzero(assignment == k)
         np.testing.assert_allclose(mixed[rows], _positions(make(), seeds[rows]), atol=1e-9)
 
