@@ -30,7 +30,7 @@ def test_the_shipped_learned_evader_is_the_file_its_package_declares_and_sim_nam
 
     assert learned_evader_graph("learned") == SHIPPED_EVADER and SHIPPED_EVADER.is_file()
     assert make_evader("learned").path == SHIPPED_EVADER
-    assert learned_evader_graph("learned:other.onnx") == Path("other.onnx") and learned_evader_graph("flee") is None
+    assert learned_evader_graph("learned:other.onnx") == Path("other.onnx") and learned_evader_graph("heuristic") is None
     sim = Path(evaders.__file__).parent
     assert not [f.name for f in sim.glob("*.py") if "evader_ddpg" in f.read_text() or "\"models\"" in f.read_text()]
 
@@ -43,7 +43,7 @@ def test_without_a_declared_shipped_evader_learned_names_the_way_out(monkeypatch
             make_evader("learned")
     finally:
         evaders.shipped_learned_graph.cache_clear()
-    make_evader("flee")  # the others need no graph
+    make_evader("heuristic")  # the others need no graph
 
 
 def test_a_mix_plays_every_environment_as_its_own_evader_alone_would():
