@@ -36,7 +36,7 @@ EVADERS = ("learned", "random", "heuristic")  # evaluated in every cell
 TEST_SEED = 2026  # the evaluation's trial seeds (docs/results.md's test seed), disjoint from training's
 RECIPE = "scratch"  # the shipped M²GRPO recipe (models/magrpo.py)
 # --quick: every cell tiny (seconds): two updates of one 2-environment group, a 2-epoch baseline batch
-QUICK = ["updates=2", "groups=1", "group_size=2", "start_screen=0", "minibatches=1", "epochs=2", "eval_episodes=4"]
+QUICK = ["updates=2", "groups=1", "group_size=2", "start_screen=0", "minibatches=1", "epochs=2", "eval_episodes=4", "plot=false"]
 
 
 @dataclass(frozen=True)

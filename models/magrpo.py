@@ -160,6 +160,7 @@ class TrainConfig:
     eval_horizon: PositiveInt = 60
     eval_evaders: Annotated[list[str], NonEmpty] = field(default_factory=lambda: ["heuristic", "random"])  # evaluated each time
     checkpoint_every: NonNegativeInt = 50  # updates between checkpoints (0: only at the end)
+    plot: bool = True  # draw log.csv's curves into curves.png at the end (about a second of matplotlib)
     # Warm start by behaviour cloning (module docstring); bc_rounds = 0 switches it off.
     bc_rounds: NonNegativeInt = 0  # DAgger rounds: 0 teacher's rollouts, then the policy's own
     # a heuristic pursuer of sim/pursuers.py, "planner" (sim/planner.py) or "rollout" (the planner
@@ -241,9 +242,9 @@ PRESETS = {
                    evader="heuristic+learned+random", evader_turns="group", team_sizes=[2, 3, 2, 4, 2, 5, 2, 6],
                    eval_evaders=["heuristic", "random", "learned"], eval_every=0, eval_episodes=200,
                    policy=dict(observation="ego-v2")),
-    # For tests: a few seconds.
+    # For tests: a second or two (no curves.png).
     "tiny": dict(group_size=4, groups=1, updates=3, horizon=8, epochs=2, eval_every=0, eval_episodes=4,
-                 eval_horizon=8, checkpoint_every=2, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
+                 eval_horizon=8, checkpoint_every=2, plot=False, bc_envs=8, bc_updates=5, bc_batch=4, policy=dict(window=4)),
 }
 
 
@@ -720,5 +721,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
         if last or (cfg.checkpoint_every and (update + 1) % cfg.checkpoint_every == 0):
             checkpoint(update + 1)
     save_policy(average.module if average else team, out / "policy.pt", updates=cfg.updates, **prov)
-    plot_log(log_path, out / "curves.png")
+    if cfg.plot:
+        plot_log(log_path, out / "curves.png")
     return dict(updates=cfg.updates, wall_s=time.perf_counter() - t0)

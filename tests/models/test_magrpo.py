@@ -91,7 +91,7 @@ def test_start_layout_tracker_noise_and_contact_reach_the_training_world():
 
 
 def test_smoke_train_and_resume(tmp_path):
-    cfg = make_config("tiny")
+    cfg = make_config("tiny", overrides=["plot=true"])
     train(cfg, tmp_path, progress=False)
     rows = list(csv.DictReader((tmp_path / "log.csv").open()))
     assert len(rows) == cfg.updates
@@ -105,7 +105,7 @@ def test_smoke_train_and_resume(tmp_path):
     assert "code_version" in json.loads((tmp_path / "config.json").read_text())
     before = {k: v.clone() for k, v in load_policy(tmp_path / "policy.pt").state_dict().items()}
     assert all(torch.isfinite(v).all() for v in before.values())
-    longer = make_config("tiny", overrides=["updates=4"])
+    longer = make_config("tiny", overrides=["updates=4", "plot=true"])
     with pytest.raises(ValueError, match="another config"):
         train(longer, tmp_path, progress=False)  # the checkpoint's config differs
     (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
@@ -120,6 +120,7 @@ def test_resume_continues_where_it_stopped(tmp_path):
     assert train(cfg, tmp_path / "part", progress=False, stop_after=3)["updates"] == 3  # interrupted
     train(cfg, tmp_path / "part", progress=False)  # resumed
     assert [r["mean_return"] for r in csv.DictReader((tmp_path / "part" / "log.csv").open())] == full
+    assert not (tmp_path / "full" / "curves.png").exists()  # the tiny preset draws no curves
 
 
 def test_a_run_killed_after_its_checkpoint_logs_each_update_once_on_resume(tmp_path):
