@@ -214,6 +214,11 @@ class Mamba2(nn.Module):
         return self.norm(y.flatten(-2), z), conv_state, ssm_state
 
 
+# up to this many tokens `bidirectional` mixes them in L multiply-adds, beyond it in one batched product
+# (faster for each, measured: docs/benchmarks.md, "Training throughput")
+FEW_TOKENS = 4
+
+
 def _band(weight: Tensor, lag: Tensor) -> Tensor:
     """A depthwise conv's taps (C, K) as an (L, L, C) matrix: [t, j] = weight[:, K − 1 + lag[t, j]] where that
     tap exists, else 0 — so out[t] = Σ_j band[t, j] x[j]."""
@@ -233,6 +238,7 @@ class BidirectionalWeights:
     ngroups: int
     headdim: int
     eps: float
+    tokens: int  # L
     band: Tensor  # (L_t, L_j, 2, conv_dim): the depthwise convs over the tokens, forward causal, backward anti-causal
     conv_bias: Tensor | None  # (2, conv_dim)
     dt_bias: Tensor  # (2, nheads)
@@ -251,7 +257,7 @@ def bidirectional_weights(forward: Mamba2, backward: Mamba2, length: int) -> Bid
     k, tt, ss = t[:, None, None], t[None, :, None], t[None, None, :]
     dtype = forward.D.dtype
     return BidirectionalWeights(
-        forward.d_inner, forward.d_state, forward.ngroups, forward.headdim, forward.norm.eps,
+        forward.d_inner, forward.d_state, forward.ngroups, forward.headdim, forward.norm.eps, length,
         band=torch.stack([_band(forward.conv1d.weight[:, 0], lag), _band(backward.conv1d.weight[:, 0], -lag)], 2),
         conv_bias=None if forward.conv1d.bias is None else torch.stack([m.conv1d.bias for m in layers]),
         dt_bias=torch.stack([m.dt_bias for m in layers]),
@@ -276,7 +282,8 @@ def bidirectional(w: BidirectionalWeights, z: Tensor, conv: Tensor, dt: Tensor, 
     present ones) enter as zeros, as the reversed sequence's start padding would. The whole sequence
     is one SSD chunk: y = (C Bᵀ ∘ L) Δx + D x per direction (`ssd` step 1), with C Bᵀ formed per
     group and the decays L from segment sums of ΔA taken in each direction. Products over the short
-    token axes are broadcasts, not einsum: its batched matmul of many tiny matrices is slow on CPU.
+    token axes are broadcasts or, up to FEW_TOKENS tokens, multiply-adds: a batched matmul of many tiny
+    matrices is slow on CPU.
     """
     di, ds, ng = w.d_inner, w.d_state, w.ngroups
     nh = w.dt_bias.shape[-1]
@@ -287,12 +294,17 @@ def bidirectional(w: BidirectionalWeights, z: Tensor, conv: Tensor, dt: Tensor, 
     x = x.unflatten(-1, (nh, w.headdim)) * keep  # (B, L, 2, H, P); absent tokens carry nothing
     b, c = (v.unflatten(-1, (ng, ds)) for v in (b, c))  # (B, L, 2, G, N)
     dt = F.softplus(dt + w.dt_bias)  # (B, L, 2, H)
-    segments = torch.einsum("bkdh,dkts->bdhts", dt * w.a, w.member)  # Σ ΔA over each segment (B, 2, H, L_t, L_s)
-    decay = torch.exp(segments) * w.reach[:, None]
-    cb = (c[:, :, None] * b[:, None, :]).sum(-1).permute(0, 3, 4, 1, 2)  # C_t·B_s per group (B, 2, G, L_t, L_s)
-    gain = cb.repeat_interleave(nh // ng, dim=2) * decay * dt.permute(0, 2, 3, 1)[..., None, :]
-    y = gain @ x.permute(0, 2, 3, 1, 4)  # (B, 2, H, L_t, P)
-    y = y.permute(0, 3, 1, 2, 4) + x * w.d[..., None]  # (B, L, 2, H, P)
+    segments = torch.einsum("bkdh,dkts->btsdh", dt * w.a, w.member)  # Σ ΔA over each segment (B, L_t, L_s, 2, H)
+    decay = torch.exp(segments) * w.reach.permute(1, 2, 0)[..., None]
+    cb = (c[:, :, None] * b[:, None, :]).sum(-1)  # C_t·B_s per group (B, L_t, L_s, 2, G)
+    gain = (cb[..., None] * (decay * dt[:, None]).unflatten(-1, (ng, nh // ng))).flatten(-2)  # (B, L_t, L_s, 2, H)
+    if w.tokens <= FEW_TOKENS:  # y_t = Σ_s gain[t, s] x_s + D x_t as L multiply-adds, in x's own layout
+        y = x * w.d[..., None]
+        for s in range(w.tokens):
+            y = torch.addcmul(y, gain[:, :, s, ..., None], x[:, s:s + 1])
+    else:  # one batched product over the token axes
+        y = gain.permute(0, 3, 4, 1, 2) @ x.permute(0, 2, 3, 1, 4)  # (B, 2, H, L_t, P)
+        y = y.permute(0, 3, 1, 2, 4) + x * w.d[..., None]  # (B, L, 2, H, P)
     y = y.flatten(-2) * F.silu(z)  # the gated RMSNorm of each direction
     groups = y.unflatten(-1, (ng, di // ng))
     return (groups * torch.rsqrt(groups.pow(2).mean(-1, keepdim=True) + w.eps)).flatten(-2) * w.norm_weight

@@ -197,7 +197,7 @@ class MambaPolicy(nn.Module):
         self.sigma = nn.Linear(h, 2)
 
     # ---- branches ---------------------------------------------------------------------
-    def _relational(self, obs: Tensor, teammate_mask: Tensor | None = None) -> Tensor:
+    def _relational(self, obs: Tensor, folded: dict, teammate_mask: Tensor | None = None) -> Tensor:
         """F_rel (..., hidden) from the current observations (..., D): BiMamba2 over N + 1 tokens.
 
         teammate_mask (..., N − 1) marks real teammates; they must come first (padding last), so
@@ -209,8 +209,7 @@ class MambaPolicy(nn.Module):
         """
         lead, d = obs.shape[:-1], obs.shape[-1]
         obs = obs.reshape(-1, d)
-        n_tokens = int(2 + (d - TEAMMATES_START) // TEAMMATE_DIM)  # an int under the ONNX tracer too: `_folded`'s key
-        folded = self._folded(n_tokens)
+        n_tokens = self._n_tokens(d)
         w = folded["bidirectional"]
         centred = F.linear(obs, *folded["centre"]).unflatten(-1, (n_tokens, -1))  # C (W x_t + b) per token
         mask = None if teammate_mask is None else teammate_mask.reshape(-1, teammate_mask.shape[-1])
@@ -225,12 +224,13 @@ class MambaPolicy(nn.Module):
         pooled = (y * present[..., None, None]).sum(1) / present.sum(1)[:, None, None]  # averages before out_proj
         return F.linear(pooled.flatten(1), folded["out_proj"]).unflatten(0, lead)
 
-    def _query(self, obs: Tensor, current: Tensor | None, teammate_mask: Tensor | None = None) -> Tensor:
+    def _query(self, obs: Tensor, current: Tensor | None, folded: dict,
+               teammate_mask: Tensor | None = None) -> Tensor:
         """obs (…, D), current temporal feature (…, h) → the fusion's query (F_rel, or F_tem without
         the relational branch), or the MLP backbone's features."""
         if self.config.backbone == "mlp":
             return self.mlp(summary_features(obs, teammate_mask))
-        return self._relational(obs, teammate_mask) if self.relational is not None else current
+        return self._relational(obs, folded, teammate_mask) if self.relational is not None else current
 
     def _head(self, fused: Tensor) -> tuple[Tensor, Tensor]:
         """H → μ, σ (Eq. 4)."""
@@ -253,16 +253,16 @@ class MambaPolicy(nn.Module):
         m, t, d = obs.shape
         if teammate_mask is not None:
             teammate_mask = teammate_mask.reshape(m, -1, teammate_mask.shape[-1]).expand(m, t, -1)
-        current = None
+        current, folded = None, self._folded(self._n_tokens(d))
         if self.temporal is not None:
-            y = self.temporal.mix(self._temporal_projection(obs, teammate_mask), return_state=False)[0]
+            y = self.temporal.mix(self._temporal_projection(obs, folded, teammate_mask), return_state=False)[0]
             current = self.temporal.out_proj(y)  # (M, T, h)
         if active is None:
-            query = self._query(obs, current, teammate_mask)
+            query = self._query(obs, current, folded, teammate_mask)
         else:  # the query of the active steps, zeros elsewhere
             rows = active.nonzero(as_tuple=True)
             query = obs.new_zeros(m, t, self.config.hidden).index_put(rows, self._query(
-                obs[rows], None if current is None else current[rows],
+                obs[rows], None if current is None else current[rows], folded,
                 None if teammate_mask is None else teammate_mask[rows]))
         fused = query if self.temporal is None else query + self.fusion.over_episode(query, current,
                                                                                      self.config.window)  # Eq. 3
@@ -271,33 +271,40 @@ class MambaPolicy(nn.Module):
         mu, sigma = self._head(fused[rows])
         return obs.new_zeros(m, t, 2).index_put(rows, mu), obs.new_ones(m, t, 2).index_put(rows, sigma)
 
-    def _temporal_projection(self, obs: Tensor, teammate_mask: Tensor | None) -> Tensor:
+    def _temporal_projection(self, obs: Tensor, folded: dict, teammate_mask: Tensor | None) -> Tensor:
         """The temporal Mamba2's in_proj of temporal_in(x_t), one product of the summary features x_t (the
         mean teammate features zeroed unless temporal_teammates)."""
         x = summary_features(obs, teammate_mask)
         if not self.config.temporal_teammates:
             x = torch.cat([x[..., :TEAMMATES_START], torch.zeros_like(x[..., TEAMMATES_START:])], dim=-1)
-        return projected(x, self._folded()["temporal"])
+        return projected(x, folded["temporal"])
 
-    def _folded(self, n_tokens: int = 0) -> dict:
+    @staticmethod
+    def _n_tokens(d: int) -> int:
+        """N + 1 tokens of an observation of width d: an int under the ONNX tracer too (`_folded`'s key)."""
+        return int(2 + (d - TEAMMATES_START) // TEAMMATE_DIM)
+
+    def _folded(self, n_tokens: int) -> dict:
         """The weight-only products the branches read (module docstring; the relational ones for n_tokens).
 
         Under autograd they are formed on every call; otherwise they are kept until a weight changes
         (a parameter's storage or in-place version: an optimiser step, load_state_dict, .to()), so that a
         rollout's thousands of steps on one set of weights form them once.
         """
-        if self._weights is None:
-            self._weights = list(self.parameters())  # the same Parameter objects for the module's life
-        key = tuple((p.data_ptr(), p._version) for p in self._weights)
-        kept = self._folded_cache.get(n_tokens)
-        if kept is not None and kept[0] == key and not torch.is_grad_enabled():
-            return kept[1]
+        key = None
+        if not torch.is_grad_enabled():
+            if self._weights is None:
+                self._weights = list(self.parameters())  # the same Parameter objects for the module's life
+            key = tuple((p.data_ptr(), p._version) for p in self._weights)
+            kept = self._folded_cache.get(n_tokens)
+            if kept is not None and kept[0] == key:
+                return kept[1]
         folded = {}
         if self.temporal is not None:
             folded["temporal"] = fold_projection(self.temporal_in, self.temporal.in_proj.weight)
-        if self.relational is not None and n_tokens:
+        if self.relational is not None:
             folded.update(self._fold_relational(n_tokens))
-        if not torch.is_grad_enabled():
+        if key is not None:
             self._folded_cache[n_tokens] = (key, folded)
         return folded
 
@@ -352,14 +359,14 @@ class MambaPolicy(nn.Module):
 
         teammate_mask (M, N − 1): real teammates first, padding after (the exported graph's input).
         """
-        current = None
+        current, folded = None, self._folded(self._n_tokens(obs.shape[-1]))
         if self.temporal is not None:
-            y, conv_state, ssm_state = self.temporal.step_mix(self._temporal_projection(obs, teammate_mask),
+            y, conv_state, ssm_state = self.temporal.step_mix(self._temporal_projection(obs, folded, teammate_mask),
                                                               conv_state, ssm_state)
             current = self.temporal.out_proj(y)
             window = torch.cat([window[:, 1:], self.fusion.keys_values(current)[:, None]], dim=1)
             valid = torch.cat([valid[:, 1:], torch.ones_like(valid[:, :1])], dim=1)
-        query = self._query(obs, current, teammate_mask)
+        query = self._query(obs, current, folded, teammate_mask)
         fused = query if self.temporal is None else query + self.fusion(query, window, valid)  # Eq. 3
         return *self._head(fused), conv_state, ssm_state, window, valid
 
