@@ -1,6 +1,6 @@
 """Benchmark `train-throughput`: MAGRPO training speed of this working tree against a git revision.
 
-Runs `shark-policy train --preset PRESET --fresh --threads 1 updates=N seed=S` for the working tree
+Runs `shark-policy train --preset PRESET --fresh --threads 1 updates=N seed=S [KEY=VALUE …]` for the working tree
 and for `--baseline REV` (checked out into a temporary git worktree), each in its own process,
 alternating between the two for `--repeats` rounds, and prints for both the agent-steps (training
 episodes' steps × pursuers) per CPU-second and per wall-second, with the ratio of the medians:
@@ -96,6 +96,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.updates < 4:
         parser.error("--updates must be at least 4")
+    # the runs start in their own folders: a value naming a file from here (init_policy=…) goes as its absolute path
+    args.overrides = [f"{key}={Path(value).resolve()}" if value and Path(value).is_file() else f"{key}={value}"
+                      for key, _, value in (o.partition("=") for o in args.overrides)]
     with tempfile.TemporaryDirectory(prefix="train-throughput-") as tmp:
         tmp = Path(tmp)
         base_tree = tmp / "baseline"

@@ -200,8 +200,9 @@ def cmd_train(preset, config_file, out, fresh, threads, quiet, overrides) -> Non
     magrpo = _training_module("magrpo", threads)
     config = magrpo.make_config(preset, config_file, list(overrides))
     figures = magrpo.train(config, out, resume=not fresh, progress=not quiet)
+    curves = f", curves: {out}/curves.png" if config.plot else ""
     click.echo(f"trained {figures['updates']} updates in {figures['wall_s']:.0f} s; policy: {out}/policy.pt, "
-               f"best: {out}/best.pt, log: {out}/log.csv, curves: {out}/curves.png")
+               f"best: {out}/best.pt, log: {out}/log.csv{curves}")
 
 
 @cli.command("population")

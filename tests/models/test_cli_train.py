@@ -14,6 +14,8 @@ def test_train_then_eval_the_policy_file(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", "--preset", "tiny", "--out", str(out), "--quiet", "updates=2"]) == 0
     assert (out / "policy.pt").is_file()
+    said = capsys.readouterr().out  # the files it names exist (the tiny preset draws no curves)
+    assert f"policy: {out}/policy.pt" in said and "curves" not in said and not (out / "curves.png").exists()
     assert main(["eval", "--pursuer", str(out / "policy.pt"), "--episodes", "4", "--horizon", "5"]) == 0
     assert "policy.pt ×2 vs heuristic: success" in capsys.readouterr().out
 
