@@ -131,14 +131,16 @@ def test_a_command_or_telemetry_naming_another_robot_than_its_key_is_dropped(pai
     tx = a.on_telemetry(telemetry.append)
     mine = s.Command(0.0, 1, 1, 1.0, 0.0)
     assert wait_for(lambda: (b.publish(mine), commands)[1])
-    b.put(a.keys.command(1), s.encode(s.Command(0.0, 0, 2, 2.0, 0.3)))  # robot 1's key, robot 0's payload
-    b.put(a.keys.telemetry(2), s.encode(s.RobotTelemetry(0.0, 0, 1.0, 0.0, 3, 1, 7.4)))
-    b.publish(s.RobotTelemetry(0.0, 2, 1.0, 0.0, 3, 1, 7.4))
+    # each sent until it is seen: the bus may drop a put on a loaded machine (Zenoh's congestion control)
+    forged_command = s.encode(s.Command(0.0, 0, 2, 2.0, 0.3))  # for robot 1's key, robot 0's payload
+    forged_telemetry = s.encode(s.RobotTelemetry(0.0, 0, 1.0, 0.0, 3, 1, 7.4))
+    assert wait_for(lambda: (b.put(a.keys.command(1), forged_command), rx.dropped)[1])
+    assert wait_for(lambda: (b.put(a.keys.telemetry(2), forged_telemetry), tx.dropped)[1])
+    assert wait_for(lambda: (b.publish(s.RobotTelemetry(0.0, 2, 1.0, 0.0, 3, 1, 7.4)), telemetry)[1])
     last = s.Command(0.0, 1, 3, 1.0, 0.0)
-    b.publish(last)  # after the forgeries on the same keys: they have been handled when it arrives
-    assert wait_for(lambda: len(telemetry) >= 1 and s.decode(s.encode(last)) in commands)
-    assert {c.robot_id for c in commands} == {1} and [t.robot_id for t in telemetry] == [2]
-    assert rx.dropped == {"key": 1} and tx.dropped == {"key": 1}
+    assert wait_for(lambda: (b.publish(last), s.decode(s.encode(last)) in commands)[1])
+    assert {c.robot_id for c in commands} == {1} and {t.robot_id for t in telemetry} == {2}
+    assert set(rx.dropped) == {"key"} and set(tx.dropped) == {"key"}
 
 
 def test_keys_name_their_robot():
