@@ -225,7 +225,7 @@ PRESETS = {
     # states, the distance term measured to the evader's point 2 s ahead, and the reward-to-go
     # discounted by γ = 0.95 per step (a sooner capture counts for more). 1100 updates of 2 PPO epochs
     # each (fresh episodes rather than 4 epochs on fewer) with the lr annealed linearly to 0 (as
-    # CleanRL's PPO): 52–60 min CPU on one core (measured per seed, docs/results.md).
+    # CleanRL's PPO): 23.5–24.7 min CPU on one core (measured per seed, docs/results.md).
     "scratch": dict(group_size=10, groups=8, updates=1100, anneal_lr=True, horizon=60, epochs=2,
                     minibatches=4, lr=3e-4, capture_credit="team", boundary_weight=0.0, returns="reward_to_go",
                     noise_end=0.15, encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
