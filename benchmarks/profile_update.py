@@ -5,7 +5,8 @@ thread, from a fresh policy (`--policy` starts from a trained one instead, as mo
 updates are: its episodes end in captures, which the rollout and the PPO epochs skip), and prints
 each phase's share of the CPU time — the rollout (the hard-start screening, the policy's steps, the
 pool world with its evaders) and the PPO epochs (forward, backward, optimiser) — then the
-functions with the most cumulative time.
+functions with the most cumulative time. The same updates timed without the profiler first give the
+phases' CPU seconds as they run (cProfile's cost per Python call inflates the Python-heavy world).
 
     python benchmarks/profile_update.py [--preset scratch] [--updates 3] [--policy models/policies/m2grpo_scratch.pt]
 """
@@ -13,6 +14,7 @@ functions with the most cumulative time.
 from __future__ import annotations
 
 import argparse
+import copy
 import cProfile
 import pstats
 import time
@@ -51,16 +53,42 @@ def main() -> None:
     optimizer = torch.optim.Adam(team.parameters(), lr=cfg.lr, foreach=True)
     first = cfg.updates // 2 if args.policy else 0  # a trained policy: mid-run noise and evaders
 
+    spent = dict(screening=0.0, rollout=0.0, ppo=0.0)  # process time of each phase, without the profiler
+    hard_starts = magrpo.hard_starts
+
+    def screening(*args, **kwargs):
+        start = time.process_time()
+        try:
+            return hard_starts(*args, **kwargs)
+        finally:
+            spent["screening"] += time.process_time() - start
+
     def update(u: int) -> None:
         noise = cfg.noise_start + u / max(cfg.updates - 1, 1) * (cfg.noise_end - cfg.noise_start)
         team.eval()
+        start = time.process_time()
         batch, returns, _, _ = magrpo.collect(team, cfg, u, noise)
+        spent["rollout"] += time.process_time() - start
         advantages = magrpo.group_advantages(returns, cfg)[0]
         team.train()
+        start = time.process_time()
         magrpo.ppo_update(team, optimizer, batch, torch.as_tensor(
             advantages.reshape(-1, *advantages.shape[2:]), dtype=torch.float32), cfg, noise)
+        spent["ppo"] += time.process_time() - start
 
+    # the same updates twice from the same weights: timed as they run, then under the profiler
     update(first)
+    start_weights, start_optimizer = copy.deepcopy(team.state_dict()), copy.deepcopy(optimizer.state_dict())
+    magrpo.hard_starts = screening
+    spent.update(screening=0.0, rollout=0.0, ppo=0.0)
+    for u in range(first + 1, first + 1 + args.updates):
+        update(u)
+    magrpo.hard_starts = hard_starts
+    team.load_state_dict(start_weights)
+    optimizer.load_state_dict(start_optimizer)
+    print(f"without the profiler, CPU s an update: hard-start screening {spent['screening'] / args.updates:.2f}, "
+          f"the rest of the rollout {(spent['rollout'] - spent['screening']) / args.updates:.2f}, "
+          f"PPO epochs {spent['ppo'] / args.updates:.2f}")
     profile = cProfile.Profile(timer=time.process_time)
     profile.enable()
     for u in range(first + 1, first + 1 + args.updates):
