@@ -19,6 +19,7 @@ installed. docs/benchmarks.md gives the method and the latest figures.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -47,6 +48,16 @@ def package_shim(tree: Path, into: Path) -> Path:
         if name != "sharkswarm":
             (package / name.removeprefix("sharkswarm.")).symlink_to(tree / folder)
     return into
+
+
+@contextlib.contextmanager
+def revision_tree(revision: str, into: Path):
+    """`revision` checked out into the git worktree `into`, removed again on every path."""
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(into), revision], check=True)
+    try:
+        yield into
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(into)], check=False)
 
 
 def run_once(shim: Path, out: Path, args) -> dict:
@@ -101,10 +112,7 @@ def main() -> None:
                       for key, _, value in (o.partition("=") for o in args.overrides)]
     with tempfile.TemporaryDirectory(prefix="train-throughput-") as tmp:
         tmp = Path(tmp)
-        base_tree = tmp / "baseline"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(base_tree),
-                        args.baseline], check=True)
-        try:
+        with revision_tree(args.baseline, tmp / "baseline") as base_tree:
             versions = {"baseline": package_shim(base_tree, tmp / "shim-baseline"),
                         "working tree": package_shim(ROOT, tmp / "shim-current")}
             figures = {name: [] for name in versions}
@@ -114,8 +122,6 @@ def main() -> None:
                     figures[name].append(run_once(shim, out, args))
                     print(f"round {r + 1}/{args.repeats} {name}: "
                           f"{figures[name][-1]['steady_cpu']:.0f} agent-steps per CPU-second (steady)", flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], check=False)
     medians = {name: {k: statistics.median(f[k] for f in runs) for k in runs[0]} for name, runs in figures.items()}
     base, cur = medians["baseline"], medians["working tree"]
     head = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import torch
 
-from train_throughput import ROOT, package_shim
+from train_throughput import ROOT, package_shim, revision_tree
 
 # the child: one version's rollouts (and, given a batch file, its PPO update on that batch)
 CHILD = r"""
@@ -91,16 +91,11 @@ def main() -> None:
     policy = Path(args.policy).resolve()
     with tempfile.TemporaryDirectory(prefix="trainer-equivalence-") as tmp:
         tmp = Path(tmp)
-        base_tree = tmp / "baseline"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(base_tree),
-                        args.baseline], check=True)
-        try:
+        with revision_tree(args.baseline, tmp / "baseline") as base_tree:
             current = run(package_shim(ROOT, tmp / "shim-current"), tmp / "current.pt", policy, "-", args.updates)
             torch.save(current["batch"], tmp / "batch.pt")
             baseline = run(package_shim(base_tree, tmp / "shim-baseline"), tmp / "baseline.pt", policy,
                            str(tmp / "batch.pt"), args.updates)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], check=True)
     figures = compare(current, baseline)
     for u, r in figures["rollouts"].items():
         print(f"update {u}: initial states equal {r['starts_equal']}; actions of the first {r['steps']} steps "
