@@ -75,8 +75,7 @@ from ..sim.tracker_noise import MOCK_HIL
 from ..sim.world import PoolWorld, StartLayout, TeamSize, WorldConfig
 from ..version import code_version
 from .evaluate import HEURISTIC_PURSUERS, episode_seeds, make_pursuer, pursuer_actions, rollout
-from .policy import (Episodes, LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, load_weights,
-                     save_policy)
+from .policy import Episodes, LearnedPursuer, PolicyConfig, TeamPolicy, gaussian, load_policy, save_policy
 
 CHECKPOINT = "checkpoint.pt"
 ROLLOUT_TEACHER = "rollout"
@@ -659,8 +658,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = True, progress: bool
     (out / "config.json").write_text(json.dumps(prov, indent=2) + "\n")
     t0, cpu0 = time.perf_counter(), time.process_time()  # wall and CPU times below include the warm start
     if cfg.init_policy and not resumed:
+        start_from = load_policy(cfg.init_policy)
         try:
-            load_weights(team, load_policy(cfg.init_policy))
+            if dataclasses.asdict(start_from.config) != dataclasses.asdict(cfg.policy):
+                raise RuntimeError(f"its policy config is {dataclasses.asdict(start_from.config)}")
+            team.load_state_dict(start_from.state_dict())
         except RuntimeError as err:
             raise ValueError(f"init_policy {cfg.init_policy!r} does not fit this config's policy: {err}")
     if cfg.bc_rounds and not resumed:  # the warm start (a checkpoint is only written after it)

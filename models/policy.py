@@ -10,8 +10,6 @@ One pursuer's network, observation o_t = [s_t, g_t, p_t] (sim/observation.py):
                 summed per token and averaged over tokens into F_rel. Any N in 2–6 works.
     fusion      H = F_rel + MHA(F_rel, W, W; M) (Eq. 3), W = F_tem of the last L steps, M masks the
                 window slots before the episode start; the residual keeps F_rel's information.
-                With `team_size_input` (not in the paper) the query is F_rel + e_N, a learned vector
-                per team size N: both branches' averages over teammates hide N.
     head        μ = tanh(W_μ H') α, σ = softplus(W_σ H') + η (Eq. 4), H' = SiLU(Linear(H)),
                 α = 2, η = 1e-3.
 
@@ -60,7 +58,6 @@ from .. import fields
 from ..fields import PositiveInt
 from ..sim.observation import (DEFAULT_LAYOUT, EVADER_DIM, EVADER_SLICE, SELF_DIM, SELF_SLICE, TEAMMATE_DIM,
                                TEAMMATES_START, Layout)
-from ..sim.world import MAX_PURSUERS, MIN_PURSUERS
 from .mamba2 import Mamba2, bidirectional, bidirectional_weights
 
 SUMMARY_DIM = SELF_DIM + EVADER_DIM + TEAMMATE_DIM
@@ -81,11 +78,6 @@ class PolicyConfig:
     # the temporal branch's x_t holds the mean teammate features (False: zeroed, so that without the
     # relational branch the policy sees no teammate at all — the strict reading of Table I's "no relation")
     temporal_teammates: bool = True
-    # a learned vector per team size (2–6), added to the fusion's query: the token average and the mean
-    # teammate features hide how many teammates there are, so without it one network cannot tell a pair
-    # from a larger team (not in the paper); zero at the start, so that a policy without it, loaded into
-    # one with it (`load_weights`), computes the same function until it trains
-    team_size_input: bool = False
     alpha: float = 2.0  # action amplitude α
     eta: float = 1e-3  # σ floor η
     observation: Layout = DEFAULT_LAYOUT  # the observation layout it reads (sim/observation.py)
@@ -198,8 +190,6 @@ class MambaPolicy(nn.Module):
             self.relational_reversed = Mamba2(h, chunk_size=8, **mamba)
         if self.temporal is not None:
             self.fusion = Attention(h, c.attention_heads)
-        if c.team_size_input:
-            self.team_size = nn.Parameter(torch.zeros(MAX_PURSUERS - MIN_PURSUERS + 1, h))  # row N − 2
         self.trunk = nn.Linear(h, h)
         self._folded_cache = {}  # n_tokens → (the weights' versions, `_folded`)
         self._weights = None
@@ -239,14 +229,8 @@ class MambaPolicy(nn.Module):
         """obs (…, D), current temporal feature (…, h) → the fusion's query (F_rel, or F_tem without
         the relational branch), or the MLP backbone's features."""
         if self.config.backbone == "mlp":
-            query = self.mlp(summary_features(obs, teammate_mask))
-        else:
-            query = self._relational(obs, folded, teammate_mask) if self.relational is not None else current
-        if self.config.team_size_input:  # + the vector of this pursuer's team size, N = 1 + its real teammates
-            teammates = teammate_weights(obs, teammate_mask)[..., 0].sum(-1, keepdim=True)
-            sizes = torch.arange(MIN_PURSUERS - 1, MAX_PURSUERS, dtype=obs.dtype, device=obs.device)
-            query = query + (teammates == sizes).to(query.dtype) @ self.team_size
-        return query
+            return self.mlp(summary_features(obs, teammate_mask))
+        return self._relational(obs, folded, teammate_mask) if self.relational is not None else current
 
     def _head(self, fused: Tensor) -> tuple[Tensor, Tensor]:
         """H → μ, σ (Eq. 4)."""
@@ -476,21 +460,6 @@ def load_policy(path: str | Path) -> TeamPolicy:
     except (KeyError, TypeError, RuntimeError) as err:
         raise ValueError(f"policy file {str(path)!r} is corrupt or from another version: {err}")
     return team.eval()
-
-
-def load_weights(team: TeamPolicy, source: TeamPolicy) -> None:
-    """source's weights into team (fine-tuning). Their policy configs must be equal, or team's source's with
-    `team_size_input` added, whose vectors then stay at zero (the same function); RuntimeError otherwise."""
-    mine, theirs = dataclasses.asdict(team.config), dataclasses.asdict(source.config)
-    grows = mine["team_size_input"] and not theirs["team_size_input"]
-    if mine != {**theirs, "team_size_input": mine["team_size_input"]} or (not grows and mine != theirs):
-        raise RuntimeError(f"its policy config is {theirs}")
-    missing, unexpected = team.load_state_dict(source.state_dict(), strict=not grows)
-    if unexpected or any(not key.endswith(".team_size") for key in missing):
-        raise RuntimeError(f"its weights do not fit: missing {missing}, unexpected {unexpected}")
-    with torch.no_grad():
-        for net in team.nets if grows else ():
-            net.team_size.zero_()
 
 
 class Episodes:

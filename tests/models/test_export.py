@@ -211,8 +211,7 @@ def test_a_card_that_does_not_match_the_code_layout_is_refused(exported, tmp_pat
     assert OnnxPolicy(path).layout == "world-v1"
 
 
-@pytest.mark.parametrize("variant", [{}, dict(use_history=False), dict(use_relation=False), dict(backbone="mlp"),
-                                     dict(team_size_input=True)])
+@pytest.mark.parametrize("variant", [{}, dict(use_history=False), dict(use_relation=False), dict(backbone="mlp")])
 @pytest.mark.parametrize("n", [2, 6])
 def test_the_exported_step_is_the_policy_step_in_float64(variant, n):
     """What the graph traces — the policy's step on padded teammates and a flat state row — is the policy's
@@ -221,8 +220,6 @@ def test_the_exported_step_is_the_policy_step_in_float64(variant, n):
 
     torch.manual_seed(2)
     net = TeamPolicy(PolicyConfig(**variant)).nets[0].eval().double()
-    if variant.get("team_size_input"):
-        torch.nn.init.normal_(net.team_size)  # a vector per team size, as after training
     step = PolicyStep(net)
     g = torch.Generator().manual_seed(n)
     m = 3

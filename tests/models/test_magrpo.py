@@ -257,9 +257,6 @@ def test_fine_tuning_starts_from_the_given_policy(tmp_path):
     other = make_config("tiny", overrides=[f"init_policy={start}", "policy.window=5"])
     with pytest.raises(ValueError, match="does not fit"):
         train(other, tmp_path / "c", progress=False)
-    grown = make_config("tiny", overrides=["updates=1", "lr=1e-12", f"init_policy={start}", "policy.team_size_input=true"])
-    train(grown, tmp_path / "e", progress=False)  # a policy without the team-size input starts one with it
-    assert load_policy(tmp_path / "e" / "policy.pt").nets[0].team_size.abs().max() < 1e-6
     with pytest.raises(FileNotFoundError):
         train(make_config("tiny", overrides=[f"init_policy={tmp_path / 'none.pt'}"]), tmp_path / "d", progress=False)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from sharkswarm.models.policy import LearnedPursuer, PolicyConfig, TeamPolicy, load_policy, load_weights, save_policy
+from sharkswarm.models.policy import (LearnedPursuer, PolicyConfig, TeamPolicy, load_policy, save_policy)
 from sharkswarm.sim.evaders import RandomEvader
 from sharkswarm.sim.world import PoolWorld, WorldConfig
 
@@ -249,23 +249,3 @@ def test_active_steps_alone_give_the_same_outputs_and_gradients(variant):
     assert (mu_a[~active] == 0).all() and (sigma_a[~active] == 1).all()
     for g, g_a in zip(grads, grads_a):
         torch.testing.assert_close(g_a, g, atol=1e-10, rtol=1e-8)
-
-
-def test_the_team_size_input_starts_as_the_same_function_and_then_tells_team_sizes_apart():
-    torch.manual_seed(0)
-    without, team = TeamPolicy(PolicyConfig(window=4)).eval(), TeamPolicy(PolicyConfig(window=4, team_size_input=True))
-    load_weights(team.eval(), without)
-    pair, four = rollout_obs(2, 12, seed=1).float(), rollout_obs(4, 12, seed=2).float()
-    with torch.no_grad():
-        assert torch.equal(team(pair)[0], without(pair)[0]) and torch.equal(team(four)[0], without(four)[0])
-        team.nets[0].team_size[2] = torch.randn(64)  # N = 4's vector only
-        assert torch.equal(team(pair)[0], without(pair)[0]) and (team(four)[0] - without(four)[0]).abs().max() > 1e-3
-        team.nets[0].team_size.normal_()
-        torch.testing.assert_close(stepped(team, four)[0], team(four)[0], atol=1e-5, rtol=0)
-        padded = torch.cat([pair, 50 * torch.randn(*pair.shape[:3], four.shape[-1] - pair.shape[-1])], -1)
-        mask = torch.tensor([True, False, False]).expand(2, 2, 3)  # a pair padded to four's width
-        torch.testing.assert_close(team(padded, mask)[0], team(pair)[0], atol=1e-5, rtol=0)
-    with pytest.raises(RuntimeError, match="policy config"):
-        load_weights(without, team)  # the vectors would be dropped
-    with pytest.raises(RuntimeError, match="policy config"):
-        load_weights(TeamPolicy(PolicyConfig(window=5, team_size_input=True)), without)
