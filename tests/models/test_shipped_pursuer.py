@@ -18,7 +18,8 @@ from sharkswarm.sim.world import PoolWorld, WorldConfig
 
 POLICIES = Path(__file__).parents[2] / "models" / "policies"
 PURSUER = POLICIES / "pursuer.pt"
-RESPONSES = sorted((POLICIES / "population").glob("round_*/response.onnx"))  # each population round's best response
+POPULATION = POLICIES / "population"
+RESPONSES = sorted(POPULATION.rglob("response*.onnx"))  # every best response of the population's record
 
 
 def test_the_runtime_default_is_the_shipped_pursuers_graph():
@@ -30,8 +31,10 @@ def test_the_runtime_default_is_the_shipped_pursuers_graph():
 def test_it_was_trained_by_magrpo_across_team_sizes_against_a_population_without_held_out_evaders():
     metadata = read_metadata(PURSUER)
     config = metadata["config"]
-    assert config["bc_rounds"] == 0 and config["init_policy"]  # MAGRPO, continuing the population's rounds
-    assert set(config["team_sizes"]) == {2, 3, 4, 5, 6}
+    # MAGRPO, its last phase at 2 pursuers from π₂, which the population's rounds trained at every team size
+    assert config["bc_rounds"] == 0 and config["team_sizes"] == [2]
+    assert config["init_policy"].endswith("population/round_2/pursuer.pt")
+    assert set(read_metadata(POPULATION / "round_2" / "pursuer.pt")["config"]["team_sizes"]) == {2, 3, 4, 5, 6}
     pool = config["evader"].split("+")
     for name in pool:
         check_training_evader(name)
@@ -65,14 +68,12 @@ def test_its_graph_matches_the_policy_over_an_episode(pursuers):
 TRAINED_TARGET, HELD_OUT_TARGET = 0.97, 0.93
 SHORT = {  # (evader, start): what it measured on this test's trials
     ("heuristic", "corners"): "96.9 % (95.6–97.8)",
-    ("learned", "uniform"): "95.3 % (93.8–96.4)",
-    ("learned", "lineup"): "95.2 % (93.7–96.4)",
-    ("learned", "corners"): "86.0 % (83.7–88.0)",
-    ("learned", "centre"): "96.3 % (94.9–97.3)",
-    ("wall", "lineup"): "90.6 % (88.6–92.3)",
-    ("round_0", "uniform"): "93.6 % (91.1–95.4)",
-    ("round_1", "uniform"): "94.2 % (91.8–95.9)",
-    ("round_3", "uniform"): "85.0 % (81.6–87.9)",
+    ("learned", "uniform"): "95.7 % (94.3–96.8)",
+    ("learned", "lineup"): "88.7 % (86.6–90.5)",
+    ("learned", "corners"): "91.8 % (89.9–93.3)",
+    ("learned", "centre"): "96.8 % (95.5–97.7)",
+    ("continued/round_2/response", "uniform"): "88.8 % (85.7–91.3)",
+    ("round_3/response", "uniform"): "91.6 % (88.8–93.7)",
 }
 
 
@@ -81,7 +82,8 @@ def _headline_cells():
              for start in ("uniform", "lineup", "corners", "centre")]
     cells += [(f"learned:{path}", "uniform") for path in RESPONSES]
     for evader, start in cells:
-        name = Path(evader).parent.name if evader.startswith("learned:") else evader
+        name = str(Path(evader[len("learned:"):]).relative_to(POPULATION).with_suffix("")) if evader.startswith(
+            "learned:") else evader
         marks = ([pytest.mark.xfail(strict=True, reason=f"below its target: {SHORT[name, start]}")]
                  if (name, start) in SHORT else [])
         yield pytest.param(evader, start, marks=marks, id=f"{name}-{start}")
