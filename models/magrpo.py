@@ -235,7 +235,9 @@ PRESETS = {
     # The robust pursuer's rounds (models/population.py, docs/results.md): the `scratch` recipe continued
     # from a trained policy (init_policy, set per round) against a population of evaders (evader, set per
     # round), over every team size 2–6 (half the updates at 2, where the targets are strictest), with a
-    # lower start of the exploration noise and lr, as befits fine-tuning.
+    # lower start of the exploration noise and lr, as befits fine-tuning. The shipped pursuer's last phase
+    # sets team_sizes=[2]: from a policy that has met every team size, more phases across them cost the
+    # 2-pursuer cells (docs/results.md, "Why the last phase trains 2 pursuers").
     "robust": dict(group_size=10, groups=8, updates=300, anneal_lr=True, horizon=60, epochs=2, minibatches=4,
                    lr=2e-4, capture_credit="team", boundary_weight=0.0, returns="reward_to_go", noise_start=0.3,
                    noise_end=0.15, encirclement_weight=0.35, start_screen=4, distance_lead=2.0, discount=0.95,
