@@ -78,12 +78,10 @@ SHORT = {  # (evader, start): what it measured on this test's trials
 
 
 def _headline_cells():
-    cells = [(evader, start) for evader in ("heuristic", "random", "learned", *HELD_OUT_EVADERS)
+    cells = [(evader, evader, start) for evader in ("heuristic", "random", "learned", *HELD_OUT_EVADERS)
              for start in ("uniform", "lineup", "corners", "centre")]
-    cells += [(f"learned:{path}", "uniform") for path in RESPONSES]
-    for evader, start in cells:
-        name = str(Path(evader[len("learned:"):]).relative_to(POPULATION).with_suffix("")) if evader.startswith(
-            "learned:") else evader
+    cells += [(f"learned:{path}", str(path.relative_to(POPULATION).with_suffix("")), "uniform") for path in RESPONSES]
+    for evader, name, start in cells:
         marks = ([pytest.mark.xfail(strict=True, reason=f"below its target: {SHORT[name, start]}")]
                  if (name, start) in SHORT else [])
         yield pytest.param(evader, start, marks=marks, id=f"{name}-{start}")
